@@ -1,0 +1,1 @@
+"""pdckd.bench: latency / params / FLOPs / parity harness and the CI regression gate."""

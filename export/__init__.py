@@ -1,0 +1,1 @@
+"""pdckd.export: student checkpoint -> folded, verified, quantised ONNX artifacts with a manifest."""

@@ -1,0 +1,1 @@
+"""Gait data: the embedded synthetic physics-based dataset and the Camargo et al. 2021 CSV loader."""

@@ -1,0 +1,1 @@
+"""pdckd.runtime: onnxruntime + numpy only. Never imports torch (tested in a subprocess)."""

@@ -1,0 +1,41 @@
+"""Packaging contracts: the light entry points import nothing heavy."""
+
+import subprocess
+import sys
+import textwrap
+
+
+def _run(code: str) -> str:
+    out = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, check=True)
+    return out.stdout.strip()
+
+
+def test_import_pdckd_and_runtime_never_loads_torch():
+    out = _run("""
+        import sys
+        import pdckd, pdckd.schema, pdckd.runtime
+        print(sorted(m for m in ("torch", "scipy", "onnx") if m in sys.modules))
+    """)
+    assert out == "[]", f"light import pulled in heavy modules: {out}"
+
+
+def test_mapped_packages_resolve_to_their_folders():
+    out = _run("""
+        import pdckd.export, pdckd.runtime, pdckd.bench, pathlib
+        for m in (pdckd.export, pdckd.runtime, pdckd.bench):
+            print(pathlib.Path(m.__file__).parent.name)
+    """)
+    assert out.split() == ["export", "runtime", "bench"]
+
+
+def test_channel_layout():
+    from pdckd import schema
+
+    assert len(schema.CHANNELS) == 24 and len(set(schema.CHANNELS)) == 24
+    assert schema.CHANNELS[schema.gyro_slice("shank")] == ("shank_gyro_x", "shank_gyro_y", "shank_gyro_z")
+    try:
+        schema.channel_index("knee_gyro_x")
+    except KeyError as e:
+        assert "knee_gyro_x" in str(e)
+    else:
+        raise AssertionError("unknown channel accepted")
