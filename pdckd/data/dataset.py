@@ -1,0 +1,110 @@
+"""Containers for gait data: per-cycle samples (``GaitCycles``) and continuous streams (``GaitStream``).
+
+Both are plain numpy; saving goes through a temporary file and ``os.replace`` so an interrupted
+write never leaves a file that later loads as complete.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError
+from ..schema import ACTIVITIES, N_CHANNELS, N_JOINTS, SEQ_LEN
+
+SPLITS = ("train", "val", "test")
+
+
+def atomic_savez(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+@dataclass(frozen=True)
+class GaitCycles:
+    """N gait cycles, each resampled to 101 points (heel strike to next heel strike, 0..100 %)."""
+
+    x: np.ndarray  # (N, 101, 24) float32, raw units (m/s^2, rad/s)
+    y: np.ndarray  # (N, 101, 3) float32, N*m/kg
+    duration: np.ndarray  # (N,) float32, seconds
+    subject: np.ndarray  # (N,) int32
+    activity: np.ndarray  # (N,) int32, index into schema.ACTIVITIES
+    mass: np.ndarray  # (N,) float32, kg
+    split: np.ndarray  # (N,) int8, index into SPLITS
+
+    def __post_init__(self) -> None:
+        n = self.x.shape[0] if self.x.ndim == 3 else -1
+        if self.x.shape != (n, SEQ_LEN, N_CHANNELS):
+            raise DataError(f"x must be (N, {SEQ_LEN}, {N_CHANNELS}), got {self.x.shape}")
+        if self.y.shape != (n, SEQ_LEN, N_JOINTS):
+            raise DataError(f"y must be (N, {SEQ_LEN}, {N_JOINTS}), got {self.y.shape}")
+        for f in ("duration", "subject", "activity", "mass", "split"):
+            a = getattr(self, f)
+            if a.shape != (n,):
+                raise DataError(f"{f} must be ({n},), got {a.shape}")
+        if not (np.isfinite(self.x).all() and np.isfinite(self.y).all()):
+            raise DataError("x and y must be finite (NaN/inf found)")
+        if n and (self.duration <= 0).any():
+            raise DataError("every cycle duration must be > 0 s")
+        if n and ((self.activity < 0) | (self.activity >= len(ACTIVITIES))).any():
+            raise DataError(f"activity index outside 0..{len(ACTIVITIES) - 1}")
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    def take(self, idx: np.ndarray) -> "GaitCycles":
+        return GaitCycles(**{f.name: getattr(self, f.name)[idx] for f in fields(self)})
+
+    def select(self, split: str) -> "GaitCycles":
+        if split not in SPLITS:
+            raise DataError(f"unknown split {split!r}; expected one of {SPLITS}")
+        return self.take(np.flatnonzero(self.split == SPLITS.index(split)))
+
+    def save(self, path: str | os.PathLike) -> Path:
+        return atomic_savez(path, **{f.name: getattr(self, f.name) for f in fields(self)})
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "GaitCycles":
+        path = Path(path)
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                missing = [f.name for f in fields(cls) if f.name not in z.files]
+                if missing:
+                    raise DataError(f"{path}: not a GaitCycles file, missing arrays {missing}")
+                return cls(**{f.name: z[f.name] for f in fields(cls)})
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+            raise DataError(f"{path}: cannot read gait cycles (corrupt or truncated?): {e}") from e
+
+
+@dataclass(frozen=True)
+class GaitStream:
+    """One continuous 200 Hz recording (one subject, one activity) with ground-truth heel strikes."""
+
+    t: np.ndarray  # (M,) float64 seconds, strictly increasing
+    imu: np.ndarray  # (M, 24) float32 raw units
+    torque: np.ndarray  # (M, 3) float32 N*m/kg
+    heel_strikes: np.ndarray  # (K,) float64 seconds, right heel strikes
+    subject: int
+    activity: int
+    mass: float
+
+    def __post_init__(self) -> None:
+        m = self.t.shape[0]
+        if self.t.ndim != 1 or self.imu.shape != (m, N_CHANNELS) or self.torque.shape != (m, N_JOINTS):
+            raise DataError(f"stream arrays disagree: t {self.t.shape}, imu {self.imu.shape}, torque {self.torque.shape}")
+        if m > 1 and not (np.diff(self.t) > 0).all():
+            raise DataError("stream time stamps must be strictly increasing")
