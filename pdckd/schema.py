@@ -25,6 +25,10 @@ SEQ_LEN = 101  #: one gait cycle, heel strike to heel strike, resampled to 101 p
 SAMPLE_RATE_HZ = 200.0  #: IMU stream rate
 GRAVITY = 9.80665  #: m/s^2
 
+#: Each IMU's z axis is, before the random sensor-to-segment misalignment, the segment's
+#: medio-lateral axis (pointing to the subject's right), so sagittal rotation is mostly about z.
+SAGITTAL_AXIS = 2
+
 N_CHANNELS = len(CHANNELS)
 N_JOINTS = len(JOINTS)
 
