@@ -1,0 +1,75 @@
+"""``pdckd-train``: train the teacher (or reuse it) and distil a PDC-KD student."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+from .schema import JOINTS
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pdckd-train", description=__doc__)
+    p.add_argument("--preset", default="default", choices=("quick", "default", "paper"))
+    p.add_argument("--data", default="synthetic", help="'synthetic', a GaitCycles .npz, or a Camargo CSV folder")
+    p.add_argument("--out", required=True, help="run directory (resumed if it holds an unfinished run)")
+    p.add_argument("--variant", default="M3", choices=("M0", "M1", "M2", "M3"),
+                   help="ablation: M0 labels only, M1 +KD, M2 +Fisher+subspace, M3 +physics (full)")
+    p.add_argument("--physics", default="robust", choices=("robust", "naive"))
+    p.add_argument("--baseline", default=None, choices=("larger", "fitnets"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
+    p.add_argument("--student-epochs", type=int, default=None)
+    p.add_argument("--teacher-epochs", type=int, default=None)
+    p.add_argument("--hidden", type=int, default=None, help="student GRU hidden size")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the metrics JSON instead of a table")
+    return p
+
+
+def format_table(metrics: dict) -> str:
+    rows = ["| model | joint | R² | RMSE (N·m/kg) | PCE | Peak err mean |", "|---|---|---|---|---|---|"]
+    for model in ("teacher", "student"):
+        m = metrics["test"][model]
+        for j, name in enumerate(JOINTS):
+            rows.append(f"| {model} | {name} | {m['r2'][j]:.3f} | {m['rmse'][j]:.3f} | {m['pce'][j]:.3f} | "
+                        f"{m['peak_error_mean'][j]:.3f} |")
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    import torch
+
+    from dataclasses import replace
+
+    from .config import make_config
+    from .data.source import load_cycles
+    from .errors import PdckdError
+    from .train import run
+
+    torch.set_num_threads(args.threads)
+    try:
+        cfg = make_config(args.preset, variant=args.variant, physics=args.physics, baseline=args.baseline,
+                          seed=args.seed, student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs)
+        if args.hidden is not None:
+            cfg = replace(cfg, student=replace(cfg.student, hidden=args.hidden))
+        data, desc = load_cycles(args.data, size=cfg.data_size)
+        metrics = run(cfg, data, args.out, data_desc=desc, progress=not args.no_progress)
+    except PdckdError as e:
+        print(f"pdckd-train: error: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(metrics, indent=2, default=str))
+    else:
+        print(format_table(metrics))
+        t = metrics["timing"]
+        print(f"\nwrote {args.out}/student.pt  (student {t['train_seconds']:.1f} s, total {t['total_seconds']:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

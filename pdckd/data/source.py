@@ -1,0 +1,28 @@
+"""Resolve a ``--data`` argument to gait cycles: the embedded synthetic set, a saved .npz, or a
+Camargo et al. 2021 CSV export folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import DataError
+from .dataset import GaitCycles
+
+
+def load_cycles(spec: str, *, size: str = "default", seed: int = 0) -> tuple[GaitCycles, dict]:
+    """Returns (cycles, description). ``spec`` is ``synthetic``, a ``.npz`` path or a Camargo folder."""
+    if spec == "synthetic":
+        from .cache import load_default
+
+        return load_default(size=size, seed=seed).cycles, {"source": "synthetic", "size": size, "seed": seed}
+    path = Path(spec)
+    if path.suffix == ".npz":
+        if not path.is_file():
+            raise DataError(f"{path}: data file not found")
+        return GaitCycles.load(path), {"source": "npz", "path": str(path)}
+    if path.is_dir():
+        from .camargo import load_camargo
+
+        cycles, report = load_camargo(path, seed=seed)
+        return cycles, {"source": "camargo", "path": str(path), "report": getattr(report, "summary", lambda: str(report))()}
+    raise DataError(f"--data {spec!r}: expected 'synthetic', a .npz file of GaitCycles, or a Camargo CSV folder")

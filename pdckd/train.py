@@ -1,0 +1,294 @@
+"""Training: the frozen teacher first, then the PDC-KD student (paper §3.5, Algorithm A1).
+
+    L_total = L_data + α L_KD + β L_Fisher + δ L_subspace + γ L_phy        (eq. 10)
+
+Variants (paper Table 3): M0 = L_data; M1 = + α L_KD; M2 = + β L_Fisher + δ L_subspace;
+M3 = + γ L_phy (full PDC-KD). Baselines (Table 6): ``larger`` = a 0.62 M-parameter student on
+labels only; ``fitnets`` = L_data + α L_KD + a learnable-regressor hint loss on the anchor features
+in place of the parameter-space terms (so the comparison isolates feature vs parameter alignment).
+
+Both stages are resumable: after every epoch the full state (modules, optimiser, scheduler,
+history, best weights) is written atomically, and a restarted run with the same config continues
+from the last finished epoch. Shuffling uses a generator seeded by (seed, epoch), so a resumed run
+sees the same batches as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import os
+import tempfile
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from . import losses as L
+from .checkpoint import atomic_torch_save, read_checkpoint, save_student
+from .config import TrainConfig
+from .data.dataset import GaitCycles
+from .errors import CheckpointError
+from .fisher import teacher_fisher_diag
+from .metrics import evaluate
+from .physics import PhysicsModel
+from .schema import CHANNELS, JOINTS, SEQ_LEN
+from .student import Student
+from .teacher import TEACHER_PRESETS, Teacher, TeacherConfig
+
+log = logging.getLogger(__name__)
+
+TEACHER_FORMAT = "pdckd-teacher"
+SHIPPED_MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+def _jsonable(o):
+    if isinstance(o, (np.ndarray, torch.Tensor)):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def atomic_write_json(path: Path, obj) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=2, default=_jsonable)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def data_fingerprint(c: GaitCycles) -> str:
+    h = hashlib.sha256()
+    for a in (c.x, c.y, c.duration, c.split):
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+def normalization_stats(x: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel mean/std over cycles and time of the training split only."""
+    flat = x.reshape(-1, x.shape[-1]).astype(np.float64)  # (N*T, C)
+    mean, std = flat.mean(0), flat.std(0)
+    if (std < 1e-8).any():
+        dead = [CHANNELS[i] for i in np.flatnonzero(std < 1e-8)]
+        raise ValueError(f"training data has constant channels {dead}: cannot normalise")
+    return torch.tensor(mean, dtype=torch.float32), torch.tensor(std, dtype=torch.float32)
+
+
+def _schedule(cfg: TrainConfig, epochs: int, steps_per_epoch: int) -> Callable[[int], float]:
+    """Linear warm-up over ``warmup_epochs`` (paper App. C), then cosine decay to 5 % of lr."""
+    warm = max(1, min(cfg.warmup_epochs, epochs) * steps_per_epoch)
+    total = max(warm + 1, epochs * steps_per_epoch)
+
+    def f(step: int) -> float:
+        if step < warm:
+            return (step + 1) / warm
+        p = (step - warm) / (total - warm)
+        return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(1.0, p)))
+
+    return f
+
+
+@torch.no_grad()
+def predict(model: nn.Module, x: torch.Tensor, batch: int = 256) -> torch.Tensor:
+    model.eval()
+    return torch.cat([model(x[i:i + batch]) for i in range(0, len(x), batch)])
+
+
+def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cfg: TrainConfig,
+         step_fn: Callable[[torch.Tensor], dict[str, torch.Tensor]],
+         eval_fn: Callable[[], dict], state_path: Path, progress: bool) -> list[dict]:
+    """Generic resumable AdamW loop. Keeps (and finally loads) the weights of the best val epoch."""
+    params = [p for m in modules.values() for p in m.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    steps = math.ceil(n_train / cfg.batch_size)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, _schedule(cfg, epochs, steps))
+    history: list[dict] = []
+    best = {"score": -math.inf, "epoch": -1, "state": None}
+    start = 0
+    if state_path.exists():
+        try:
+            st = torch.load(state_path, map_location="cpu", weights_only=True)
+            for k, m in modules.items():
+                m.load_state_dict(st["modules"][k])
+            opt.load_state_dict(st["opt"])
+            sched.load_state_dict(st["sched"])
+            history, best, start = st["history"], st["best"], st["epoch"] + 1
+            log.info("%s: resuming after epoch %d from %s", name, start, state_path)
+        except Exception as e:  # a state we cannot read is not resumed from, and says so
+            raise CheckpointError(f"{state_path}: cannot resume {name} training: {e}; delete it to restart") from e
+    bar = tqdm(range(start, epochs), desc=f"{name}", disable=not progress, initial=start, total=epochs)
+    for epoch in bar:
+        for m in modules.values():
+            m.train()
+        g = torch.Generator().manual_seed(cfg.seed * 100003 + epoch)
+        perm = torch.randperm(n_train, generator=g)
+        sums: dict[str, float] = {}
+        t0 = time.perf_counter()
+        for i in range(0, n_train, cfg.batch_size):
+            idx = perm[i:i + cfg.batch_size]
+            terms = step_fn(idx)
+            L.check_finite(terms)
+            loss = L.total_loss(terms, cfg.weights)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, cfg.clip_norm)
+            opt.step()
+            sched.step()
+            for k, v in terms.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach()) * len(idx)
+            sums["total"] = sums.get("total", 0.0) + float(loss.detach()) * len(idx)
+        rec = {"epoch": epoch, "lr": sched.get_last_lr()[0], "seconds": time.perf_counter() - t0,
+               "loss": {k: v / n_train for k, v in sums.items()}}
+        rec.update(eval_fn())
+        history.append(rec)
+        score = float(np.mean(rec["val"]["r2"]))
+        if score > best["score"]:
+            best = {"score": score, "epoch": epoch,
+                    "state": {k: {n: t.detach().clone() for n, t in m.state_dict().items()} for k, m in modules.items()}}
+        bar.set_postfix(loss=f"{rec['loss']['total']:.4f}", val_r2=f"{score:.3f}")
+        atomic_torch_save({"modules": {k: m.state_dict() for k, m in modules.items()}, "opt": opt.state_dict(),
+                           "sched": sched.state_dict(), "history": history, "best": best, "epoch": epoch}, state_path)
+        atomic_write_json(state_path.with_name(f"{name}_history.json"), history)
+    if best["state"] is not None:
+        for k, m in modules.items():
+            m.load_state_dict(best["state"][k])
+    return history
+
+
+def _val_record(model: nn.Module, x: torch.Tensor, y: torch.Tensor, d: torch.Tensor) -> dict:
+    pred = predict(model, x).numpy()
+    m = evaluate(pred, y.numpy(), x=x.numpy(), duration=d.numpy())
+    return {"val": {"r2": m["r2"], "rmse": m["rmse"], "pce": m["pce"]}}
+
+
+def _load_teacher(path: Path, key: str, fp: str) -> Teacher | None:
+    if not path.exists():
+        return None
+    ck = read_checkpoint(path, expect_format=TEACHER_FORMAT)
+    if ck.get("teacher_key") != key or ck.get("data") != fp:
+        log.info("teacher at %s was trained under another config or data; not reused", path)
+        return None
+    t = Teacher(TeacherConfig(**ck["config"]))
+    t.load_state_dict(ck["state_dict"])
+    return t.eval()
+
+
+def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = True) -> tuple[Teacher, dict]:
+    """Reuse a matching teacher (run dir, then shipped models/), else train one and save it."""
+    key, fp = cfg.teacher_key(), data_fingerprint(data)
+    for cand in (out / "teacher.pt", SHIPPED_MODELS / f"teacher_{cfg.teacher_preset}.pt"):
+        t = _load_teacher(cand, key, fp)
+        if t is not None:
+            log.info("reusing teacher %s", cand)
+            return t, {"reused": str(cand), "train_seconds": 0.0}
+    torch.manual_seed(cfg.seed)
+    tr, va = data.select("train"), data.select("val")
+    teacher = Teacher(TEACHER_PRESETS[cfg.teacher_preset])
+    teacher.set_normalization(*normalization_stats(tr.x))
+    xt, yt = torch.from_numpy(tr.x), torch.from_numpy(tr.y)
+    xv, yv, dv = torch.from_numpy(va.x), torch.from_numpy(va.y), torch.from_numpy(va.duration)
+    t0 = time.perf_counter()
+    hist = _fit("teacher", {"teacher": teacher}, cfg.teacher_epochs, len(tr), cfg,
+                lambda idx: {"data": L.data_loss(teacher(xt[idx]), yt[idx])},
+                lambda: _val_record(teacher, xv, yv, dv), out / "teacher_state.pt", progress)
+    secs = time.perf_counter() - t0
+    atomic_torch_save({"format": TEACHER_FORMAT, "format_version": 1, "config": asdict(teacher.cfg),
+                       "state_dict": teacher.state_dict(), "channels": list(CHANNELS), "joints": list(JOINTS),
+                       "seq_len": SEQ_LEN, "teacher_key": key, "data": fp, "history": hist,
+                       "train_seconds": secs}, out / "teacher.pt")
+    (out / "teacher_state.pt").unlink(missing_ok=True)
+    return teacher.eval(), {"reused": None, "train_seconds": secs}
+
+
+def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Path,
+                  progress: bool = True) -> tuple[Student, PhysicsModel, dict]:
+    torch.manual_seed(cfg.seed)
+    tr, va = data.select("train"), data.select("val")
+    xt, yt, dt = (torch.from_numpy(a) for a in (tr.x, tr.y, tr.duration))
+    xv, yv, dv = (torch.from_numpy(a) for a in (va.x, va.y, va.duration))
+    student = Student(cfg.student)
+    student.set_normalization(*normalization_stats(tr.x))
+    physics = PhysicsModel(robust=cfg.physics == "robust")
+    modules: dict[str, nn.Module] = {"student": student, "physics": physics}
+    timing: dict[str, float] = {}
+    labels_only = cfg.baseline == "larger" or cfg.variant == "M0"
+    use_kd = not labels_only
+    use_struct = cfg.baseline is None and cfg.variant in ("M2", "M3")
+    use_phy = cfg.baseline is None and cfg.variant == "M3"
+
+    y_teacher = z_teacher = None
+    if use_kd:  # frozen teacher on an un-augmented set: caching its outputs is exact (design.md §4)
+        with torch.no_grad():
+            teacher.eval()
+            outs = [teacher.forward_all(xt[i:i + 256]) for i in range(0, len(xt), 256)]
+            y_teacher = torch.cat([o["y"] for o in outs])
+            if cfg.baseline == "fitnets":
+                z_teacher = torch.cat([o["z"] for o in outs])
+    if use_struct:
+        t0 = time.perf_counter()
+        fisher = teacher_fisher_diag(teacher, xt, yt)
+        timing["fisher_seconds"] = time.perf_counter() - t0
+        G_T = L.gram(teacher.proj.weight.detach())  # (D, D)
+        t0 = time.perf_counter()
+        P_T = L.subspace_projector(G_T, cfg.subspace_k)
+        timing["svd_seconds"] = time.perf_counter() - t0
+    if cfg.baseline == "fitnets":
+        modules["regressor"] = L.FitNetsRegressor(cfg.student.hidden, z_teacher.shape[-1])
+
+    def step(idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        o = student.forward_all(xt[idx])
+        terms = {"data": L.data_loss(o["y"], yt[idx])}
+        if use_kd:
+            terms["kd"] = L.kd_loss(o["y"], y_teacher[idx])
+        if use_struct:
+            G_S = L.gram(student.adapter.weight)
+            terms["fisher"] = L.fisher_gram_loss(G_S, G_T, fisher)
+            terms["subspace"] = L.subspace_loss(G_S, G_T, P_T)
+        if use_phy:
+            terms["phy"] = physics.physics_loss(o["y"], physics(xt[idx], dt[idx]))
+        if cfg.baseline == "fitnets":
+            terms["hint"] = L.fitnets_loss(modules["regressor"], o["h"], z_teacher[idx])
+        return terms
+
+    t0 = time.perf_counter()
+    hist = _fit("student", modules, cfg.student_epochs, len(tr), cfg, step,
+                lambda: _val_record(student, xv, yv, dv), out / "student_state.pt", progress)
+    timing["train_seconds"] = time.perf_counter() - t0
+    return student.eval(), physics.eval(), {"history": hist, "timing": timing}
+
+
+def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc: dict | None = None,
+        progress: bool = True) -> dict:
+    """Teacher (reused or trained) → student → ``out/student.pt`` + ``out/metrics.json``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_all = time.perf_counter()
+    teacher, tinfo = get_teacher(cfg, data, out, progress)
+    student, physics, sinfo = train_student(cfg, data, teacher, out, progress)
+    te = data.select("test")
+    xte, yte = torch.from_numpy(te.x), te.y
+    res = {}
+    for name, model in (("student", student), ("teacher", teacher)):
+        res[name] = evaluate(predict(model, xte).numpy(), yte, x=te.x, duration=te.duration)
+    metrics = {"config": cfg.to_dict(), "run_key": cfg.run_key(), "data": data_desc or {},
+               "data_fingerprint": data_fingerprint(data), "test": res,
+               "n_cycles": {s: int((data.split == i).sum()) for i, s in enumerate(("train", "val", "test"))},
+               "teacher": tinfo, "timing": {**sinfo["timing"], "total_seconds": time.perf_counter() - t_all},
+               "best_epoch": int(np.argmax([np.mean(h["val"]["r2"]) for h in sinfo["history"]]))}
+    save_student(out / "student.pt", student, physics=physics.state(), metrics=metrics,
+                 train={"config": cfg.to_dict(), "data": data_desc or {}})
+    atomic_write_json(out / "metrics.json", metrics)
+    (out / "student_state.pt").unlink(missing_ok=True)
+    return metrics
