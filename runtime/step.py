@@ -1,0 +1,89 @@
+"""StepModel: the exported one-time-step student, for an output every sample (contracts: student_step.onnx).
+
+    imu (B, C) raw units, h_in (layers, B, H) --> torque (B, J) N*m/kg, h_out (layers, B, H)
+
+The recurrent state lives with the caller (``step`` returns it), so one StepModel serves any
+number of streams and threads. Running ``step`` over the 101 points of a cycle from the zero
+state gives the whole-cycle model's output (up to float rounding; tested).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from . import validation
+from .errors import InvalidInputError, ModelLoadError, ModelOutputError
+from .estimator import STEP_VARIANT, check_io
+from .manifest import resolve, state_spec
+from .session import DEFAULT, SessionSettings, make_session
+
+
+class StepModel:
+    """One GRU step at a time. ``threads`` defaults to 1: a step is a few small matmuls, and a
+    second thread only adds synchronisation."""
+
+    def __init__(self, model_dir: str | os.PathLike, *, threads: int = 1, settings: SessionSettings | None = None):
+        from dataclasses import replace
+
+        man, mf = resolve(model_dir, STEP_VARIANT)
+        self.manifest, self.model_file = man, mf
+        self.state_name, shape = state_spec(mf)
+        layers, hidden = shape[0], shape[2]
+        if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in (layers, hidden)):
+            raise ModelLoadError(f"{mf.path}: state shape {shape!r} needs integer layers and hidden sizes")
+        self.layers, self.hidden = layers, hidden
+        self.settings = replace(settings or DEFAULT, intra_op_threads=threads)
+        self._session = make_session(mf.path, self.settings)
+        ins = self._session.get_inputs()
+        data_in = [i.name for i in ins if i.name != self.state_name]
+        if len(data_in) != 1:
+            raise ModelLoadError(f"{mf.path}: step model inputs {[i.name for i in ins]}; expected the IMU input and "
+                                 f"the state {self.state_name!r}")
+        self.input_name = data_in[0]
+        outs = [o.name for o in self._session.get_outputs()]
+        check_io(self._session, mf, {self.input_name: 2, self.state_name: 3}, {outs[0]: 2, outs[1]: 3} if len(outs) == 2 else {})
+        if len(outs) != 2:
+            raise ModelLoadError(f"{mf.path}: step model outputs {outs}; expected (torque, h_out)")
+        self._outs = outs
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return self.manifest.channels
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return self.manifest.joints
+
+    def initial_state(self, batch: int = 1) -> np.ndarray:
+        return np.zeros((self.layers, batch, self.hidden), np.float32)  # (L, B, H): the export's zero state
+
+    def step(self, x, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One time step for a batch of B streams: x (B, C) or (C,), h (L, B, H) -> (torque (B, J) or (J,), h')."""
+        a = validation.as_float_array(x, "x")
+        single = a.ndim == 1
+        b = a[None] if single else a
+        c = len(self.channels)
+        if b.ndim != 2 or b.shape[1] != c or b.shape[0] == 0:
+            raise InvalidInputError(f"x: shape {a.shape}; expected ({c},) for one sample or (B, {c})")
+        validation.check_finite(b, "x")
+        h = np.asarray(h)
+        if h.shape != (self.layers, b.shape[0], self.hidden) or h.dtype != np.float32:
+            raise InvalidInputError(f"h: shape {h.shape} dtype {h.dtype}; expected float32 "
+                                    f"({self.layers}, {b.shape[0]}, {self.hidden}) from initial_state()/step()")
+        y, h2 = self._session.run(self._outs, {self.input_name: np.ascontiguousarray(b, np.float32), self.state_name: h})
+        if not (np.isfinite(y).all() and np.isfinite(h2).all()):
+            raise ModelOutputError(f"{self.model_file.path}: step model produced non-finite output for finite input")
+        return (y[0] if single else y), h2
+
+    def run(self, x) -> np.ndarray:
+        """Step through a whole sequence (T, C) from the zero state; returns (T, J). Convenience for checks."""
+        a = validation.as_float_array(x, "x")
+        if a.ndim != 2:
+            raise InvalidInputError(f"x: shape {a.shape}; expected (T, {len(self.channels)})")
+        h = self.initial_state()
+        out = np.empty((a.shape[0], len(self.joints)), np.float32)
+        for i in range(a.shape[0]):
+            out[i], h = self.step(a[i], h)
+        return out
