@@ -9,7 +9,8 @@ call includes what a user of that engine pays to get numbers out (tensor wrappin
 Backends (name = ``<model>.<engine>``):
 
 - ``student.ort_fp32`` / ``student.ort_int8`` / ``student.ort_step``: onnxruntime sessions on the
-  exported artifacts, ``intra_op_num_threads = threads``, one inter-op thread, all graph optimisations.
+  exported artifacts with the runtime's session settings (pdckd.runtime.session.DEFAULT: one
+  inter-op thread, sequential, all graph optimisations, no spinning) and ``threads`` intra-op threads.
 - ``student.runtime``: ``pdckd.runtime.TorqueEstimator`` on the same fp32 model, i.e. the raw session
   plus input validation and output checks: what an app embedding pdckd actually pays.
 - ``student.openvino_f32``: OpenVINO on ``student.onnx`` with ``INFERENCE_PRECISION_HINT = f32``
@@ -29,7 +30,7 @@ from __future__ import annotations
 
 import logging
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -96,15 +97,17 @@ def make_inputs(batch: int, seed: int = 0) -> np.ndarray:
 
 
 def ort_session_options(threads: int):
-    import onnxruntime as ort
+    """The runtime's measured session defaults (pdckd.runtime.session) with ``threads`` intra-op
+    threads: raw-session and ``TorqueEstimator`` figures then differ only by the runtime's checks."""
+    from ..runtime.session import DEFAULT
 
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    so.log_severity_level = 3
-    return so
+    return replace(DEFAULT, intra_op_threads=threads).options()
+
+
+def ort_session_settings(threads: int) -> dict:
+    from ..runtime.session import DEFAULT
+
+    return asdict(replace(DEFAULT, intra_op_threads=threads))
 
 
 class OrtRunner:
@@ -302,8 +305,10 @@ def reference_gru_onnx(hidden: int = REF_HIDDEN) -> bytes:
 class NumpyGRURunner:
     """The reference GRU as a Python loop of numpy calls (ONNX GRU, linear_before_reset = 1).
 
-    It measures interpreter + small-BLAS speed, a machine property the onnxruntime yardstick does not
-    see; it is a second, independent denominator for the gate.
+    It measures interpreter + numpy C-loop speed, a machine property the onnxruntime yardstick does
+    not see; it is a second, independent denominator for the gate. Products use ``np.einsum``
+    (numpy's own single-threaded loops), not ``@``: ``@`` goes to the BLAS, whose thread pool made
+    this 101-step loop 5x slower and far noisier on the 2 shared cores (measured 2.4 vs 12-16 ms).
     """
 
     def __init__(self, hidden: int = REF_HIDDEN):
@@ -316,18 +321,18 @@ class NumpyGRURunner:
     def __call__(self, x: np.ndarray) -> np.ndarray:  # (B, T, 24) -> (B, T, 3)
         H = self.H
         B, T, _ = x.shape
-        gi = x @ self.W.T + self.Wb  # (B, T, 3H): input part of all gates at once
+        gi = np.einsum("btc,gc->btg", x, self.W) + self.Wb  # (B, T, 3H): input part of all gates at once
         h = np.zeros((B, H), np.float32)
         hs = np.empty((B, T, H), np.float32)
         for t in range(T):
-            gh = h @ self.R.T + self.Rb  # (B, 3H)
+            gh = np.einsum("bh,gh->bg", h, self.R) + self.Rb  # (B, 3H)
             g = gi[:, t]
             z = 1.0 / (1.0 + np.exp(-(g[:, :H] + gh[:, :H])))  # ONNX gate order: z, r, h
             r = 1.0 / (1.0 + np.exp(-(g[:, H:2 * H] + gh[:, H:2 * H])))
             n = np.tanh(g[:, 2 * H:] + r * gh[:, 2 * H:])
             h = (1.0 - z) * n + z * h
             hs[:, t] = h
-        return hs @ self.hw.T + self.hb
+        return np.einsum("bth,jh->btj", hs, self.hw) + self.hb
 
 
 # ---------------------------------------------------------------------------------------------
@@ -391,9 +396,11 @@ def discover(model_dir: Path | None, checkpoint: Path | None, teacher: Path | No
         backends.append(skipped("student.torch_eager", "student", "torch", "cycle",
                                 "no student checkpoint (--checkpoint, or the manifest's source_checkpoint)"))
     else:
-        module = load_student_module(checkpoint)
+        load_student_module(checkpoint)  # fail here, with a CheckpointError, not mid-benchmark
+        # cold start = checkpoint load + module build + first call, like a PyTorch user's
         backends.append(Backend("student.torch_eager", "student", "torch", "cycle",
-                                make=lambda m=module: TorchRunner(m, threads), artifact=checkpoint))
+                                make=lambda: TorchRunner(load_student_module(checkpoint), threads),
+                                artifact=checkpoint))
 
     if teacher is None:
         for name, engine in (("teacher.torch_eager", "torch"), ("teacher.ort_fp32", "onnxruntime")):
@@ -401,7 +408,7 @@ def discover(model_dir: Path | None, checkpoint: Path | None, teacher: Path | No
     else:
         tmod = load_teacher_module(teacher)
         backends.append(Backend("teacher.torch_eager", "teacher", "torch", "cycle",
-                                make=lambda m=tmod: TorchRunner(m, threads), artifact=teacher))
+                                make=lambda: TorchRunner(load_teacher_module(teacher), threads), artifact=teacher))
         if not with_teacher_onnx:
             backends.append(skipped("teacher.ort_fp32", "teacher", "onnxruntime", "cycle", "teacher ONNX not requested"))
         else:
