@@ -1,1 +1,15 @@
 """pdckd.runtime: onnxruntime + numpy only. Never imports torch (tested in a subprocess)."""
+
+from .errors import InvalidInputError, ModelLoadError, ModelOutputError, PdckdRuntimeError
+from .estimator import TorqueEstimator
+from .manifest import Manifest, read_manifest
+from .segmentation import DetectorConfig, HeelStrikeDetector
+from .session import SessionSettings
+from .step import StepModel
+from .streaming import Cycle, PushResult, SampleEstimates, StreamConfig, StreamEvent, StreamingEstimator
+
+__all__ = [
+    "PdckdRuntimeError", "ModelLoadError", "InvalidInputError", "ModelOutputError",
+    "TorqueEstimator", "StepModel", "StreamingEstimator", "StreamConfig", "DetectorConfig", "HeelStrikeDetector",
+    "Cycle", "StreamEvent", "PushResult", "SampleEstimates", "SessionSettings", "Manifest", "read_manifest",
+]

@@ -1,0 +1,80 @@
+"""Per-sample torque with the step model, on the gait-phase clock the student was trained on.
+
+The student was trained on cycles resampled to 101 points (0..100 % of the cycle), not on raw
+200 Hz samples, so the step model must be fed at the cycle-normalised rate: grid times
+``t0 + k * D / 100`` after the last heel strike ``t0``, with ``D`` the expected cycle duration
+(the last measured one). Between samples the IMU is linearly interpolated at each grid time, as
+the whole-cycle resampling does. Every incoming sample gets the torque of the latest grid step
+(zero-order hold; the grid spacing is ~11 ms at 1.1 s cycles, so one or two samples share it).
+
+The heel strike is only confirmed some tens of ms after it happened; then the hidden state is
+reset and the grid replayed from ``t0`` over the buffered samples, so the model always sees the
+cycle from its start. While no heel strike is known, or once the phase passes
+``max_cycle_s`` (the subject stopped), there is no estimate: nothing is output rather than a guess.
+When the cycle lasts exactly ``D`` the per-sample outputs at the grid points equal the
+whole-cycle model's (tested).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .step import StepModel
+
+
+class PhaseStepper:
+    def __init__(self, model: StepModel, seq_len: int, max_cycle_s: float, initial_cycle_s: float):
+        self.model = model
+        self.seq_len = seq_len
+        self.max_cycle_s = max_cycle_s
+        self.duration = initial_cycle_s  # expected duration D of the cycle in progress
+        self.reset()
+
+    def reset(self) -> None:
+        """No heel strike known: no estimates until ``start`` is called."""
+        self._t0 = None
+        self._h = None
+        self._k = 0  # next grid index
+        self._y = None  # latest torque (J,)
+        self._prev = None  # (t, x) of the last sample seen
+
+    @property
+    def active(self) -> bool:
+        return self._t0 is not None
+
+    def start(self, t0: float, t_buf: np.ndarray, x_buf: np.ndarray) -> None:
+        """Heel strike at ``t0``: zero state, then replay the grid over buffered samples
+        ``t_buf``/``x_buf`` (time order, covering ``t0`` to the newest sample)."""
+        self._t0, self._h, self._k, self._y = t0, self.model.initial_state(1), 0, None
+        self._prev = None
+        for i in range(t_buf.shape[0]):
+            self.advance(float(t_buf[i]), x_buf[i])
+
+    def _grid_time(self, k: int) -> float:
+        return self._t0 + k * self.duration / (self.seq_len - 1)
+
+    def advance(self, t: float, x: np.ndarray) -> np.ndarray | None:
+        """Take sample (t, x); step the model for every grid time up to ``t``; return the current
+        torque (J,) or None when there is no estimate."""
+        if self._t0 is None:
+            return None
+        if t - self._t0 > self.max_cycle_s:
+            self.reset()
+            return None
+        prev = self._prev
+        self._prev = (t, x)
+        while (tg := self._grid_time(self._k)) <= t:
+            if prev is None or tg <= prev[0]:
+                xg = x if prev is None else prev[1]  # grid point at/before the first sample we hold
+            else:
+                w = (tg - prev[0]) / (t - prev[0])
+                xg = prev[1] + w * (x - prev[1])  # same linear interpolation as np.interp
+            y, self._h = self.model.step(xg[None].astype(np.float32), self._h)
+            self._y = y[0]
+            self._k += 1
+        return self._y
+
+    @property
+    def phase(self) -> float:
+        """Fraction of the expected cycle elapsed at the latest grid step (can exceed 1)."""
+        return max(0, self._k - 1) / (self.seq_len - 1)
