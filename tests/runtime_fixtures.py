@@ -35,6 +35,30 @@ def tiny_student(hidden: int = 16, seed: int = 0):
     return model.eval()
 
 
+_CACHE: dict = {}
+
+
+def artifacts(hidden: int = 16, seed: int = 0) -> Path:
+    """Artifacts made once per test session (process) and shared by every runtime test file;
+    removed at exit. Tests must not modify them: copy with ``copy_artifacts`` first."""
+    key = (hidden, seed)
+    if key not in _CACHE:
+        import atexit
+        import shutil
+        import tempfile
+
+        root = Path(tempfile.mkdtemp(prefix="pdckd-rt-"))
+        atexit.register(shutil.rmtree, root, True)
+        _CACHE[key] = make_artifacts(root / f"h{hidden}s{seed}", hidden, seed)
+    return _CACHE[key]
+
+
+def copy_artifacts(dst: Path, hidden: int = 16, seed: int = 0) -> Path:
+    import shutil
+
+    return Path(shutil.copytree(artifacts(hidden, seed), Path(dst) / "artifacts"))
+
+
 def make_artifacts(out_dir: str | Path, hidden: int = 16, seed: int = 0) -> Path:
     """Checkpoint + exported artifact directory; returns the artifact directory."""
     import torch
