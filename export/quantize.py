@@ -1,0 +1,120 @@
+"""int8 quantisation of the MatMul-form GRU (gru_ops) with onnxruntime's quantiser.
+
+Modes (measured on this machine; see the export note for numbers):
+
+- ``dynamic`` (default): ``quantize_dynamic``, int8 weights, activations quantised per call
+  (``DynamicQuantizeLinear`` + ``MatMulInteger``, fused by onnxruntime into
+  ``DynamicQuantizeMatMul``). Applied to the ``scan`` form with ``EnableSubgraph`` so the recurrent
+  ``W_hh`` inside the Scan body is quantised once: the file is ~3.5x smaller than fp32. On the
+  ``unrolled`` form the 101 written-out steps cost ~1800 nodes of graph structure, so the file is
+  barely smaller than fp32 although every weight is int8.
+- ``static``: ``quantize_static`` in QDQ format with MinMax calibration on training cycles, MatMul
+  nodes only (quantising the gate element-wise ops too made the recurrence less accurate and the
+  graph ~3x larger). onnxruntime's static quantiser does not descend into a Scan body (measured: the
+  body's MatMul stays fp32), so static uses the ``unrolled`` form.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import onnx
+
+from .errors import ExportError
+
+log = logging.getLogger(__name__)
+
+QUANT_MODES = ("dynamic", "static", "none")
+#: the GRU form each mode needs (see the module docstring for why)
+FORM_FOR_MODE = {"dynamic": "scan", "static": "unrolled"}
+
+
+class _DropPreprocessHint(logging.Filter):
+    """onnxruntime logs a generic 'consider pre-processing' hint on the root logger for every call."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "pre-processing before quantization" not in record.getMessage()
+
+
+@contextlib.contextmanager
+def _quiet_root():
+    f = _DropPreprocessHint()
+    logging.root.addFilter(f)
+    try:
+        yield
+    finally:
+        logging.root.removeFilter(f)
+
+
+def quantize_dynamic_int8(fp32: onnx.ModelProto, out_path: Path, *, per_channel: bool = False) -> Path:
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+
+    with tempfile.TemporaryDirectory(dir=out_path.parent, prefix=".quant-") as tmp, _quiet_root():
+        src = Path(tmp) / "fp32.onnx"
+        onnx.save_model(fp32, str(src))
+        try:
+            quantize_dynamic(src, out_path, weight_type=QuantType.QInt8, per_channel=per_channel,
+                             op_types_to_quantize=["MatMul"], extra_options={"EnableSubgraph": True})
+        except Exception as e:
+            raise ExportError(f"dynamic int8 quantisation failed: {type(e).__name__}: {e}") from e
+    return out_path
+
+
+def _cycle_reader(x: np.ndarray, input_name: str, batch: int = 16):
+    """A CalibrationDataReader over raw training cycles, in small batches."""
+    from onnxruntime.quantization import CalibrationDataReader
+
+    class _Reader(CalibrationDataReader):
+        def __init__(self):
+            self._feeds = [{input_name: np.ascontiguousarray(x[i:i + batch], np.float32)} for i in range(0, len(x), batch)]
+            self._it = iter(self._feeds)
+
+        def get_next(self):
+            return next(self._it, None)
+
+        def rewind(self):
+            self._it = iter(self._feeds)
+
+    return _Reader()
+
+
+def quantize_static_int8(fp32: onnx.ModelProto, out_path: Path, calib_x: np.ndarray, *, input_name: str = "imu",
+                         per_channel: bool = False) -> Path:
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+
+    if calib_x.ndim != 3 or len(calib_x) == 0:
+        raise ExportError(f"static quantisation needs calibration cycles (N, T, C), got shape {calib_x.shape}")
+    with tempfile.TemporaryDirectory(dir=out_path.parent, prefix=".quant-") as tmp, _quiet_root():
+        src = Path(tmp) / "fp32.onnx"
+        onnx.save_model(fp32, str(src))
+        try:
+            quantize_static(src, out_path, _cycle_reader(calib_x, input_name), quant_format=QuantFormat.QDQ,
+                            op_types_to_quantize=["MatMul"], per_channel=per_channel,
+                            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                            calibrate_method=CalibrationMethod.MinMax)
+        except Exception as e:
+            raise ExportError(f"static int8 quantisation failed: {type(e).__name__}: {e}") from e
+    return out_path
+
+
+def int8_weight_names(model: onnx.ModelProto) -> dict[str, str]:
+    """{initializer name: graph or subgraph it lives in} for every int8/uint8 initializer, subgraphs included."""
+    out: dict[str, str] = {}
+
+    def walk(g: onnx.GraphProto):
+        for t in g.initializer:
+            if t.data_type in (onnx.TensorProto.INT8, onnx.TensorProto.UINT8):
+                out[t.name] = g.name
+        for n in g.node:
+            for a in n.attribute:
+                if a.type == onnx.AttributeProto.GRAPH:
+                    walk(a.g)
+                for sg in a.graphs:
+                    walk(sg)
+
+    walk(model.graph)
+    return out
