@@ -418,7 +418,8 @@ def discover(model_dir: Path | None, checkpoint: Path | None, teacher: Path | No
             except Exception as e:  # the teacher may hold ops the exporter cannot write: say which
                 first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
                 backends.append(skipped("teacher.ort_fp32", "teacher", "onnxruntime", "cycle",
-                                        f"teacher does not export to ONNX: {type(e).__name__}: {first}"))
+                                        f"teacher does not export to ONNX with the legacy exporter ({type(e).__name__}: {first}); "
+                                        "its CWT front-end is FFT + numpy filter banks"))
             else:
                 backends.append(Backend("teacher.ort_fp32", "teacher", "onnxruntime", "cycle",
                                         make=lambda p=p: OrtRunner(p, threads), artifact=p))

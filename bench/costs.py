@@ -1,0 +1,108 @@
+"""Parameters, FLOPs and bytes on disk: teacher vs student.
+
+Parameters and FLOPs are each counted two independent ways (design.md §6, ``pdckd.flops.model_cost``):
+``p.numel()`` vs layer hyper-parameters, and ``torch.utils.flop_counter`` on a real forward pass vs
+a closed-form count from the layer sizes. FLOPs = 2 x multiply-accumulates of the matmuls/convs
+(pdckd.flops' convention; ``macs`` is the paper's Table 2 unit); the teacher's CWT front-end is
+reported apart (``cwt_flops_not_included``). Params must agree exactly and FLOPs to
+``AGREE_RTOL``; where they do not, the table says so instead of picking one. One cycle: batch 1,
+101 steps.
+
+``params`` counts the model as trained (the student with its adapter W_S); ``params_deployed``
+counts the numbers stored in the exported fp32 graph (adapter folded into the head), read from the
+ONNX initializers: the size of what actually ships.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..schema import SEQ_LEN
+
+log = logging.getLogger(__name__)
+
+#: both FLOP methods count exactly the same matmuls (pdckd.flops), so they must be equal; the tolerance
+#: only absorbs float rounding of a count (none today): any real disagreement is far larger.
+AGREE_RTOL = 1e-9
+
+
+def onnx_param_count(path: Path) -> int:
+    """Numbers stored as initializers in an ONNX graph (weights, biases, quantisation scales)."""
+    import onnx
+    from onnx import numpy_helper
+
+    m = onnx.load(str(path), load_external_data=True)
+    return int(sum(numpy_helper.to_array(t).size for t in m.graph.initializer))
+
+
+def file_bytes(path: Path) -> int:
+    """Bytes on disk, counting an external-data sibling (``<file>.data``) where the export wrote one."""
+    n = path.stat().st_size
+    ext = path.with_name(path.name + ".data")
+    return n + (ext.stat().st_size if ext.is_file() else 0)
+
+
+def artifact_records(manifest: dict, model_dir: Path | None, extra: dict[str, Path | None]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    if model_dir is not None:
+        for variant, e in manifest.get("models", {}).items():
+            p = Path(model_dir) / e["file"]
+            got = file_bytes(p)
+            out[f"student_{variant}"] = {"file": str(p), "bytes": got, "sha256": e.get("sha256"),
+                                         "manifest_bytes": e.get("bytes"),
+                                         "matches_manifest": e.get("bytes") in (None, got)}
+    for name, p in extra.items():
+        if p is not None and Path(p).is_file():
+            out[name] = {"file": str(p), "bytes": file_bytes(Path(p))}
+    return out
+
+
+def _one(module, name: str, flops_mod) -> dict:
+    c = flops_mod.model_cost(module, SEQ_LEN, name=name)
+    rel = relative_diff(c.flops, c.flops_analytic)
+    agree = c.params == c.params_analytic and rel <= AGREE_RTOL
+    if not agree:
+        log.warning("%s: counts disagree: params %d vs %d, FLOPs %d vs %d", name, c.params, c.params_analytic,
+                    c.flops, c.flops_analytic)
+    return {"status": "ok", "params": c.params, "params_analytic": c.params_analytic,
+            "flops": {"flop_counter": c.flops, "analytic": c.flops_analytic, "rel_diff": rel, "agree": agree,
+                      "macs": c.macs, "cwt_flops_not_included": c.cwt_flops, "breakdown": c.breakdown}}
+
+
+def model_costs(student, teacher, fp32_onnx: Path | None) -> dict:
+    """Costs of the student (and the teacher when given); modules are torch ``nn.Module``s or None."""
+    try:
+        from .. import flops as flops_mod
+    except ImportError as e:
+        return {"status": "unavailable", "reason": f"pdckd.flops not importable: {e}"}
+    res: dict = {"status": "ok", "per": f"one cycle, batch 1, {SEQ_LEN} steps", "agree_rtol": AGREE_RTOL}
+    for name, module in (("student", student), ("teacher", teacher)):
+        if module is None:
+            res[name] = {"status": "skipped", "reason": f"no {name} checkpoint"}
+            continue
+        try:
+            res[name] = _one(module, name, flops_mod)
+        except Exception as e:  # a counting failure is reported per model, not fatal to the run
+            res[name] = {"status": "failed", "reason": f"{type(e).__name__}: {e}"}
+    if fp32_onnx is not None and res["student"].get("status") == "ok":
+        res["student"]["params_deployed"] = onnx_param_count(fp32_onnx)
+    s, t = res["student"], res["teacher"]
+    if s.get("status") == "ok" and t.get("status") == "ok":
+        red = lambda a, b: float(100.0 * (1.0 - a / b))  # noqa: E731
+        res["reduction_pct"] = {
+            "params": red(s["params"], t["params"]),
+            "flops": red(s["flops"]["flop_counter"], t["flops"]["flop_counter"]),
+            "params_deployed": red(s["params_deployed"], t["params"]) if "params_deployed" in s else None,
+        }
+    else:
+        res["reduction_pct"] = None
+    if any(res[k].get("status") != "ok" for k in ("student", "teacher")):
+        res["status"] = "partial"
+    return res
+
+
+def relative_diff(a: float, b: float) -> float:
+    return float(abs(a - b) / max(abs(a), abs(b), np.finfo(float).tiny))

@@ -1,0 +1,88 @@
+"""PNG figures: latency distribution per backend, and the Pareto sweep (latency vs accuracy)."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: a CI runner has no display
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120, bbox_inches="tight")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def latency_png(doc: dict, samples_ns: dict[str, np.ndarray], path: str | os.PathLike) -> Path:
+    """Horizontal box + strip plot of per-call latency (log µs) per backend, p50/p99 annotated."""
+    plt = _pyplot()
+    names = sorted(samples_ns, key=lambda n: float(np.median(samples_ns[n])))
+    fig, ax = plt.subplots(figsize=(9, 0.55 * len(names) + 1.8))
+    data = [np.asarray(samples_ns[n], np.float64) / 1e3 for n in names]
+    ax.boxplot(data, vert=False, whis=(1, 99), showfliers=False, widths=0.55)
+    rng = np.random.default_rng(0)
+    for i, d in enumerate(data, start=1):
+        pick = d if d.size <= 2000 else rng.choice(d, 2000, replace=False)
+        ax.scatter(pick, i + rng.uniform(-0.18, 0.18, pick.size), s=2, alpha=0.25, color="tab:blue")
+        st = doc["latency"][names[i - 1]]["batch1"]
+        ax.annotate(f"p50 {st['p50_us']:.0f}  p99 {st['p99_us']:.0f} µs", (st["p99_us"], i),
+                    xytext=(6, 4), textcoords="offset points", fontsize=7)
+    labels = [f"{n}  (per {doc['latency'][n]['unit']})" for n in names]
+    ax.set_yticks(range(1, len(names) + 1), labels, fontsize=8)
+    ax.set_xscale("log")
+    ax.set_xlabel("latency per call, µs (log; box = quartiles, whiskers = p1..p99)")
+    m = doc["machine"]
+    ax.set_title(f"pdckd-bench {doc['mode']}: batch 1, {doc['settings']['threads']} threads, {m['cpu_model']}, "
+                 f"load avg {m['load_average_start']} -> {m['load_average_end']}", fontsize=8)
+    ax.grid(axis="x", which="both", alpha=0.3)
+    try:
+        return _save(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def pareto_png(rows: list[dict], path: str | os.PathLike, title: str = "") -> Path:
+    """Left: mean test R² vs ort fp32 p50 per hidden size. Right: R² per joint vs parameters."""
+    plt = _pyplot()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    ok = [r for r in rows if r.get("p50_us") is not None and r.get("r2_mean") is not None]
+    xs = [r["p50_us"] for r in ok]
+    ys = [r["r2_mean"] for r in ok]
+    a.plot(xs, ys, "o-")
+    for r in ok:
+        a.annotate(f"H={r['hidden']}", (r["p50_us"], r["r2_mean"]), xytext=(5, -10), textcoords="offset points")
+    a.set_xlabel("onnxruntime fp32 p50 per cycle, µs (batch 1)")
+    a.set_ylabel("test R² (mean of joints)")
+    a.grid(alpha=0.3)
+    joints = ok[0]["joints"] if ok else []
+    for j, name in enumerate(joints):
+        b.plot([r["params"] for r in ok], [r["r2"][j] for r in ok], "o-", label=name)
+    b.set_xscale("log")
+    b.set_xlabel("student parameters (log)")
+    b.set_ylabel("test R²")
+    b.legend()
+    b.grid(alpha=0.3, which="both")
+    fig.suptitle(title or "student hidden size sweep", fontsize=9)
+    try:
+        return _save(fig, path)
+    finally:
+        plt.close(fig)

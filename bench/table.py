@@ -1,0 +1,112 @@
+"""Markdown tables of one bench document (what ``pdckd-bench`` prints)."""
+
+from __future__ import annotations
+
+
+def _f(v, fmt: str = ".1f", none: str = "–") -> str:
+    return none if v is None else format(v, fmt)
+
+
+def _int(v) -> str:
+    return "–" if v is None else f"{int(v):,}"
+
+
+def latency_table(doc: dict) -> str:
+    s = doc["settings"]
+    rows = [f"### Latency, batch 1 ({doc['mode']} mode, {s['threads']} threads, interleaved; µs per call)", "",
+            "| backend | engine | per | n | p50 | p90 | p99 | min | cold start ms | "
+            f"batch {s['batch']} items/s | parity max abs (vs) |",
+            "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for name, e in doc["latency"].items():
+        if e["status"] != "ok":
+            rows.append(f"| {name} | {e['engine']} | {e['unit']} | {e['status']}: {e['reason']} |||||||||")
+            continue
+        b, c, t = e["batch1"], e["cold_start"], e["throughput"]
+        par = e.get("parity")
+        ptxt = f"{par['max_abs']:.1e} ({par['against'].split('.', 1)[1]})" if par else "(truth)"
+        rows.append(f"| {name} | {e['engine']} | {e['unit']} | {b['n']} | {b['p50_us']:.1f} | {b['p90_us']:.1f} | "
+                    f"{b['p99_us']:.1f} | {b['min_us']:.1f} | {c['total_ms']:.1f} | {t['items_per_s']:,.0f} | {ptxt} |")
+    return "\n".join(rows)
+
+
+def costs_table(doc: dict) -> str:
+    c = doc["costs"]
+    if c.get("status") == "unavailable":
+        return f"### Params and FLOPs\n\nunavailable: {c['reason']}"
+    rows = ["### Params and FLOPs (one cycle, batch 1, 101 steps)", "",
+            "| model | params | deployed params | FLOPs (flop_counter) | FLOPs (analytic) | methods agree |",
+            "|---|---:|---:|---:|---:|---|"]
+    for name in ("teacher", "student"):
+        m = c.get(name)
+        if not m or m.get("status") != "ok":
+            rows.append(f"| {name} | {(m or {}).get('reason', 'not measured')} |||||")
+            continue
+        fl = m["flops"]
+        rows.append(f"| {name} | {_int(m['params'])} | {_int(m.get('params_deployed'))} | {_int(fl['flop_counter'])} | "
+                    f"{_int(fl['analytic'])} | {'yes' if fl['agree'] else 'NO'} (rel. diff {fl['rel_diff']:.1e}) |")
+    r = c.get("reduction_pct")
+    if r:
+        rows += ["", f"Reduction teacher -> student: parameters {r['params']:.2f} %, FLOPs {r['flops']:.2f} %"
+                 + (f", deployed parameters {r['params_deployed']:.2f} %" if r.get("params_deployed") is not None else "")]
+    return "\n".join(rows)
+
+
+def artifacts_table(doc: dict) -> str:
+    rows = ["### Artifacts on disk", "", "| artifact | file | bytes |", "|---|---|---:|"]
+    for k, a in doc["artifacts"].items():
+        rows.append(f"| {k} | {a['file']} | {a['bytes']:,} |")
+    return "\n".join(rows)
+
+
+def parity_table(doc: dict) -> str:
+    p = doc["parity_manifest"]
+    if not p:
+        return "### Parity (manifest)\n\nnone recorded" if p is not None else "### Parity (manifest)\n\nno model directory"
+    rows = ["### Parity (from the manifest, as verified at export)", "", "| check | value |", "|---|---|"]
+
+    def walk(prefix: str, v) -> None:
+        if isinstance(v, dict):
+            for k, w in v.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), w)
+        elif isinstance(v, float):
+            rows.append(f"| {prefix} | {v:.3g} |")
+        else:
+            rows.append(f"| {prefix} | {v} |")
+
+    walk("", p)
+    return "\n".join(rows)
+
+
+def targets_table(doc: dict) -> str:
+    rows = ["### Targets (issue 6)", "", "| target | goal | measured | met | note |", "|---|---|---:|---|---|"]
+    for t in doc["targets"]:
+        met = {True: "yes", False: "**no**", None: "n/a"}[t["met"]]
+        meas = "–" if t["measured"] is None else f"{t['measured']:.2f} {t['unit']}"
+        rows.append(f"| {t['name']} | {t['target']} | {meas} | {met} | {t['note']} |")
+    return "\n".join(rows)
+
+
+def gate_table(doc: dict) -> str:
+    g = doc["gate"]
+    if g is None:
+        return ""
+    rows = [f"### Gate vs {g['baseline']}: {'PASSED' if g['passed'] else 'FAILED'}", "",
+            "| metric | baseline | limit | measured | result |", "|---|---:|---:|---:|---|"]
+    for c in g["metrics"]:
+        rows.append(f"| {c['metric']} | {c['baseline_ratio']:.3f} | {c['limit']:.3f} | {_f(c['measured_ratio'], '.3f')} "
+                    f"| {'ok' if c['passed'] else '**FAIL**'} |")
+    return "\n".join(rows)
+
+
+def machine_line(doc: dict) -> str:
+    m = doc["machine"]
+    libs = ", ".join(f"{k} {v}" for k, v in m["libraries"].items() if v)
+    return (f"Machine: {m['cpu_model']}, {m['logical_cores']} logical cores (affinity {m['affinity']}), "
+            f"{m['os']}, Python {m['python']}; threads {m['threads']['requested']}; load average "
+            f"{m['load_average_start']} -> {m['load_average_end']}. {libs}.")
+
+
+def render(doc: dict) -> str:
+    parts = [latency_table(doc), costs_table(doc), artifacts_table(doc), parity_table(doc), targets_table(doc),
+             gate_table(doc), machine_line(doc)]
+    return "\n\n".join(p for p in parts if p) + "\n"
