@@ -25,6 +25,7 @@ from .step import StepModel
 class PhaseStepper:
     def __init__(self, model: StepModel, seq_len: int, max_cycle_s: float, initial_cycle_s: float):
         self.model = model
+        self.trace: list | None = None  # set to [] to record (grid index, torque) of every step (checks)
         self.seq_len = seq_len
         self.max_cycle_s = max_cycle_s
         self.duration = initial_cycle_s  # expected duration D of the cycle in progress
@@ -71,6 +72,8 @@ class PhaseStepper:
                 xg = prev[1] + w * (x - prev[1])  # same linear interpolation as np.interp
             y, self._h = self.model.step(xg[None].astype(np.float32), self._h)
             self._y = y[0]
+            if self.trace is not None:
+                self.trace.append((self._k, self._y))
             self._k += 1
         return self._y
 

@@ -50,6 +50,7 @@ class HeelStrikeDetector:
         self.cfg = cfg
         self._peaks: deque[float] = deque(maxlen=cfg.history)
         self._last_peak_t = float("-inf")
+        self._update_threshold()
         self.reset()
 
     def reset(self) -> None:
@@ -67,9 +68,11 @@ class HeelStrikeDetector:
 
     @property
     def threshold(self) -> float:
-        if not self._peaks:
-            return self.cfg.min_swing_peak
-        return max(self.cfg.min_swing_peak, self.cfg.peak_fraction * statistics.median(self._peaks))
+        return self._thr
+
+    def _update_threshold(self) -> None:  # cached: it changes once per stride, is read every sample
+        self._thr = self.cfg.min_swing_peak if not self._peaks else \
+            max(self.cfg.min_swing_peak, self.cfg.peak_fraction * statistics.median(self._peaks))
 
     @property
     def state(self) -> int:
@@ -95,9 +98,10 @@ class HeelStrikeDetector:
         self._prev = (t, s)
         st = self._state
         if st == SEEK:
-            if t - self._last_peak_t > self.cfg.stale_s:
+            if self._peaks and t - self._last_peak_t > self.cfg.stale_s:
                 self._peaks.clear()
-            if s > self.threshold:
+                self._update_threshold()
+            if s > self._thr:
                 self._state, self._pk, self._pk_t = PEAK, s, t
             return None
         if st == PEAK:
@@ -106,6 +110,7 @@ class HeelStrikeDetector:
             elif s <= 0.0:
                 self._peaks.append(self._pk)
                 self._last_peak_t = self._pk_t
+                self._update_threshold()
                 self._state, self._cross_t = TROUGH, t
                 self._min, self._min_t, self._before, self._after = s, t, prev, None
             return None

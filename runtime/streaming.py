@@ -144,6 +144,10 @@ class StreamingEstimator:
         self._g = ch.index(config.detector_channel)
         self._acc = np.array([i for i, c in enumerate(ch) if "_acc_" in c], dtype=np.intp)
         self._gyro = np.array([i for i, c in enumerate(ch) if "_gyro_" in c], dtype=np.intp)
+        # per-channel saturation limit; channels that are neither acc nor gyro: only finiteness
+        self._limits = np.full(len(ch), np.inf)
+        self._limits[self._acc] = config.acc_limit
+        self._limits[self._gyro] = config.gyro_limit
         rate = self.estimator.sample_rate_hz
         cap = int(math.ceil((config.max_cycle_s + 1.0) * rate * 2)) + config.block
         self._ring = RingBuffer(cap, len(ch))
@@ -191,21 +195,28 @@ class StreamingEstimator:
         self.counts["samples"] += n
         if n == 0:
             return PushResult([], [], [], self._empty_samples() if self._stepper else None)
-        good, brk = self._classify(t, x, events)
         per = [] if self._stepper is not None else None
-        self.counts["accepted"] += int(good.sum())
-        self.counts["dropped"] += n - int(good.sum())
-        # pieces [break_k, break_k+1): segmentation resets at each break, then takes the piece's good samples
-        cuts = np.r_[0, np.flatnonzero(brk), n]
-        for lo, hi in zip(cuts[:-1], cuts[1:]):
-            if lo == hi:
-                continue
-            if brk[lo]:
-                self._segment_reset()
-            use = lo + np.flatnonzero(good[lo:hi])
-            for s in range(0, use.size, self.config.block):
-                blk = use[s: s + self.config.block]
-                self._process_block(t[blk], x[blk], events, hs_out, pending, per)
+        if self._fault is None and self._all_good(t, x):
+            # fast path (almost every push): nothing to report, no reset, one run of samples
+            self.counts["accepted"] += n
+            for s in range(0, n, self.config.block):
+                self._process_block(t[s: s + self.config.block], x[s: s + self.config.block], events, hs_out,
+                                    pending, per)
+        else:
+            good, brk = self._classify(t, x, events)
+            self.counts["accepted"] += int(good.sum())
+            self.counts["dropped"] += n - int(good.sum())
+            # pieces [break_k, break_k+1): segmentation resets at each break, then takes the piece's good samples
+            cuts = np.r_[0, np.flatnonzero(brk), n]
+            for lo, hi in zip(cuts[:-1], cuts[1:]):
+                if lo == hi:
+                    continue
+                if brk[lo]:
+                    self._segment_reset()
+                use = lo + np.flatnonzero(good[lo:hi])
+                for s in range(0, use.size, self.config.block):
+                    blk = use[s: s + self.config.block]
+                    self._process_block(t[blk], x[blk], events, hs_out, pending, per)
         cycles = self._predict(pending)
         for c in cycles:
             if self.on_cycle:
@@ -255,6 +266,24 @@ class StreamingEstimator:
                                  f"gyro >= {self.config.gyro_limit:.2f} rad/s)"}[kind]
             events.append(StreamEvent(kind, t, f"{what}; segmentation reset, samples dropped", 1))
             self._fault = [kind, t, 1]
+
+    def _all_good(self, t: np.ndarray, x: np.ndarray) -> bool:
+        """True when every sample is usable and time runs on without a gap (then updates the clock).
+        One comparison covers NaN, inf and saturation: NaN < limit is False."""
+        gap = self.config.max_gap_s
+        t0 = float(t[0])
+        if self._last_t is not None and not (0.0 < t0 - self._last_t <= gap):
+            return False
+        if t.shape[0] > 1:
+            d = t[1:] - t[:-1]
+            if not (d.min() > 0.0 and d.max() <= gap):  # False for NaN too
+                return False
+        elif t0 != t0 or t0 in (float("inf"), float("-inf")):
+            return False
+        if not (np.abs(x) < self._limits).all():
+            return False
+        self._last_t = float(t[-1])
+        return True
 
     def _classify(self, t: np.ndarray, x: np.ndarray, events: list) -> tuple[np.ndarray, np.ndarray]:
         """good (n,): the sample is used; brk (n,): segmentation resets before this sample."""

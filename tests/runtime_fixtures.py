@@ -120,3 +120,22 @@ def make_artifacts(out_dir: str | Path, hidden: int = 16, seed: int = 0) -> Path
     }
     (art / "manifest.json").write_text(json.dumps(manifest, indent=2))
     return art
+
+
+def toy_stream(seconds: float = 20.0, cycle_s: float = 1.1, seed: int = 0, rate: float = 200.0):
+    """A shaped, noisy 200 Hz stream for the fault-handling tests (not physics: the accuracy tests
+    use pdckd's synthetic gait streams). Shank sagittal gyro: a mid-swing peak at 80 % of the
+    cycle, a heel-strike trough at 0 %, a stance bump at 35 %; returns (t, x (M, 24), heel strikes)."""
+    from pdckd.schema import CHANNELS, GRAVITY
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, seconds, 1.0 / rate)
+    ph = (t % cycle_s) / cycle_s
+    bump = lambda c, w: np.exp(-(((ph - c + 0.5) % 1.0 - 0.5) / w) ** 2)  # noqa: E731  periodic gaussian
+    g = 4.0 * bump(0.80, 0.08) - 1.5 * bump(0.02, 0.03) + 0.8 * bump(0.35, 0.10)
+    x = rng.normal(0.0, 0.05, (t.size, len(CHANNELS)))
+    x[:, [i for i, c in enumerate(CHANNELS) if c.endswith("_acc_y")]] += GRAVITY
+    x[:, CHANNELS.index("shank_gyro_z")] += g
+    x[:, CHANNELS.index("thigh_gyro_z")] += 0.6 * g
+    hs = np.arange(0.02 * cycle_s, seconds, cycle_s)
+    return t, x.astype(np.float32), hs

@@ -1,0 +1,224 @@
+"""StreamingEstimator: chunking invariance, cycles equal predict, faults reset and are reported,
+bounded memory, per-sample step mode. (Heel-strike accuracy on the synthetic gait streams:
+test_runtime_segmentation.py.)"""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from pdckd import schema
+from pdckd.runtime import InvalidInputError, StepModel, StreamConfig, StreamingEstimator, TorqueEstimator
+from pdckd.runtime.phase_stepper import PhaseStepper
+from runtime_fixtures import artifacts, toy_stream
+
+
+@pytest.fixture(scope="module")
+def est() -> TorqueEstimator:
+    return TorqueEstimator(artifacts(16), threads=1)
+
+
+@pytest.fixture(scope="module")
+def stream():
+    return toy_stream(30.0)
+
+
+def _run(est, t, x, chunks, **kw):
+    se = StreamingEstimator(est, **kw)
+    cycles, events, hs = [], [], []
+    i = 0
+    for n in chunks:
+        if i >= t.size:
+            break
+        r = se.push(t[i:i + n], x[i:i + n])
+        cycles += r.cycles
+        events += r.events
+        hs += r.heel_strikes
+        i += n
+    assert i >= t.size
+    return se, cycles, events, hs
+
+
+def test_chunk_size_does_not_change_the_result(est, stream):
+    t, x, _ = stream
+    _, c_all, e_all, hs_all = _run(est, t, x, [t.size])
+    _, c_one, e_one, hs_one = _run(est, t, x, [1] * t.size)
+    rng = np.random.default_rng(0)
+    _, c_rnd, e_rnd, hs_rnd = _run(est, t, x, rng.integers(1, 400, t.size).tolist())
+    assert len(c_all) >= 24
+    for cs, hss in ((c_one, hs_one), (c_rnd, hs_rnd)):
+        assert hss == hs_all  # the detector sees the same samples in the same order: identical floats
+        assert [(c.start, c.end) for c in cs] == [(c.start, c.end) for c in c_all]
+        for a, b in zip(cs, c_all):
+            np.testing.assert_array_equal(a.imu, b.imu)
+            # cycles predicted in batches of different sizes: GEMM blocking may differ in the last bits
+            np.testing.assert_allclose(a.torque, b.torque, rtol=1e-5, atol=1e-6)
+    assert e_all == e_one == e_rnd == []
+
+
+def test_cycles_are_the_resampled_stream_and_equal_predict(est, stream):
+    t, x, truth = stream
+    se, cycles, _, _ = _run(est, t, x, [7] * (t.size // 7 + 1), body_mass=70.0)
+    for c in cycles:
+        assert 0.6 <= c.duration <= 2.0
+        assert np.abs(truth - c.start).min() < 0.02 and np.abs(truth - c.end).min() < 0.02
+        grid = np.linspace(c.start, c.end, schema.SEQ_LEN)
+        ref = np.stack([np.interp(grid, t, x[:, k]) for k in range(x.shape[1])], axis=1)
+        # independent resampling of the raw stream: same np.interp, float32 storage
+        np.testing.assert_allclose(c.imu, ref, rtol=1e-6, atol=1e-6)
+        # single-cycle predict vs the batched call inside push: float rounding only
+        np.testing.assert_allclose(c.torque, est.predict(c.imu), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(c.torque_nm, c.torque * 70.0, rtol=1e-6, atol=0)
+        assert c.torque.dtype == np.float32 and c.joints == schema.JOINTS
+    assert [c.index for c in cycles] == list(range(len(cycles)))
+    assert se.counts["cycles"] == len(cycles) and se.counts["accepted"] == t.size
+
+
+def _faulted(stream, kind):
+    t, x, _ = stream
+    t, x = t.copy(), x.copy()
+    i = t.size // 2  # 15 s
+    if kind == "gap":
+        keep = np.ones(t.size, bool)
+        keep[i:i + 60] = False  # 300 ms without samples
+        return t[keep], x[keep], (t[i - 1], t[i + 60])
+    if kind == "non_finite":
+        x[i:i + 40, 3] = np.nan
+        x[i + 10, 20] = np.inf
+    elif kind == "saturated":
+        x[i:i + 5, schema.channel_index("foot_acc_z")] = 16 * schema.GRAVITY
+    elif kind == "invalid_timestamp":
+        t[i:i + 3] = np.nan
+    elif kind == "non_monotonic":
+        t[i:] -= 100.0  # clock restarted: a new time base, not a fault forever
+    return t, x, (t[i - 1], t[i + 40])
+
+
+@pytest.mark.parametrize("kind", ["gap", "non_finite", "saturated", "invalid_timestamp", "non_monotonic"])
+@pytest.mark.parametrize("chunk", [1, 25, 10_000])
+def test_faults_reset_segmentation_and_are_reported(est, stream, kind, chunk):
+    t, x, (f0, f1) = _faulted(stream, kind)
+    seen = []
+    se, cycles, events, _ = _run(est, t, x, [chunk] * (t.size // chunk + 1), on_event=seen.append)
+    assert seen == events
+    kinds = [e.kind for e in events]
+    assert kinds.count(kind) == 1, kinds  # one report per fault, however it was chunked
+    if kind in ("non_finite", "saturated", "invalid_timestamp"):
+        assert kinds == [kind, "recovered"]
+        assert events[1].n_samples == {"non_finite": 40, "saturated": 5, "invalid_timestamp": 3}[kind]
+    else:
+        assert kinds == [kind]
+    # no cycle spans the fault; cycles resume within three strides after it
+    if kind == "non_monotonic":
+        before = [c for c in cycles if c.start < 0 or c.start > 5]  # two time bases: split on the jump index
+        after_jump = [c for c in cycles if c.index > 0 and c.start < cycles[c.index - 1].start]
+        assert len(after_jump) == 1 and before
+    else:
+        assert not [c for c in cycles if c.start < f1 and c.end > f0]
+        resumed = [c for c in cycles if c.start >= f1]
+        assert resumed and resumed[0].start - f1 < 3 * 1.1 + 0.1
+    assert np.isfinite(np.stack([c.torque for c in cycles])).all()
+    assert se.counts["resets"] >= 1
+
+
+def test_implausible_cycle_is_reported_not_emitted(est):
+    t, x, _ = toy_stream(12.0)
+    stand = (t > 5.0) & (t < 8.5)  # subject stands still: no swing peak for 3.5 s
+    x = x.copy()
+    x[stand, schema.channel_index("shank_gyro_z")] = np.random.default_rng(1).normal(0, 0.05, stand.sum())
+    _, cycles, events, _ = _run(est, t, x, [50] * 300)
+    assert [e.kind for e in events] == ["implausible_cycle"]
+    assert "outside the plausible 0.6-2.0 s" in events[0].detail
+    assert all(0.6 <= c.duration <= 2.0 for c in cycles)
+
+
+def test_push_rejects_malformed_arrays(est):
+    se = StreamingEstimator(est)
+    for ts, xs, match in [
+        (np.zeros(3), np.zeros((3, 23)), r"shape \(3, 23\); expected \(n, 24\)"),
+        (np.zeros(3), np.zeros((2, 24)), r"timestamps \(3\) and samples \(2\) differ"),
+        (np.zeros((3, 1)), np.zeros((3, 24)), r"timestamps: shape \(3, 1\)"),
+        (np.zeros(3), np.zeros((3, 24), np.int32), "dtype int32"),
+        (np.array(["a", "b"]), np.zeros((2, 24)), "timestamps: dtype <U1"),
+        (np.zeros(3, bool), np.zeros((3, 24)), "timestamps: dtype bool"),
+    ]:
+        with pytest.raises(InvalidInputError, match=match):
+            se.push(ts, xs)
+    r = se.push(0.0, np.zeros(24))  # one sample as a scalar and (C,)
+    assert r.cycles == [] and r.events == []
+    r = se.push(np.zeros(0), np.zeros((0, 24)))
+    assert r.cycles == [] and se.counts["samples"] == 1
+
+
+def test_memory_is_bounded(est):
+    """Minutes of stream, with faults, at constant memory: the ring buffer is the only store."""
+    t, x, _ = toy_stream(60.0, seed=3)
+    x[3000:3020] = np.nan
+    se = StreamingEstimator(est)
+    cap = se._ring.capacity
+    assert cap == int(np.ceil((2.0 + 1.0) * 200 * 2)) + 256
+    tracemalloc.start()
+    try:
+        sizes = []
+        for rep in range(6):  # 6 simulated minutes
+            for i in range(0, t.size, 20):
+                se.push(t[i:i + 20] + 60.0 * rep, x[i:i + 20])
+            sizes.append(tracemalloc.get_traced_memory()[0])
+    finally:
+        tracemalloc.stop()
+    assert len(se._ring) <= cap
+    # after the first minute nothing accumulates (allowance: allocator noise, counters)
+    assert sizes[-1] - sizes[1] < 64 * 1024, sizes
+    assert se.counts["cycles"] > 250
+
+
+# ---- per-sample mode ------------------------------------------------------------------------------
+def test_phase_stepper_equals_whole_cycle_model_when_the_duration_is_known(est, stream):
+    t, x, truth = stream
+    step = StepModel(artifacts(16))
+    t0, t1 = truth[3], truth[4]
+    ps = PhaseStepper(step, schema.SEQ_LEN, max_cycle_s=2.0, initial_cycle_s=t1 - t0)
+    ps.trace = []
+    sel = (t >= t0 - 0.01) & (t <= t1 + 0.01)
+    ps.start(t0, t[sel][:1], x[sel][:1])
+    for ti, xi in zip(t[sel][1:], x[sel][1:]):
+        ps.advance(float(ti), xi)
+    ks = [k for k, _ in ps.trace]
+    assert ks[:schema.SEQ_LEN] == list(range(schema.SEQ_LEN))
+    y_step = np.stack([y for _, y in ps.trace[:schema.SEQ_LEN]])
+    grid = np.linspace(t0, t1, schema.SEQ_LEN)
+    cyc = np.stack([np.interp(grid, t, x[:, k]) for k in range(x.shape[1])], axis=1)
+    # step GRU vs sequence GRU op on the same grid inputs (grid times differ by float rounding of
+    # t0 + k*D/100 vs linspace): observed ~1e-6
+    np.testing.assert_allclose(y_step, est.predict(cyc), rtol=1e-4, atol=1e-5)
+
+
+def test_per_sample_mode_gives_an_output_for_every_sample_after_the_first_heel_strike(est, stream):
+    t, x, _ = stream
+    se = StreamingEstimator(est, per_sample=True)
+    outs, hs, cycles = [], [], []
+    for i in range(0, t.size, 10):
+        r = se.push(t[i:i + 10], x[i:i + 10])
+        outs.append(r.samples)
+        hs += r.heel_strikes
+        cycles += r.cycles
+    ts = np.concatenate([o.t for o in outs])
+    y = np.concatenate([o.torque for o in outs])
+    assert y.shape == (ts.size, schema.N_JOINTS) and y.dtype == np.float32 and np.isfinite(y).all()
+    # every sample from the first heel strike's confirmation on has an estimate
+    first = int(np.searchsorted(t, hs[0]))
+    assert ts.size >= t.size - first - 20 and (np.diff(ts) > 0).all()
+    assert ts[0] >= hs[0]
+    ph = np.concatenate([o.phase for o in outs])
+    assert (ph >= 0).all() and (ph < 1.2).all()
+    # each sample's torque is the cycle model's value at the sample's phase step: not exact, because
+    # the phase clock runs on the previous stride's duration (~4 ms off here, moving late grid
+    # points by up to that much); measured <= 4 % of the torque range, 10 % allowed
+    assert len(cycles) >= 20
+    for c in cycles[2:]:
+        sel = (ts > c.start + 0.1) & (ts < c.end)  # after the start was confirmed, before the next
+        k = np.rint(ph[sel] * (schema.SEQ_LEN - 1)).astype(int)
+        span = np.ptp(c.torque, axis=0).max()
+        np.testing.assert_allclose(y[sel], c.torque[k], rtol=0, atol=0.1 * span)
