@@ -34,9 +34,17 @@ mirroring as numpy.pad does): ``reflect``/``symmetric``/``periodic`` extensions 
 (period 2T-2 / 2T / T), so the linear correlation with the (finite, truncated where the Gaussian
 envelope drops below 1e-12) kernel equals a circular correlation of one period with the kernel
 folded onto that period; ``zero`` uses an FFT length >= 2T-1, which has no wrap-around for the
-T outputs. So the transform is: one FFT per channel, a multiply by the precomputed
-per-scale filter spectra, one inverse FFT per scale — batched, differentiable (torch.fft has
-autograd), and cheap (see ``fft_flops``).
+T outputs. So the transform is: one FFT per channel, a multiply by the precomputed per-scale
+filter spectra, one inverse FFT per scale (``method="fft"``, cost ``fft_flops``).
+
+For a fixed length T the whole transform is one linear map R^T -> C^(S x T). ``method="matmul"``
+(the default) builds that map once, in float64, by running the FFT path on the T unit impulses,
+and then applies it as a single real matmul (T, 2*S*T): the same numbers (to float rounding), and
+on this 2-core CPU ~4x less CPU time than the FFTs for S = 16-24 and ~1.7x for S = 115 (measured,
+batch 64 x 24 channels, 1 thread), because a dense GEMM beats S short inverse FFTs plus the
+complex multiply. It costs 4*S*T^2 FLOPs per channel (a matmul: flop_counter sees it) and an
+operator of 8*S*T^2 bytes (9.4 MB for S = 115, T = 101); for long signals use ``"fft"``.
+Both are batched and differentiable (matmul and torch.fft have autograd).
 """
 
 from __future__ import annotations
@@ -53,6 +61,7 @@ from .errors import DataError
 
 PADDINGS = ("zero", "reflect", "symmetric", "periodic")
 OUTPUTS = ("magnitude", "log_magnitude", "complex")
+METHODS = ("matmul", "fft")
 NORMS = ("l1", "l2")
 #: the kernel is cut where the Gaussian envelope exp(-u^2/B) falls below this
 _ENVELOPE_CUTOFF = 1e-12
@@ -71,6 +80,7 @@ class CWTConfig:
     norm: str = "l1"
     output: str = "log_magnitude"
     eps: float = 1e-3  #: magnitude = sqrt(|W|^2 + eps^2): smooth at 0, so gradients stay finite
+    method: str = "matmul"  #: "matmul" (precomputed operator) or "fft"; same result
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_scales, int) or self.n_scales < 1:
@@ -84,7 +94,7 @@ class CWTConfig:
         if self.f_max >= self.fs / 2:
             raise ValueError(f"f_max={self.f_max} must be below Nyquist fs/2={self.fs / 2} (aliasing)")
         for name, val, ok in (("padding", self.padding, PADDINGS), ("norm", self.norm, NORMS),
-                              ("output", self.output, OUTPUTS)):
+                              ("output", self.output, OUTPUTS), ("method", self.method, METHODS)):
             if val not in ok:
                 raise ValueError(f"unknown {name} {val!r}; expected one of {ok}")
 
@@ -159,8 +169,8 @@ def extend(x: torch.Tensor, padding: str) -> torch.Tensor:
 
 
 def fft_flops(cfg: CWTConfig, t: int, channels: int) -> int:
-    """Estimated real FLOPs of one transform of ``channels`` signals of length t (not in the
-    matmul-only totals of pdckd.flops; reported separately). Counted: a complex FFT of length L
+    """Estimated real FLOPs of the ``fft`` method for ``channels`` signals of length t (FFTs are
+    invisible to flop_counter, so pdckd.flops reports this separately). Counted: a complex FFT of length L
     as 5 L log2 L (the usual radix-2 estimate), a complex multiply as 6, the magnitude as 4 per
     coefficient (two squares, an add, a sqrt; +1 for the log)."""
     length = _period(cfg.padding, t)
@@ -171,45 +181,70 @@ def fft_flops(cfg: CWTConfig, t: int, channels: int) -> int:
     return int(round(channels * per_channel))
 
 
+def matmul_flops(cfg: CWTConfig, t: int, channels: int) -> int:
+    """FLOPs of the ``matmul`` method's one GEMM: (channels, T) @ (T, 2*S*T), 2 per MAC."""
+    return 2 * channels * t * 2 * cfg.n_scales * t
+
+
 class CWT(nn.Module):
     """(B, T, C) real signals -> (B, C, S, T) scalogram (``cfg.output``); differentiable in x."""
 
     def __init__(self, cfg: CWTConfig = CWTConfig()):
         super().__init__()
         self.cfg = cfg
-        self._bank: dict[tuple[int, torch.device, torch.dtype], torch.Tensor] = {}
+        self._bank: dict[tuple, torch.Tensor] = {}
 
     def extra_repr(self) -> str:
         c = self.cfg
         return (f"{c.wavelet_name}, scales={c.n_scales} ({c.f_max:g}..{c.f_min:g} cycles^-1 at fs={c.fs:g}), "
                 f"padding={c.padding}, norm={c.norm}, output={c.output}")
 
-    def filters(self, t: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-        """Cached (S, L) filter spectra for signal length t (derived from the config, never saved)."""
-        key = (t, device, dtype)
+    def _cached(self, kind: str, t: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+        """Filter spectra (S, L) or dense operator (T, 2*S*T) for length t: derived from the
+        config, built in float64 once per (t, device, dtype), never saved in a state_dict."""
+        key = (kind, t, device, dtype)
         if key not in self._bank:
-            self._bank[key] = torch.from_numpy(filter_bank(self.cfg, t)).to(device=device, dtype=dtype)
+            if kind == "spectra":
+                value = torch.from_numpy(filter_bank(self.cfg, t))
+            else:  # the FFT path applied to the t unit impulses, in float64
+                w = self._fft(torch.eye(t, dtype=torch.float64)[:, :, None])[:, 0]  # (T_in, S, T) complex
+                value = torch.stack([w.real, w.imag], dim=1).reshape(t, -1)  # (T_in, 2*S*T)
+            self._bank[key] = value.to(device=device, dtype=dtype)
         return self._bank[key]
 
-    def transform(self, x: torch.Tensor) -> torch.Tensor:
-        """Complex coefficients: (B, T, C) -> (B, C, S, T)."""
+    def _fft(self, x: torch.Tensor) -> torch.Tensor:
+        t = x.shape[1]
+        cdtype = torch.complex128 if x.dtype == torch.float64 else torch.complex64
+        spec = torch.fft.fft(extend(x.transpose(1, 2), self.cfg.padding))  # (B, C, L)
+        bank = self._cached("spectra", t, x.device, cdtype)  # (S, L)
+        return torch.fft.ifft(spec[:, :, None, :] * bank)[..., :t]  # (B, C, S, T)
+
+    def _parts(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Real and imaginary coefficients, each (B, C, S, T)."""
         if x.ndim != 3:
             raise DataError(f"CWT input must be (B, T, C), got shape {tuple(x.shape)}")
         if not x.is_floating_point():
             raise DataError(f"CWT input must be a float tensor, got {x.dtype}")
-        t = x.shape[1]
+        b, t, c = x.shape
         if t < 2:
             raise DataError(f"CWT needs at least 2 time samples, got T={t}")
-        cdtype = torch.complex128 if x.dtype == torch.float64 else torch.complex64
-        spec = torch.fft.fft(extend(x.transpose(1, 2), self.cfg.padding))  # (B, C, L)
-        bank = self.filters(t, x.device, cdtype)  # (S, L)
-        return torch.fft.ifft(spec[:, :, None, :] * bank)[..., :t]  # (B, C, S, T)
+        if self.cfg.method == "fft":
+            w = self._fft(x)
+            return w.real, w.imag
+        op = self._cached("operator", t, x.device, x.dtype)  # (T, 2*S*T)
+        w = (x.transpose(1, 2) @ op).view(b, c, 2, self.cfg.n_scales, t)  # (B, C, 2, S, T)
+        return w[:, :, 0], w[:, :, 1]
+
+    def transform(self, x: torch.Tensor) -> torch.Tensor:
+        """Complex coefficients: (B, T, C) -> (B, C, S, T)."""
+        re, im = self._parts(x)
+        return torch.complex(re, im)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        w = self.transform(x)  # (B, C, S, T) complex
         if self.cfg.output == "complex":
-            return w
-        power = w.real.square() + w.imag.square() + self.cfg.eps ** 2  # (B, C, S, T)
+            return self.transform(x)
+        re, im = self._parts(x)  # (B, C, S, T) each
+        power = re.square() + im.square() + self.cfg.eps ** 2
         if self.cfg.output == "magnitude":
             return power.sqrt()
         return 0.5 * power.log()  # log sqrt(|W|^2 + eps^2)

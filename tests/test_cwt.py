@@ -1,11 +1,13 @@
 """The torch CWT against PyWavelets and against the closed-form response to a sinusoid."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import pywt
 import torch
 
-from pdckd.cwt import CWT, CWTConfig, fft_flops
+from pdckd.cwt import CWT, CWTConfig, fft_flops, matmul_flops
 from pdckd.errors import DataError
 
 T = 101
@@ -36,8 +38,13 @@ def _pywt(sig, cfg, padding, precision):
 def test_matches_pywavelets(padding):
     cfg = CWTConfig(padding=padding, **PYWT_CFG)
     sig = _signals()
-    ours = CWT(cfg).transform(torch.tensor(sig[None]))[0].numpy()  # (C, S, T) complex128
     ref = _pywt(sig, cfg, padding, precision=20)
+    for method in ("matmul", "fft"):
+        ours = CWT(replace(cfg, method=method)).transform(torch.tensor(sig[None]))[0].numpy()  # (C, S, T)
+        _assert_close_to_pywt(ours, ref, cfg, f"padding {padding}, method {method}")
+
+
+def _assert_close_to_pywt(ours, ref, cfg, what):
     # Tolerance = pywt's own discretisation error, not ours: pywt floors its sample positions onto a
     # grid of step d = 16 / 2^precision, so each integrated-wavelet tap is off by ~a*d relative;
     # measured ~4 a d, allowed 8 a d (a=100: 1.2e-2, a=4: 4.9e-4) of the scale's peak |W|. rtol=0
@@ -47,7 +54,7 @@ def test_matches_pywavelets(padding):
     for s, a in enumerate(cfg.scales()):
         peak = np.abs(ref[:, s]).max()
         np.testing.assert_allclose(ours[:, s], ref[:, s], rtol=0, atol=8 * a * d * peak,
-                                   err_msg=f"scale {a}, padding {padding}")
+                                   err_msg=f"scale {a}, {what}")
 
 
 def test_pywt_error_is_pywt_discretisation():
@@ -89,6 +96,18 @@ def test_sinusoid_closed_form_at_log_spaced_scales(norm):
             np.testing.assert_allclose(ours[c, s], exact, rtol=0, atol=1e-9, err_msg=f"k0={k} a={a}")
 
 
+@pytest.mark.parametrize("padding", ["zero", "reflect", "symmetric", "periodic"])
+def test_matmul_operator_equals_fft_path(padding):
+    x = torch.tensor(np.stack([_signals(s) for s in range(2)]))  # (2, T, 6) float64
+    cfg = CWTConfig(n_scales=11, padding=padding, output="complex")
+    a = CWT(replace(cfg, method="matmul")).transform(x)
+    b = CWT(replace(cfg, method="fft")).transform(x)
+    # same linear map, float64 both ways: rounding only (~1e-15 of |W| ~ 1)
+    torch.testing.assert_close(a, b, rtol=0, atol=1e-12)
+    t5 = CWT(replace(cfg, method="matmul")).transform(x[:, :57])  # another length: its own operator
+    torch.testing.assert_close(t5, CWT(replace(cfg, method="fft")).transform(x[:, :57]), rtol=0, atol=1e-12)
+
+
 def test_magnitude_outputs_batching_float32_and_layout():
     cfg = CWTConfig(n_scales=7, output="complex")
     x64 = torch.tensor(np.stack([_signals(s) for s in range(4)]))  # (4, T, 6)
@@ -126,9 +145,11 @@ def test_l1_norm_is_flat_across_scales():
         np.testing.assert_allclose(mag, 0.5 * box, rtol=1e-6, atol=0, err_msg=f"f={f}")
 
 
-def test_differentiable():
-    cfg = CWTConfig(n_scales=3, f_min=2.0, f_max=10.0, output="log_magnitude")
-    x = torch.randn(2, 16, 2, dtype=torch.float64, requires_grad=True)
+@pytest.mark.parametrize("method", ["matmul", "fft"])
+def test_differentiable(method):
+    cfg = CWTConfig(n_scales=3, f_min=2.0, f_max=10.0, output="log_magnitude", method=method)
+    x = torch.randn(2, 16, 2, dtype=torch.float64, requires_grad=True, generator=torch.Generator().manual_seed(0))
+    # finite differences in float64 against autograd: gradcheck's usual tolerances
     assert torch.autograd.gradcheck(CWT(cfg), (x,), eps=1e-6, atol=1e-5, rtol=1e-4)
 
 
@@ -137,6 +158,8 @@ def test_bad_config_and_input():
         CWTConfig(f_max=50.0)
     with pytest.raises(ValueError, match="padding"):
         CWTConfig(padding="mirror")
+    with pytest.raises(ValueError, match="method"):
+        CWTConfig(method="direct")
     with pytest.raises(ValueError, match="f_min"):
         CWTConfig(f_min=0.0)
     m = CWT()
@@ -151,3 +174,4 @@ def test_fft_flops_formula():
     # log-magnitude 5 per coefficient: 120 + 2*(48+120) + 2*8*5 = 536 per channel.
     cfg = CWTConfig(n_scales=2, padding="periodic")
     assert fft_flops(cfg, 8, 3) == 3 * 536
+    assert matmul_flops(cfg, 8, 3) == 3 * 2 * 8 * (2 * 2 * 8)  # (3, 8) @ (8, 2*S*T)
