@@ -17,9 +17,6 @@ import numpy as np
 import pytest
 
 from pdckd.data.camargo import (
-    CAMARGO_MOMENT_SIGNS,
-    ID_COLUMNS,
-    IMU_COLUMNS,
     CamargoOptions,
     heel_strikes_from_ramp,
     load_camargo,
@@ -37,17 +34,28 @@ RTOL = ATOL = 1e-5
 MASS = 70.0
 SESSION = "10_09_18"
 
+# Written here independently of the module, so a wrong mapping there cannot be mirrored by the writer.
+# pdckd slot <- Camargo sensor: the trunk IMU takes the pelvis slot (design §3).
+SENSOR = {"pelvis": "trunk", "thigh": "thigh", "shank": "shank", "foot": "foot"}
+IMU_COLUMN = {c: f"{SENSOR[c.split('_')[0]]}_{'Accel' if '_acc_' in c else 'Gyro'}_{c[-1].upper()}" for c in CHANNELS}
+# OpenSim id column and its sign relative to pdckd's (internal, extensor/plantarflexor +) moment:
+# hip_flexion_r increases with flexion (flexor-positive moment), knee_angle_r increases with extension
+# in the release's model (extensor-positive), ankle_angle_r increases with dorsiflexion.
+OPENSIM = {"hip": ("hip_flexion_r_moment", -1), "knee": ("knee_angle_r_moment", +1),
+           "ankle": ("ankle_angle_r_moment", -1)}
+ID_COLUMNS = {j: col for j, (col, _) in OPENSIM.items()}
+
 
 @dataclass(frozen=True)
 class Spec:
     """One synthetic trial: n cycles of period T, the first heel strike off the sample grid."""
 
     T: float = 1.1
-    t_first: float = 0.4013
+    t_first: float = 0.2013
     n_cycles: int = 5
     fs_imu: float = 200.0
     fs_gc: float = 200.0  # the release has gcRight at 1000 Hz: see the first test
-    tail: float = 0.3
+    tail: float = 0.15
 
     @property
     def t_end(self) -> float:
@@ -83,10 +91,15 @@ def moments_true(t: np.ndarray, spec: Spec) -> np.ndarray:
 
 
 def _csv_text(cols: dict) -> str:
-    """CSV text of columns: floats at full precision (numpy's shortest round-trip repr), text as is."""
-    text = [np.asarray(v, dtype=np.float64).astype(str) if not isinstance(v, list) else np.asarray(v, dtype=str)
-            for v in cols.values()]
-    return "\n".join([",".join(cols)] + [",".join(row) for row in zip(*text)]) + "\n"
+    """CSV text of columns: floats as %.17g (round-trips float64 exactly), text columns (lists) as is."""
+    head = ",".join(cols)
+    if any(isinstance(v, list) for v in cols.values()):
+        text = [[x if isinstance(x, str) else "%.17g" % x for x in (v if isinstance(v, list) else v.tolist())]
+                for v in cols.values()]
+        return "\n".join([head] + [",".join(row) for row in zip(*text)]) + "\n"
+    table = np.stack([np.asarray(v, dtype=np.float64) for v in cols.values()], axis=1)
+    fmt = ",".join(["%.17g"] * table.shape[1])
+    return "\n".join([head] + [fmt % tuple(row) for row in table.tolist()]) + "\n"
 
 
 def _write_csv(path: Path, cols: dict) -> None:
@@ -106,12 +119,13 @@ def _tables(spec: Spec, mass: float, acc_scale: float, gyro_scale: float, labels
     t_imu = np.arange(0.0, spec.t_end, 1.0 / spec.fs_imu)
     imu = imu_true(t_imu)
     tables = {"imu": {"Header": t_imu}}
-    for c, col in enumerate(IMU_COLUMNS):
-        tables["imu"][col] = imu[:, c] * (acc_scale if "Accel" in col else gyro_scale)
+    for c, name in enumerate(CHANNELS):
+        tables["imu"][IMU_COLUMN[name]] = imu[:, c] * (acc_scale if "_acc_" in name else gyro_scale)
     mom = moments_true(t_imu, spec) * mass
     tables["id"] = {"Header": t_imu.copy()}
     for j, joint in enumerate(JOINTS):  # back to OpenSim's signs: raw = ours * sign (sign = +-1)
-        tables["id"][ID_COLUMNS[joint]] = mom[:, j] * CAMARGO_MOMENT_SIGNS[joint]
+        col, sign = OPENSIM[joint]
+        tables["id"][col] = mom[:, j] * sign
     tables["id"]["pelvis_tilt_moment"] = np.zeros_like(t_imu)  # a column the loader must ignore
     t_gc = np.arange(0.0, spec.t_end, 1.0 / spec.fs_gc)
     ramp = np.where(t_gc >= spec.t_first, 100.0 * np.mod(t_gc - spec.t_first, spec.T) / spec.T, 0.0)
@@ -373,6 +387,15 @@ def test_treadmill_layout_without_session_and_ignored_folders(tmp_path):
     assert "5 cycles kept" in report.summary()
 
 
+def test_nested_subject_folder_as_unpacked_from_the_release(tmp_path):
+    write_subject_info(tmp_path, {"AB06": MASS})
+    write_trial(tmp_path, mode="treadmill", session=f"AB06/{SESSION}")  # ROOT/AB06/AB06/10_09_18/treadmill
+    (tmp_path / "AB06" / "AB06" / "osimxml").mkdir()
+    cycles, report = load(tmp_path)
+    assert len(cycles) == 5 and report.trials[0].trial == f"AB06/{SESSION}/treadmill/trial_01"
+    assert any("osimxml" in p for p in report.ignored)
+
+
 def test_unlabelled_levelground_is_taken_whole_and_said(tmp_path, caplog):
     write_subject_info(tmp_path, {"AB06": MASS})
     write_trial(tmp_path)
@@ -486,7 +509,9 @@ ERROR_CASES = {
 def test_malformed_input_raises_naming_file_and_column(tmp_path, case):
     table, edit, pattern = ERROR_CASES[case]
     write_subject_info(tmp_path, {"AB06": MASS})
-    write_trial(tmp_path, labels=walk, mutate={table: edit})
+    # short trials keep this fast; the sign checks need their 5 level cycles
+    spec = Spec() if "sign" in case or "per kg" in case else Spec(n_cycles=2)
+    write_trial(tmp_path, labels=walk, spec=spec, mutate={table: edit})
     with pytest.raises(DataError, match=pattern):
         load(tmp_path)
 

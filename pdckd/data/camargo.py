@@ -10,6 +10,7 @@ Directory convention (the release's own layout, ``.mat`` replaced by ``.csv``)::
     ROOT/SubjectInfo.csv                         columns Subject, Weight (kg; "Mass" also accepted)
     ROOT/AB06/10_09_18/<mode>/<table>/<trial>.csv  the release: subject / session date / mode / table
     ROOT/AB06/<mode>/<table>/<trial>.csv           also accepted: no session-date level
+    ROOT/AB06/AB06/10_09_18/...                    also accepted: how per-subject archives unpack
 
 ``<mode>`` is one of the release's folders ``levelground``, ``ramp``, ``stair``, ``treadmill``
 (other folders, e.g. model files, are listed in the report as ignored). ``<table>`` is:
@@ -559,12 +560,28 @@ def _subject_mass(root: Path, column: str, masses: Mapping[str, tuple[float, int
     return m
 
 
-def _sessions(subject_dir: Path) -> list[tuple[str, Path]]:
-    """(session name, folder holding mode folders): the subject folder itself or its date folders."""
-    if any((subject_dir / m).is_dir() for m in MODES):
-        return [("", subject_dir)]
-    return [(d.name, d) for d in sorted(subject_dir.iterdir())
-            if d.is_dir() and not d.name.startswith(".") and any((d / m).is_dir() for m in MODES)]
+def _sessions(subject_dir: Path) -> tuple[list[tuple[str, Path]], list[str]]:
+    """([(session name, folder holding mode folders)], [ignored paths]) of one subject folder.
+
+    The mode folders sit in the subject folder itself or in its session (date) folders; a folder of
+    the subject's own name in between (``AB06/AB06/10_09_18``: how the release's per-subject archives
+    unpack) is stepped into.
+    """
+    def has_modes(d: Path) -> bool:
+        return any((d / m).is_dir() for m in MODES)
+
+    base = subject_dir
+    if not has_modes(base) and (base / base.name).is_dir():
+        base = base / base.name
+    children = [d for d in sorted(base.iterdir()) if d.is_dir() and not d.name.startswith(".")]
+    if has_modes(base):
+        return [("", base)], [f"{d} (not one of {'/'.join(MODES)})" for d in children if d.name not in MODES]
+    sessions = [(d.name, d) for d in children if has_modes(d)]
+    ignored = [f"{d} (no {'/'.join(MODES)} folder)" for d in children if not has_modes(d)]
+    for _, d in sessions:
+        ignored += [f"{c} (not one of {'/'.join(MODES)})" for c in sorted(d.iterdir())
+                    if c.is_dir() and c.name not in MODES and not c.name.startswith(".")]
+    return sessions, ignored
 
 
 def _trial_stems(mode_dir: Path) -> list[str]:
@@ -837,10 +854,11 @@ def load_camargo(
 
     ignored: list[str] = []
     found: dict[str, list[tuple[str, Path]]] = {}
+    ignored_in: dict[str, list[str]] = {}
     for d in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
-        sess = _sessions(d)
+        sess, ign = _sessions(d)
         if sess:
-            found[d.name] = sess
+            found[d.name], ignored_in[d.name] = sess, ign
         else:
             ignored.append(f"{d} (no {'/'.join(MODES)} folder)")
     if subjects is None:
@@ -856,10 +874,8 @@ def load_camargo(
 
     jobs = []
     for s in names:
+        ignored += ignored_in[s]
         for session, sdir in found[s]:
-            for child in sorted(sdir.iterdir()):
-                if child.is_dir() and child.name not in MODES and not child.name.startswith("."):
-                    ignored.append(f"{child} (not one of {'/'.join(MODES)})")
             for mode in MODES:
                 mdir = sdir / mode
                 if mdir.is_dir():
