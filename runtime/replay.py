@@ -115,7 +115,8 @@ def _fmt_event(e: StreamEvent) -> str:
 
 
 def replay(path: Path, model: Path, *, speed: float = 1.0, chunk: int = 10, mass: float | None = None,
-           out=sys.stdout) -> dict:
+           out=None) -> dict:
+    out = sys.stdout if out is None else out
     est = StreamingEstimator(model, body_mass=mass)
     cols, extra = read_header(path, est.channels)
     if extra:

@@ -68,11 +68,13 @@ class StepModel:
         if b.ndim != 2 or b.shape[1] != c or b.shape[0] == 0:
             raise InvalidInputError(f"x: shape {a.shape}; expected ({c},) for one sample or (B, {c})")
         validation.check_finite(b, "x")
+        b = np.ascontiguousarray(b, np.float32)
+        validation.check_float32_range(b, "x")
         h = np.asarray(h)
         if h.shape != (self.layers, b.shape[0], self.hidden) or h.dtype != np.float32:
             raise InvalidInputError(f"h: shape {h.shape} dtype {h.dtype}; expected float32 "
                                     f"({self.layers}, {b.shape[0]}, {self.hidden}) from initial_state()/step()")
-        y, h2 = self._session.run(self._outs, {self.input_name: np.ascontiguousarray(b, np.float32), self.state_name: h})
+        y, h2 = self._session.run(self._outs, {self.input_name: b, self.state_name: h})
         if not (np.isfinite(y).all() and np.isfinite(h2).all()):
             raise ModelOutputError(f"{self.model_file.path}: step model produced non-finite output for finite input")
         return (y[0] if single else y), h2

@@ -51,7 +51,18 @@ def cycles(x, seq_len: int, n_channels: int) -> tuple[np.ndarray, bool]:
     if b.shape[0] == 0:
         raise InvalidInputError(f"x: empty batch (shape {a.shape}); expected at least one cycle")
     check_finite(b, "x")
-    return np.ascontiguousarray(b, dtype=np.float32), single
+    b32 = np.ascontiguousarray(b, dtype=np.float32)
+    if b.dtype != np.float32:
+        check_float32_range(b32, "x")
+    return b32, single
+
+
+def check_float32_range(a32: np.ndarray, what: str) -> None:
+    """After a float64 -> float32 cast: finite float64 beyond float32's range became inf."""
+    if not np.isfinite(a32).all():
+        first = tuple(int(i) for i in np.argwhere(~np.isfinite(a32))[0])
+        raise InvalidInputError(f"{what}: value at index {first} exceeds the float32 range (|x| > 3.4e38) the model "
+                                "computes in; expected raw sensor units")
 
 
 def body_mass(mass, batch: int) -> np.ndarray:

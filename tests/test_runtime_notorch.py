@@ -1,0 +1,64 @@
+"""The runtime depends on numpy and onnxruntime only: using it never loads torch, scipy or onnx.
+
+Checked in a fresh interpreter in which importing those packages is made to fail, so even a lazy
+import inside a code path the test exercises would surface."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+from runtime_fixtures import artifacts, toy_stream
+
+HEAVY = ("torch", "scipy", "onnx", "onnxscript", "sklearn", "pandas", "pdckd.data", "pdckd.export")
+
+
+def test_using_the_runtime_never_loads_torch(tmp_path):
+    from pdckd.runtime.replay import write_csv
+    from pdckd.schema import CHANNELS
+
+    art = artifacts(16)
+    t, x, _ = toy_stream(8.0)
+    x[600:620] = float("nan")
+    csv = write_csv(tmp_path / "s.csv", t, x, CHANNELS)
+    code = textwrap.dedent(f"""
+        import importlib.abc, sys
+        HEAVY = {HEAVY!r}
+
+        class Block(importlib.abc.MetaPathFinder):
+            def find_spec(self, name, path=None, target=None):
+                if any(name == h or name.startswith(h + ".") for h in HEAVY):
+                    raise ImportError("runtime must not import " + name)
+                return None
+
+        sys.meta_path.insert(0, Block())
+        import numpy as np
+        import pdckd.runtime as rt
+        from pdckd.runtime.replay import main as replay_main
+
+        est = rt.TorqueEstimator({str(art)!r})
+        y = est.predict(np.zeros((2, 101, 24), np.float32), body_mass=70.0)
+        assert y.shape == (2, 101, 3)
+        rt.TorqueEstimator({str(art)!r}, variant="int8").predict(np.zeros((101, 24)))
+        step = rt.StepModel({str(art)!r})
+        se = rt.StreamingEstimator(est, per_sample=True)
+        t = np.arange(0, 8, 0.005)
+        ph = (t % 1.1) / 1.1
+        g = 4 * np.exp(-((ph - 0.8) / 0.08) ** 2) - 1.5 * np.exp(-(((ph + 0.48) % 1 - 0.5) / 0.03) ** 2)
+        xs = np.zeros((t.size, 24)); xs[:, 17] = g; xs[100:110] = np.nan
+        n = 0
+        for i in range(0, t.size, 10):
+            n += len(se.push(t[i:i + 10], xs[i:i + 10]).cycles)
+        assert n >= 3, n
+        try:
+            est.predict(np.zeros((3, 3)))
+        except rt.InvalidInputError:
+            pass
+        assert replay_main([{str(csv)!r}, "--model", {str(art)!r}, "--speed", "0"]) == 0
+        print("HEAVY", sorted(m for m in sys.modules if any(m == h or m.startswith(h + ".") for h in HEAVY)))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "HEAVY []" in out.stdout, out.stdout[-2000:]
+    assert "cycle" in out.stdout and "event non_finite" in out.stdout
