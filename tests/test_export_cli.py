@@ -1,0 +1,248 @@
+"""``pdckd-export`` end to end on a small trained student, and every failure path (issue 4)."""
+
+import json
+import os
+import pathlib
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from pdckd.checkpoint import save_student
+from pdckd.data.dataset import GaitCycles
+from pdckd.export import cli, fold
+from pdckd.export.manifest import sha256_file, verify_hashes
+from pdckd.schema import CHANNELS, JOINTS
+from pdckd.student import Student, StudentConfig
+
+HIDDEN = 16
+# A tiny model's file is mostly graph structure, so the >= 3x size criterion (met at the default
+# hidden 128, see test_export_graphs) cannot hold here; everything else keeps its real budget.
+FAST = ["--latency-runs", "20", "--no-plot", "--min-compression", "1.0"]
+
+
+def make_cycles(n=96, seed=0) -> GaitCycles:
+    """Plausible raw units (acc ~ +-8 m/s^2 with gravity on one axis, gyro ~ +-2 rad/s) and a learnable
+    target with memory: a causal low-pass of tanh(linear map of the signals)."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 1, 101)
+    z = np.sin(2 * np.pi * rng.uniform(1, 3, (n, 1, 24)) * t[None, :, None] + rng.uniform(0, 2 * np.pi, (n, 1, 24)))
+    acc = np.arange(24) % 6 < 3
+    x = z * np.where(acc, 8.0, 2.0) + np.where(acc & (np.arange(24) % 3 == 1), 9.81, 0.0)
+    drive = np.tanh(z @ (rng.normal(size=(24, 3)) / np.sqrt(24)))
+    y = np.zeros_like(drive)
+    for k in range(1, 101):
+        y[:, k] = 0.8 * y[:, k - 1] + 0.2 * drive[:, k]
+    return GaitCycles(x=x.astype(np.float32), y=(2 * y).astype(np.float32), duration=np.full(n, 1.1, np.float32),
+                      subject=(np.arange(n) % 8).astype(np.int32), activity=np.zeros(n, np.int32),
+                      mass=np.full(n, 70.0, np.float32), split=(np.arange(n) % 4 == 0).astype(np.int8))
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A hidden-16 student trained for ~1-2 s to R^2 ~ 0.97, so the int8 accuracy budget is meaningful."""
+    d = tmp_path_factory.mktemp("trained")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # 2 shared cores: a second thread only adds contention for this tiny GRU
+    try:
+        return _train(d)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(d: pathlib.Path):
+    cycles = make_cycles()
+    cycles.save(d / "cycles.npz")
+    torch.manual_seed(0)
+    s = Student(StudentConfig(hidden=HIDDEN))
+    tr = cycles.select("train")
+    xt, yt = torch.from_numpy(tr.x), torch.from_numpy(tr.y)
+    s.set_normalization(xt.reshape(-1, 24).mean(0), xt.reshape(-1, 24).std(0))
+    opt = torch.optim.Adam(s.parameters(), lr=2e-2)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(60):
+        idx = torch.randint(0, len(xt), (32,), generator=g)
+        loss = ((s(xt[idx]) - yt[idx]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    ckpt = save_student(d / "student.pt", s.eval(), train={"data": {"source": "npz", "path": str(d / "cycles.npz")}})
+    return ckpt, d / "cycles.npz"
+
+
+def run(argv, capsys):
+    rc = cli.main([str(a) for a in argv])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+@pytest.fixture(scope="module")
+def exported(trained, tmp_path_factory):
+    ckpt, _ = trained
+    out = tmp_path_factory.mktemp("exp") / "onnx"
+    rc = cli.main([str(ckpt), "--out", str(out), "--json", *FAST])
+    assert rc == 0
+    return out, json.loads((out / "manifest.json").read_text())
+
+
+def test_export_writes_verified_artifacts(exported, trained):
+    out, man = exported
+    ckpt, _ = trained
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "student.onnx", "student_int8.onnx", "student_step.onnx"]
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")], "staging directory left behind"
+    assert man["format"] == "pdckd-onnx" and man["format_version"] == 1
+    assert man["channels"] == list(CHANNELS) and man["joints"] == list(JOINTS) and man["torque_units"] == "N*m/kg"
+    assert man["seq_len"] == 101 and man["opset"] == 17 and man["hidden"] == HIDDEN and man["layers"] == 1
+    assert man["inputs"] == [{"name": "imu", "shape": ["batch", 101, 24], "dtype": "float32"}]
+    assert man["outputs"] == [{"name": "torque", "shape": ["batch", 101, 3], "dtype": "float32"}]
+    assert man["models"]["step"]["state"]["shape"] == [1, "batch", HIDDEN]
+    assert man["source_checkpoint"]["sha256"] == sha256_file(ckpt)
+    assert set(man["versions"]) >= {"pdckd", "torch", "onnx", "onnxruntime"}
+    assert man["default_variant"] in man["models"] and man["default_rule"]
+    for key, entry in man["models"].items():
+        f = out / entry["file"]
+        assert entry["sha256"] == sha256_file(f) and entry["bytes"] == f.stat().st_size, key
+    assert verify_hashes(out, man) == []
+
+
+def test_parity_figures_recorded_and_within_budget(exported):
+    _, man = exported
+    par = man["parity"]
+    assert par["passed"] and not par["mismatches"] and par["n_val_cycles"] == 24
+    paths = par["fp32_vs_pytorch_unfolded"]
+    assert set(paths) == {"pytorch_folded", "onnxruntime_fp32", "onnx_reference_evaluator", "step_model_rolled",
+                          "matmul_scan_fp32"}
+    for name, r in paths.items():
+        assert len(r["max_abs"]) == 3 and max(r["max_abs"]) <= 1e-4, name
+    assert min(par["accuracy_vs_labels"]["fp32"]["r2"]) > 0.9, "the fixture model must be trained"
+    i8 = par["int8"]
+    assert i8["passed"] and max(i8["rmse_increase_rel"]) <= 0.02 and max(i8["r2_drop"]) <= 0.005
+    for v in ("fp32", "int8", "step"):
+        lat = man["variants"][v]["latency"]
+        assert lat["runs"] == 20 and 0 < lat["p50_ms"] <= lat["p99_ms"]
+
+
+def test_table_output_and_existing_dir_needs_force(exported, trained, capsys):
+    out, man = exported
+    ckpt, _ = trained
+    before = {p.name: sha256_file(p) for p in out.iterdir()}
+    rc, _, err = run([ckpt, "--out", out, *FAST], capsys)
+    assert rc == 2 and "--force" in err and "left unchanged" in err
+    assert {p.name: sha256_file(p) for p in out.iterdir()} == before
+    rc, text, _ = run([ckpt, "--out", out, "--force", "--quantize", "none", *FAST], capsys)
+    assert rc == 0
+    for s in ("student.onnx", "onnx_reference_evaluator", "default_variant: fp32", "verification: passed"):
+        assert s in text
+    new = json.loads((out / "manifest.json").read_text())
+    assert set(new["models"]) == {"fp32", "step"} and not (out / "student_int8.onnx").exists()
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]
+
+
+def test_force_never_deletes_foreign_files(trained, tmp_path, capsys):
+    ckpt, _ = trained
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    rc, _, err = run([ckpt, "--out", out, "--force", *FAST], capsys)
+    assert rc == 2 and "not pdckd export artifacts" in err and (out / "notes.txt").read_text() == "mine"
+
+
+def test_parity_failure_lists_every_mismatch_and_leaves_nothing(trained, tmp_path, capsys, monkeypatch):
+    ckpt, _ = trained
+    real = fold.fold_head
+
+    def broken(student):  # a wrong fold: every exported fp32 path must now disagree with PyTorch
+        w, b = real(student)
+        return w, b + 1e-3
+    monkeypatch.setattr(fold, "fold_head", broken)
+    out = tmp_path / "out"
+    rc, text, _ = run([ckpt, "--out", out, "--json", *FAST], capsys)
+    assert rc == 1
+    res = json.loads(text)
+    assert res["ok"] is False and res["error"] == "ParityError"
+    failed = {m.split(":")[0] for m in res["mismatches"]}
+    assert failed == {"pytorch_folded", "onnxruntime_fp32", "onnx_reference_evaluator", "step_model_rolled",
+                      "matmul_scan_fp32"}
+    assert not out.exists() and not list(tmp_path.iterdir()), "no artifacts may be left behind"
+
+
+def test_int8_budget_failures_are_all_listed(trained, tmp_path, capsys):
+    ckpt, _ = trained
+    out = tmp_path / "out"
+    rc, _, err = run([ckpt, "--out", out, "--latency-runs", "5", "--no-plot", "--int8-rmse-rel", "-1",
+                      "--min-compression", "1000"], capsys)
+    assert rc == 1 and "ParityError" in err
+    for j in JOINTS:
+        assert f"int8 {j}: RMSE" in err
+    assert "smaller than fp32" in err and not out.exists()
+
+
+class _Payload:
+    """Unpickling this would create a file: weights_only loading must refuse before running it."""
+
+    def __init__(self, sentinel):
+        self.sentinel = sentinel
+
+    def __reduce__(self):
+        return (pathlib.Path.touch, (pathlib.Path(self.sentinel),))
+
+
+def _bad_checkpoints(d: pathlib.Path, good: pathlib.Path) -> dict:
+    raw = good.read_bytes()
+    (d / "empty.pt").write_bytes(b"")
+    (d / "truncated.pt").write_bytes(raw[: len(raw) // 2])
+    (d / "corrupt.pt").write_bytes(os.urandom(4096))
+    torch.save({"format": "pdckd-student", "payload": _Payload(d / "PWNED")}, d / "pickle.pt")
+    torch.save({"weights": torch.zeros(3)}, d / "wrongkeys.pt")
+    ck = torch.load(good, weights_only=True)
+    ck2 = dict(ck, state_dict={k.replace("gru.", "rnn."): v for k, v in ck["state_dict"].items()})
+    torch.save(ck2, d / "wrongstate.pt")
+    torch.save(dict(ck, format_version=99), d / "future.pt")
+    return {"missing.pt": "not found", "empty.pt": "empty", "truncated.pt": "truncated or corrupt",
+            # random bytes are not a zip, so torch tries a legacy pickle and weights_only refuses it
+            "corrupt.pt": "refused to load", "pickle.pt": "unsafe pickle", "wrongkeys.pt": "missing keys",
+            "wrongstate.pt": "state_dict does not match", "future.pt": "unsupported format_version"}
+
+
+def test_bad_checkpoints_are_refused(trained, tmp_path, capsys):
+    ckpt, data = trained
+    for name, needle in _bad_checkpoints(tmp_path, ckpt).items():
+        out = tmp_path / f"out_{name}"
+        rc, _, err = run([tmp_path / name, "--out", out, "--data", data, *FAST], capsys)
+        assert rc == 2 and "CheckpointError" in err and needle in err, (name, err)
+        assert not out.exists()
+    assert not (tmp_path / "PWNED").exists(), "the pickle payload ran"
+
+
+def test_bad_output_dirs_are_refused(trained, tmp_path, capsys):
+    ckpt, _ = trained
+    (tmp_path / "afile").write_text("x")
+    cases = {tmp_path / "afile": "not a directory", tmp_path / "afile" / "sub": "cannot create parent"}
+    if sys.platform.startswith("linux"):
+        cases[pathlib.Path("/proc/pdckd-export-test")] = "proc"  # read-only for every user, root included
+    for out, needle in cases.items():
+        rc, _, err = run([ckpt, "--out", out, *FAST], capsys)
+        assert rc == 2 and "OutputDirError" in err and needle in err, (out, err)
+    if os.geteuid() != 0:  # root ignores permission bits
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        try:
+            rc, _, err = run([ckpt, "--out", ro / "out", *FAST], capsys)
+            assert rc == 2 and "not writable" in err
+        finally:
+            ro.chmod(0o700)
+
+
+def test_bad_options_and_missing_data(trained, tmp_path, capsys):
+    ckpt, data = trained
+    rc, _, err = run([ckpt, "--out", tmp_path / "o1", "--opset", "16", *FAST], capsys)
+    assert rc == 2 and "opset" in err
+    s = Student(StudentConfig(hidden=4))
+    save_student(tmp_path / "nodata.pt", s)
+    rc, _, err = run([tmp_path / "nodata.pt", "--out", tmp_path / "o2", *FAST], capsys)
+    assert rc == 2 and "--data" in err
+    rc, _, err = run([ckpt, "--out", tmp_path / "o3", "--data", tmp_path / "none.npz", *FAST], capsys)
+    assert rc == 2 and "DataError" in err and "not found" in err
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith("o")]
