@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -540,4 +540,6 @@ def test_bad_arguments_are_rejected(tmp_path):
     with pytest.raises(ValueError, match="acc_units"):
         load(tmp_path, acc_units="G")
     with pytest.raises(ValueError, match="moment_signs"):
-        load(tmp_path, options=replace(CamargoOptions(), moment_signs={"hip": 1}))
+        CamargoOptions(moment_signs={"hip": 1})
+    with pytest.raises(ValueError, match="direction"):
+        CamargoOptions(direction="guess")

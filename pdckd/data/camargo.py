@@ -93,8 +93,8 @@ Dropped cycles are counted per subject, activity (or mode folder when the activi
 reason, never filled: ``duration`` (outside ``[min_cycle_s, max_cycle_s]``), ``phase_invalid`` (the
 gcRight ramp between the two heel strikes is not a clean linear 0->100 % ramp: a missed event or a
 gap), ``label_mixed``, ``label_excluded``, ``out_of_range`` (the cycle runs past the end of the imu
-or id table), ``imu_nan``, ``moment_nan`` (moments NaN: off the force plates). A cycle is counted
-once, under the first reason in that order.
+or id table), ``imu_nan``, ``moment_nan`` (moments NaN: off the force plates). The checks run in
+that order and a cycle is counted once, under the first that fails.
 
 Hard errors (``DataError``, naming the file and the column): missing files or columns, non-numeric
 cells, empty tables, non-finite or non-increasing ``Header``, an IMU not at 200 Hz (e.g. a Header in
@@ -182,6 +182,16 @@ class CamargoOptions:
     time_tol_s: float = 0.05  # allowed disagreement of table start/end times within a trial
     imu_rate_tol: float = 0.05  # relative tolerance on the 200 Hz IMU rate
     check_signs: bool = True  # physiological sign/magnitude check per subject (module docstring)
+
+    def __post_init__(self) -> None:
+        if set(self.moment_signs) != set(JOINTS) or any(v not in (-1, 1) for v in self.moment_signs.values()):
+            raise ValueError(f"moment_signs must map each of {JOINTS} to +1 or -1, got {dict(self.moment_signs)}")
+        if not (isinstance(self.direction, Mapping) or self.direction in ("labels", "filename")):
+            raise ValueError(f"direction must be 'labels', 'filename' or a mapping, got {self.direction!r}")
+        if not 0 < self.min_cycle_s < self.max_cycle_s:
+            raise ValueError(f"need 0 < min_cycle_s < max_cycle_s, got {self.min_cycle_s}, {self.max_cycle_s}")
+        if not (self.phase_tol_pct > 0 and self.time_tol_s >= 0 and self.imu_rate_tol > 0):
+            raise ValueError("phase_tol_pct and imu_rate_tol must be > 0, time_tol_s >= 0")
 
 
 @dataclass(frozen=True)
@@ -666,13 +676,51 @@ def _subject_ids(names: Sequence[str]) -> dict[str, int]:
 # one trial
 
 
-@dataclass
+@dataclass(frozen=True)
 class _TrialCycles:
-    x: list[np.ndarray]
-    y: list[np.ndarray]
+    x: list[np.ndarray]  # each (101, 24) m/s^2, rad/s
+    y: list[np.ndarray]  # each (101, 3) N*m/kg
     duration: list[float]
     activity: list[int]
     report: TrialReport
+
+
+def _trial_labels(subject: str, mode: str, mode_dir: Path, stem: str, gc_path: Path, opt: CamargoOptions):
+    """How this trial's cycles get their activity: (labels or None, trial activity or None, how, conditions).
+
+    ``labels`` is (Header, canonical Label) from the conditions table; ``conditions`` is its
+    (path, Header) for the time-base checks, or None.
+    """
+    if mode == "treadmill":
+        return None, "treadmill", "folder", None
+    cond_path = _table_path(mode_dir, CONDITIONS, stem)
+    if opt.direction == "labels" or mode == "levelground":
+        if cond_path.is_file():
+            cond = _read_csv(cond_path, ("Header",), text=("Label",))
+            labels = (cond["Header"], np.array([_canon_label(v) for v in cond["Label"]]))
+            return labels, None, "labels", (cond_path, cond["Header"])
+        if mode == "levelground":
+            logger.warning("%s: no conditions table; every cycle of this levelground trial is taken as "
+                           "level walking (turns and stops included)", cond_path)
+            return None, "level_walk", "unlabelled", None
+        raise DataError(f"{cond_path}: file not found: the {mode} direction (ascent/descent) comes from its "
+                        "'Label' column; or set CamargoOptions.direction to 'filename' or a mapping")
+    d, how = _trial_direction(opt.direction, mode, subject, stem, gc_path)
+    return None, f"{mode}_{d}", how, None
+
+
+def _cycle_activity(labels, mode: str, t0: float, t1: float) -> tuple[str | None, str]:
+    """(activity, "") from the labels over [t0, t1), or (None, "label_mixed" | "label_excluded")."""
+    lt, lv = labels
+    i0, i1 = int(np.searchsorted(lt, t0, side="left")), int(np.searchsorted(lt, t1, side="left"))
+    sel = lv[i0:i1]
+    if sel.size == 0:  # labels sparser than the cycle: the label in force at its start
+        sel = lv[max(i0 - 1, 0):][:1]
+    uniq = set(sel.tolist())
+    if len(uniq) > 1:
+        return None, "label_mixed"
+    activity = _LABEL_ACTIVITY[mode].get(next(iter(uniq)))
+    return (activity, "") if activity else (None, "label_excluded")
 
 
 def _load_trial(subject: str, session: str, mode: str, mode_dir: Path, stem: str, mass: float,
@@ -684,32 +732,11 @@ def _load_trial(subject: str, session: str, mode: str, mode_dir: Path, stem: str
     imu = _read_csv(paths["imu"], ("Header",) + IMU_COLUMNS)
     idt = _read_csv(paths["id"], ("Header",) + tuple(ID_COLUMNS.values()))
     gc = _read_csv(paths["gcRight"], ("Header", "HeelStrike"))
+    labels, trial_activity, labelled_by, cond = _trial_labels(subject, mode, mode_dir, stem, paths["gcRight"], opt)
     times = {"imu": (paths["imu"], imu["Header"]), "id": (paths["id"], idt["Header"]),
              "gcRight": (paths["gcRight"], gc["Header"])}
-
-    labels = None
-    labelled_by = "folder"
-    trial_activity: str | None = {"levelground": "level_walk", "treadmill": "treadmill"}.get(mode)
-    if mode != "treadmill":
-        cond_path = _table_path(mode_dir, CONDITIONS, stem)
-        if opt.direction == "labels" or mode == "levelground":
-            if cond_path.is_file():
-                cond = _read_csv(cond_path, ("Header",), text=("Label",))
-                times["conditions"] = (cond_path, cond["Header"])
-                labels = (cond["Header"], np.array([_canon_label(s) for s in cond["Label"]]))
-                labelled_by = "labels"
-            elif mode == "levelground":
-                labelled_by = "unlabelled"
-                logger.warning("%s: no conditions table; every cycle of this levelground trial is taken "
-                               "as level walking (turns and stops included)", cond_path)
-            else:
-                raise DataError(f"{cond_path}: file not found: the {mode} direction (ascent/descent) comes "
-                                "from its 'Label' column; or set CamargoOptions.direction to 'filename' "
-                                "or a mapping")
-        if mode in ("ramp", "stair") and labels is None:
-            d, labelled_by = _trial_direction(opt.direction, mode, subject, stem, paths["gcRight"])
-            trial_activity = f"{mode}_{d}"
-
+    if cond is not None:
+        times["conditions"] = cond
     for path, t in times.values():
         _check_header(path, t)
     _check_imu_rate(paths["imu"], imu["Header"], opt.imu_rate_tol)
@@ -719,69 +746,64 @@ def _load_trial(subject: str, session: str, mode: str, mode_dir: Path, stem: str
     gyro_u = _detect_gyro_units(paths["imu"], imu, gyro_units)
     scale = np.array([(GRAVITY if acc_u == "g" else 1.0) if "_acc_" in c else
                       (math.pi / 180.0 if gyro_u == "deg/s" else 1.0) for c in CHANNELS])
+    t_imu = imu["Header"]
     imu_x = np.stack([imu[c] for c in IMU_COLUMNS], axis=1) * scale  # (M, 24) m/s^2, rad/s
     signs = np.array([opt.moment_signs[j] for j in JOINTS], dtype=np.float64)
+    t_id = idt["Header"]
     id_y = np.stack([idt[ID_COLUMNS[j]] for j in JOINTS], axis=1) * (signs / mass)  # (K, 3) N*m/kg
 
     dominant = {}
     for seg in SEGMENTS:
-        g = imu_x[:, [CHANNELS.index(f"{seg}_gyro_{a}") for a in "xyz"]]
+        g = imu_x[:, [CHANNELS.index(f"{seg}_gyro_{a}") for a in "xyz"]]  # (M, 3)
         g = g[np.isfinite(g).all(axis=1)]
         if g.shape[0] > 1:
             dominant[seg] = "xyz"[int(np.argmax(g.var(axis=0)))]
 
     t_gc, ramp = gc["Header"], gc["HeelStrike"]
     hs = heel_strikes_from_ramp(t_gc, ramp, path=paths["gcRight"])
-    frac = np.linspace(0.0, 1.0, SEQ_LEN)
-    out = _TrialCycles([], [], [], [], None)  # type: ignore[arg-type]
+    if hs.size < 2:
+        logger.warning("%s: fewer than 2 right heel strikes in 'HeelStrike': no cycles", paths["gcRight"])
+    frac = np.linspace(0.0, 1.0, SEQ_LEN)  # (101,) 0..100 % of the cycle
+    xs, ys, durations, activities = [], [], [], []
     kept: Counter = Counter()
     dropped: Counter = Counter()
     for t0, t1 in zip(hs[:-1], hs[1:]):
         dur = t1 - t0
         activity, label_problem = trial_activity, ""
         if labels is not None:
-            lt, lv = labels
-            sel = lv[(lt >= t0) & (lt < t1)]
-            if sel.size == 0:  # labels sparser than the cycle: the label in force at its start
-                sel = lv[max(int(np.searchsorted(lt, t0, side="right")) - 1, 0):][:1]
-            uniq = set(sel.tolist())
-            activity = _LABEL_ACTIVITY[mode].get(next(iter(uniq))) if len(uniq) == 1 else None
-            if activity is None:
-                label_problem = "label_mixed" if len(uniq) > 1 else "label_excluded"
+            activity, label_problem = _cycle_activity(labels, mode, t0, t1)
         group = activity or mode  # what a dropped cycle is counted under
+        # checks in the order of DROP_REASONS; a cycle is counted under the first that fails
         if not opt.min_cycle_s <= dur <= opt.max_cycle_s:
             dropped[(group, "duration")] += 1
             continue
-        inside = (t_gc > t0) & (t_gc < t1)
-        v, tv = ramp[inside], t_gc[inside]
+        i0, i1 = int(np.searchsorted(t_gc, t0, side="right")), int(np.searchsorted(t_gc, t1, side="left"))
+        v, tv = ramp[i0:i1], t_gc[i0:i1]  # the ramp strictly inside the cycle
         if v.size < 3 or not np.isfinite(v).all() or np.max(np.abs(v - 100.0 * (tv - t0) / dur)) > opt.phase_tol_pct:
             dropped[(group, "phase_invalid")] += 1
             continue
         if label_problem:
             dropped[(group, label_problem)] += 1
             continue
-        tq = t0 + frac * dur
-        xs, why = _resample(imu["Header"], imu_x, tq)
-        if xs is None:
-            dropped[(group, "out_of_range" if why == "out_of_range" else "imu_nan")] += 1
+        tq = t0 + frac * dur  # (101,) s
+        x, why_x = _resample(t_imu, imu_x, tq)  # (101, 24)
+        y, why_y = _resample(t_id, id_y, tq) if x is not None else (None, "")  # (101, 3)
+        if x is None or y is None:
+            if "out_of_range" in (why_x, why_y):
+                dropped[(group, "out_of_range")] += 1
+            else:
+                dropped[(group, "imu_nan" if x is None else "moment_nan")] += 1
             continue
-        ys, why = _resample(idt["Header"], id_y, tq)
-        if ys is None:
-            dropped[(group, "out_of_range" if why == "out_of_range" else "moment_nan")] += 1
-            continue
-        out.x.append(xs)
-        out.y.append(ys)
-        out.duration.append(dur)
-        out.activity.append(ACTIVITIES.index(activity))
+        xs.append(x)
+        ys.append(y)
+        durations.append(dur)
+        activities.append(ACTIVITIES.index(activity))
         kept[activity] += 1
-    trial_name = "/".join(p for p in (subject, session, mode, stem) if p)
-    if hs.size < 2:
-        logger.warning("%s: fewer than 2 right heel strikes in 'HeelStrike': no cycles", paths["gcRight"])
-    out.report = TrialReport(
-        subject=subject, mode=mode, trial=trial_name, heel_strikes=int(hs.size), kept=dict(kept),
-        dropped=dict(dropped), first_index=first_index, acc_units=acc_u, gyro_units=gyro_u,
-        labelled_by=labelled_by, gyro_dominant_axis=dominant)
-    return out
+    report = TrialReport(
+        subject=subject, mode=mode, trial="/".join(p for p in (subject, session, mode, stem) if p),
+        heel_strikes=int(hs.size), kept=dict(kept), dropped=dict(dropped), first_index=first_index,
+        acc_units=acc_u, gyro_units=gyro_u, labelled_by=labelled_by, gyro_dominant_axis=dominant)
+    return _TrialCycles(xs, ys, durations, activities, report)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -843,10 +865,6 @@ def load_camargo(
         raise ValueError(f"acc_units must be 'auto', 'g' or 'm/s^2', got {acc_units!r}")
     if gyro_units not in ("auto",) + GYRO_UNITS:
         raise ValueError(f"gyro_units must be 'auto', 'rad/s' or 'deg/s', got {gyro_units!r}")
-    if set(opt.moment_signs) != set(JOINTS) or any(s not in (-1, 1) for s in opt.moment_signs.values()):
-        raise ValueError(f"moment_signs must map each of {JOINTS} to +1 or -1, got {dict(opt.moment_signs)}")
-    if not (isinstance(opt.direction, Mapping) or opt.direction in ("labels", "filename")):
-        raise ValueError(f"direction must be 'labels', 'filename' or a mapping, got {opt.direction!r}")
     root = Path(root)
     if not root.is_dir():
         raise DataError(f"{root}: not a directory")
