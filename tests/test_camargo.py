@@ -223,6 +223,12 @@ def test_heel_strikes_from_ramp_styles():
     ramp3 = ramp.copy()
     ramp3[120:130] = np.nan
     np.testing.assert_allclose(heel_strikes_from_ramp(t, ramp3), hs_true, rtol=0, atol=1e-12)
+    # a stop: the ramp resets to 0 and stays there, then restarts; both events are reported (the
+    # "cycle" between them is the stop, which the loader then drops as phase_invalid / duration)
+    ramp4 = np.zeros_like(t)
+    ramp4[10:100] = np.linspace(0, 99, 90)
+    ramp4[130:] = 100 * (t[130:] - 1.295) / 1.4  # restarts at 1.295 s, between samples
+    np.testing.assert_allclose(heel_strikes_from_ramp(t, ramp4), [t[10], t[100], 1.295], rtol=0, atol=1e-12)
 
 
 def test_mass_normalisation_and_sign_mapping(tmp_path):

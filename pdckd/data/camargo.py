@@ -333,7 +333,7 @@ def _read_csv(path: Path, numeric: Sequence[str], text: Sequence[str] = ()) -> d
         with open(path, newline="", encoding="utf-8-sig") as f:
             reader = csv.reader(f)
             next(reader)
-            rows = [r for r in reader if r and any(c.strip() for c in r)]
+            rows = [r for r in reader if r and (len(r) > 1 or r[0].strip())]  # skip blank lines
     except (OSError, UnicodeDecodeError, csv.Error) as e:
         raise DataError(f"{path}: cannot read CSV: {e}") from e
     if not rows:
@@ -697,7 +697,8 @@ def _trial_labels(subject: str, mode: str, mode_dir: Path, stem: str, gc_path: P
     if opt.direction == "labels" or mode == "levelground":
         if cond_path.is_file():
             cond = _read_csv(cond_path, ("Header",), text=("Label",))
-            labels = (cond["Header"], np.array([_canon_label(v) for v in cond["Label"]]))
+            uniq, inverse = np.unique(cond["Label"], return_inverse=True)
+            labels = (cond["Header"], np.array([_canon_label(v) for v in uniq])[inverse])
             return labels, None, "labels", (cond_path, cond["Header"])
         if mode == "levelground":
             logger.warning("%s: no conditions table; every cycle of this levelground trial is taken as "
