@@ -122,7 +122,7 @@ from scipy.interpolate import CubicSpline
 from tqdm import tqdm
 
 from ..errors import DataError
-from ..schema import ACTIVITIES, CHANNELS, GRAVITY, JOINTS, SAMPLE_RATE_HZ, SEGMENTS, SEQ_LEN
+from ..schema import ACTIVITIES, CHANNELS, GRAVITY, JOINTS, SAGITTAL_AXIS, SAMPLE_RATE_HZ, SEGMENTS, SEQ_LEN
 from .dataset import SPLITS, GaitCycles
 
 logger = logging.getLogger(__name__)
@@ -928,7 +928,10 @@ def load_camargo(
                           if opt.check_signs else "disabled")
 
     ids = _subject_ids(names)
-    split_of = subject_split(names, seed)
+    with_cycles = sorted(set(subj))  # a subject with no usable cycle must not take a split's place
+    for s in sorted(set(names) - set(with_cycles)):
+        logger.warning("subject %s: no usable cycles (see the report's drop counts)", s)
+    split_of = subject_split(with_cycles, seed)
     cycles = GaitCycles(
         x=np.stack(xs).astype(np.float32),
         y=y,
@@ -940,11 +943,12 @@ def load_camargo(
     )
     report = LoadReport(
         root=str(root), trials=tuple(trials), subject_ids=ids,
-        splits={name: tuple(s for s in names if split_of[s] == i) for i, name in enumerate(SPLITS)},
+        splits={name: tuple(s for s in with_cycles if split_of[s] == i) for i, name in enumerate(SPLITS)},
         sign_checks=sign_checks, ignored=tuple(ignored))
     for seg, axes in report.gyro_dominant_axes().items():
-        if axes and max(axes, key=axes.get) != "xyz"[2]:
-            logger.warning("camargo %s gyro: largest variance mostly on axis %s, not z (schema.SAGITTAL_AXIS); "
-                           "the physics loss reads the sagittal rate from z", seg, max(axes, key=axes.get))
+        if axes and max(axes, key=axes.get) != "xyz"[SAGITTAL_AXIS]:
+            logger.warning("camargo %s gyro: largest variance mostly on axis %s, not %s (schema.SAGITTAL_AXIS), "
+                           "where the physics loss reads the sagittal rate", seg, max(axes, key=axes.get),
+                           "xyz"[SAGITTAL_AXIS])
     logger.info("%s", report.summary())
     return cycles, report
