@@ -111,7 +111,12 @@ def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cf
          eval_fn: Callable[[], dict], state_path: Path, progress: bool) -> list[dict]:
     """Generic resumable AdamW loop. Keeps (and finally loads) the weights of the best val epoch."""
     params = [p for m in modules.values() for p in m.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    # Physics parameters are physical quantities (Cholesky factor, gravity coefficients): weight
+    # decay would pull the inertia towards zero rather than regularise a network, so none there.
+    groups = [{"params": [p for k, m in modules.items() if k != "physics" for p in m.parameters() if p.requires_grad]},
+              {"params": [p for p in modules["physics"].parameters() if p.requires_grad] if "physics" in modules else [],
+               "weight_decay": 0.0}]
+    opt = torch.optim.AdamW([g for g in groups if g["params"]], lr=cfg.lr, weight_decay=cfg.weight_decay)
     steps = math.ceil(n_train / cfg.batch_size)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, _schedule(cfg, epochs, steps))
     history: list[dict] = []
