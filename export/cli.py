@@ -36,7 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "training cycles, unrolled GRU), none (fp32 only)")
     p.add_argument("--gru-form", choices=("scan", "unrolled"), default=None,
                    help="MatMul form of the GRU for the int8 model (default: the one the --quantize mode needs)")
-    p.add_argument("--per-channel", action="store_true", help="per-output-channel int8 weight scales")
+    p.add_argument("--per-tensor", action="store_true",
+                   help="one int8 scale per weight matrix instead of per output channel (smaller, less accurate)")
+    p.add_argument("--fp32-head", action="store_true",
+                   help="keep the folded 3 x H head in fp32 (int8 GRU only): ~1 KB more, measured ~3x less int8 error")
     p.add_argument("--data", default=None,
                    help="labelled cycles to verify on: 'synthetic' or a path (default: the data named in the checkpoint)")
     p.add_argument("--size", default=None, help="synthetic data size (default: the checkpoint's, else 'default')")
@@ -104,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
                               "mismatches": getattr(e, "mismatches", [])}, indent=2))
         else:
             print(f"pdckd-export: {type(e).__name__}: {e}", file=sys.stderr)
+            if any(m.startswith("int8") for m in getattr(e, "mismatches", [])):
+                print("pdckd-export: hint: --fp32-head keeps the tiny head in fp32 (measured ~3x less int8 error); "
+                      "--quantize none ships fp32 only", file=sys.stderr)
             print(f"pdckd-export: {out} left unchanged", file=sys.stderr)
         return code
 
@@ -112,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
         from .cycles import resolve_cycles
 
         cfg = ExportConfig(
-            opset=args.opset, quantize=args.quantize, gru_form=args.gru_form, per_channel=args.per_channel,
+            opset=args.opset, quantize=args.quantize, gru_form=args.gru_form, per_channel=not args.per_tensor, head_int8=not args.fp32_head,
             budget=Budget(args.max_abs, args.int8_rmse_rel, args.int8_r2_drop, args.min_compression),
             reference_cycles=args.reference_cycles, max_val_cycles=args.max_val_cycles,
             latency_runs=args.latency_runs, threads=args.threads, default_variant=args.default_variant,

@@ -39,7 +39,8 @@ class ExportConfig:
     opset: int = 17
     quantize: str = "dynamic"  # one of quantize.QUANT_MODES
     gru_form: str | None = None  # MatMul-GRU form; None = the one the mode needs (quantize.FORM_FOR_MODE)
-    per_channel: bool = False  # per-output-channel weight scales (measured: no accuracy gain here, bigger file)
+    per_channel: bool = True  # per-output-channel weight scales (measured: RMSE +1.5 % vs +2.3 % per-tensor, see quantize.py)
+    head_int8: bool = True  # contract: head weights int8 too; False keeps the tiny head fp32 (more accurate)
     budget: parity.Budget = field(default_factory=parity.Budget)
     reference_cycles: int = 4  # ONNX reference evaluator is pure numpy: a few cycles suffice as an independent check
     max_val_cycles: int | None = None  # None: every validation cycle
@@ -146,13 +147,13 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
             onnx_export.save_inline(mm_model, mm_path)
             onnx_export.check_onnx(mm_path, expect=seq_sig)
         if cfg.quantize == "dynamic":
-            quantize.quantize_dynamic_int8(mm_model, d / INT8_FILE, per_channel=cfg.per_channel)
+            quantize.quantize_dynamic_int8(mm_model, d / INT8_FILE, per_channel=cfg.per_channel, head_int8=cfg.head_int8)
         elif cfg.quantize == "static":
             train = data.select("train")
             if len(train) == 0:
                 raise DataError("static quantisation calibrates on training cycles, but the 'train' split is empty")
             quantize.quantize_static_int8(mm_model, d / INT8_FILE, np.asarray(train.x[:cfg.calib_cycles], np.float32),
-                                          per_channel=cfg.per_channel)
+                                          per_channel=cfg.per_channel, head_int8=cfg.head_int8)
         if cfg.quantize != "none":
             int8_model = onnx_export.check_onnx(d / INT8_FILE, expect=seq_sig)
             if not quantize.int8_weight_names(int8_model):
@@ -195,7 +196,7 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
         models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op")}
         if cfg.quantize != "none":
             models["int8"] = file_entry(d / INT8_FILE, form=f"matmul_{cfg.form}", quantization={
-                "mode": cfg.quantize, "weights": "int8", "per_channel": cfg.per_channel,
+                "mode": cfg.quantize, "weights": "int8", "per_channel": cfg.per_channel, "head_int8": cfg.head_int8,
                 "activations": "uint8 per call (dynamic)" if cfg.quantize == "dynamic" else "uint8 static (MinMax calibration)",
                 "int8_initializers": sorted(quantize.int8_weight_names(int8_model))})
         models["step"] = file_entry(d / STEP_FILE, inputs=step_sig["inputs"], outputs=step_sig["outputs"],

@@ -8,6 +8,10 @@ Modes (measured on this machine; see the export note for numbers):
   ``W_hh`` inside the Scan body is quantised once: the file is ~3.5x smaller than fp32. On the
   ``unrolled`` form the 101 written-out steps cost ~1800 nodes of graph structure, so the file is
   barely smaller than fp32 although every weight is int8.
+- Weight scales are per output channel by default: measured on a hidden-128 student (R^2 0.998),
+  per-tensor scales raised the worst joint's RMSE by 2.3 % (over the 2 % budget), per-channel by
+  1.5 %, for 6 % more bytes. ``head_int8=False`` keeps the 3 x H head in fp32 (+1.1 KB at H = 128),
+  which measured 0.5 %: the head's rounding reaches the output directly.
 - ``static``: ``quantize_static`` in QDQ format with MinMax calibration on training cycles, MatMul
   nodes only (quantising the gate element-wise ops too made the recurrence less accurate and the
   graph ~3x larger). onnxruntime's static quantiser does not descend into a Scan body (measured: the
@@ -50,7 +54,15 @@ def _quiet_root():
         logging.root.removeFilter(f)
 
 
-def quantize_dynamic_int8(fp32: onnx.ModelProto, out_path: Path, *, per_channel: bool = False) -> Path:
+HEAD_NODE = "head_matmul"  # the folded head's MatMul in gru_ops graphs
+
+
+def _excluded(head_int8: bool) -> list[str]:
+    return [] if head_int8 else [HEAD_NODE]
+
+
+def quantize_dynamic_int8(fp32: onnx.ModelProto, out_path: Path, *, per_channel: bool = True,
+                          head_int8: bool = True) -> Path:
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
     with tempfile.TemporaryDirectory(dir=out_path.parent, prefix=".quant-") as tmp, _quiet_root():
@@ -58,7 +70,8 @@ def quantize_dynamic_int8(fp32: onnx.ModelProto, out_path: Path, *, per_channel:
         onnx.save_model(fp32, str(src))
         try:
             quantize_dynamic(src, out_path, weight_type=QuantType.QInt8, per_channel=per_channel,
-                             op_types_to_quantize=["MatMul"], extra_options={"EnableSubgraph": True})
+                             op_types_to_quantize=["MatMul"], nodes_to_exclude=_excluded(head_int8),
+                             extra_options={"EnableSubgraph": True})
         except Exception as e:
             raise ExportError(f"dynamic int8 quantisation failed: {type(e).__name__}: {e}") from e
     return out_path
@@ -83,7 +96,7 @@ def _cycle_reader(x: np.ndarray, input_name: str, batch: int = 16):
 
 
 def quantize_static_int8(fp32: onnx.ModelProto, out_path: Path, calib_x: np.ndarray, *, input_name: str = "imu",
-                         per_channel: bool = False) -> Path:
+                         per_channel: bool = True, head_int8: bool = True) -> Path:
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
 
     if calib_x.ndim != 3 or len(calib_x) == 0:
@@ -93,7 +106,7 @@ def quantize_static_int8(fp32: onnx.ModelProto, out_path: Path, calib_x: np.ndar
         onnx.save_model(fp32, str(src))
         try:
             quantize_static(src, out_path, _cycle_reader(calib_x, input_name), quant_format=QuantFormat.QDQ,
-                            op_types_to_quantize=["MatMul"], per_channel=per_channel,
+                            op_types_to_quantize=["MatMul"], nodes_to_exclude=_excluded(head_int8), per_channel=per_channel,
                             activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                             calibrate_method=CalibrationMethod.MinMax)
         except Exception as e:
