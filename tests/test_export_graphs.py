@@ -206,3 +206,14 @@ def test_check_onnx_rejects_bad_files(tmp_path, seq):
         onnx_export.check_onnx(tmp_path / "ext.onnx")
     with pytest.raises(ExportError, match="opset"):
         onnx_export.check_onnx(path, min_opset=99)
+
+
+def test_fp32_head_option_quantises_only_the_gru(tmp_path):
+    _, f = _folded(hidden=16)
+    mm = gru_ops.build_matmul_gru(folded_weights(f), form="scan")
+    m = onnx_export.check_onnx(quantize.quantize_dynamic_int8(mm, tmp_path / "q.onnx", head_int8=False))
+    ops = _ops(m.graph)
+    assert ops["MatMulInteger"] == 2 and ops["MatMul"] == 1  # input projection + W_hh int8; head fp32
+    head = [n for n in m.graph.node if n.name == quantize.HEAD_NODE]
+    assert head and head[0].op_type == "MatMul"
+    assert {t.name: t.data_type for t in m.graph.initializer}["head_W_T"] == onnx.TensorProto.FLOAT
