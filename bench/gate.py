@@ -4,7 +4,7 @@ Absolute times say more about the CI machine than about the code: a runner twice
 every figure. A ratio of two workloads timed interleaved in the same run cancels the machine's speed
 (to first order) and its drift during the run. Each gate metric is therefore
 
-    <backend>.<stat> / <backend>.<stat>        e.g. student.ort_fp32.p50 / reference.ort_gru.p50
+    <backend>.<stat> / <backend>.<stat>        e.g. student.ort_fp32.min / reference.ort_gru.min
 
 where ``reference.ort_gru`` is a fixed GRU(24->128) yardstick built from seeded weights inside the
 bench (backends.reference_gru_onnx), run by the same onnxruntime with the same settings. The ratio
@@ -18,6 +18,14 @@ does. A metric fails when
 stored in the baseline with the figures it was derived from. Only slow-downs fail; a ratio below
 ``baseline / threshold`` is reported as an improvement (re-baseline to lock it in).
 A metric whose backend did not run fails too: a broken int8 export must not pass by being absent.
+
+Why ``min`` (the fastest of the ~150 interleaved calls) and not p50: other processes only ever
+*add* time to a call, so the minimum is the least contaminated estimate of a workload's cost
+(the reasoning behind ``timeit``'s advice to take the min). Measured here with ``pdckd-bench noise``
+(5 fresh quick runs each, 2 shared cores at load average 2.5-8), the worst deviation of one run's
+ratio from the median was 1.03-1.06 for min, 1.02-1.09 for p10, 1.12-1.34 for p50 and up to 3.9
+for p90. The gate's threshold (1.25, see noise.py and baseline.json) therefore sits ~4x above the
+noise of the min ratios while still catching a 25 % slow-down of our artifact.
 """
 
 from __future__ import annotations
@@ -36,16 +44,17 @@ BASELINE_VERSION = 1
 
 #: the gated ratios (numerator, denominator); stats are batch-1 per-call figures
 GATE_METRICS: tuple[tuple[str, str], ...] = (
-    ("student.ort_fp32.p50", "reference.ort_gru.p50"),
-    ("student.ort_int8.p50", "reference.ort_gru.p50"),
-    ("student.ort_step.p50", "reference.ort_gru.p50"),
-    ("student.runtime.p50", "student.ort_fp32.p50"),
+    ("student.ort_fp32.min", "reference.ort_gru.min"),
+    ("student.ort_int8.min", "reference.ort_gru.min"),
+    ("student.ort_step.min", "reference.ort_gru.min"),
+    ("student.runtime.min", "student.ort_fp32.min"),
 )
 #: used by --write-baseline when no --threshold is given; derived in noise.py's measurement
 #: (pdckd-bench noise), see DEFAULT_THRESHOLD_BASIS and the committed baseline's "noise" record.
-DEFAULT_THRESHOLD = 1.5
-DEFAULT_THRESHOLD_BASIS = "TODO"
-_STATS = {"p50": "p50_us", "p90": "p90_us", "p99": "p99_us", "min": "min_us", "mean": "mean_us"}
+DEFAULT_THRESHOLD = 1.25
+DEFAULT_THRESHOLD_BASIS = ("gate.DEFAULT_THRESHOLD: max(1.25, 1 + 2 x worst single-run deviation) from pdckd-bench "
+                           "noise on 2 shared cores, worst min-ratio deviation 1.058 -> floor 1.25 applies")
+_STATS = {"p10": "p10_us", "p50": "p50_us", "p90": "p90_us", "p99": "p99_us", "min": "min_us", "mean": "mean_us"}
 
 
 class GateError(ValueError):

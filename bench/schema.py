@@ -25,7 +25,7 @@ A latency entry::
     model, engine, unit ("cycle" | "sample"), artifact|null, status ("ok" | "skipped" | "failed"),
     reason (null when ok, else a string saying why)
     when ok:  cold_start {repeats, session_ms, first_call_ms, total_ms, total_ms_first, total_ms_max}
-              batch1 {n, min_us, p50_us, p90_us, p99_us, max_us, mean_us, std_us}   (per call)
+              batch1 {n, min_us, p10_us, p50_us, p90_us, p99_us, max_us, mean_us, std_us}   (per call)
               throughput {batch, n, p50_ms_per_batch, items_per_s, item}
               parity {against, max_abs, mean_abs}  (N*m/kg; absent for the truth itself)
 
@@ -88,12 +88,12 @@ def _latency_entry(e, path: str) -> None:
     _check(_int(cs["repeats"]) and cs["repeats"] >= 1, f"{path}.cold_start.repeats", "an int >= 1", cs["repeats"])
     _nonneg(cs, f"{path}.cold_start", ("session_ms", "first_call_ms", "total_ms", "total_ms_first", "total_ms_max"))
     b = e["batch1"]
-    keys = ("min_us", "p50_us", "p90_us", "p99_us", "max_us")
+    keys = ("min_us", "p10_us", "p50_us", "p90_us", "p99_us", "max_us")
     _need(b, f"{path}.batch1", ("n", *keys, "mean_us", "std_us"))
     _check(_int(b["n"]) and b["n"] >= 1, f"{path}.batch1.n", "an int >= 1", b["n"])
     _nonneg(b, f"{path}.batch1", (*keys, "mean_us", "std_us"))
     vals = [b[k] for k in keys]
-    _check(all(a <= c for a, c in zip(vals, vals[1:])), f"{path}.batch1", "min <= p50 <= p90 <= p99 <= max", vals)
+    _check(all(a <= c for a, c in zip(vals, vals[1:])), f"{path}.batch1", "min <= p10 <= p50 <= p90 <= p99 <= max", vals)
     _check(b["min_us"] <= b["mean_us"] <= b["max_us"], f"{path}.batch1.mean_us", "within [min, max]", b["mean_us"])
     t = e["throughput"]
     _need(t, f"{path}.throughput", ("batch", "n", "p50_ms_per_batch", "items_per_s", "item"))

@@ -58,22 +58,29 @@ def artifacts_table(doc: dict) -> str:
     return "\n".join(rows)
 
 
+def _max(v):
+    return max(v) if isinstance(v, list) and v and all(isinstance(a, (int, float)) for a in v) else v
+
+
 def parity_table(doc: dict) -> str:
+    """The manifest's parity record (pdckd.export.parity.ParityReport), worst joint per check."""
     p = doc["parity_manifest"]
+    if p is None:
+        return "### Parity (manifest)\n\nno model directory"
     if not p:
-        return "### Parity (manifest)\n\nnone recorded" if p is not None else "### Parity (manifest)\n\nno model directory"
-    rows = ["### Parity (from the manifest, as verified at export)", "", "| check | value |", "|---|---|"]
-
-    def walk(prefix: str, v) -> None:
-        if isinstance(v, dict):
-            for k, w in v.items():
-                walk(f"{prefix}.{k}" if prefix else str(k), w)
-        elif isinstance(v, float):
-            rows.append(f"| {prefix} | {v:.3g} |")
-        else:
-            rows.append(f"| {prefix} | {v} |")
-
-    walk("", p)
+        return "### Parity (manifest)\n\nnone recorded"
+    rows = ["### Parity (from the manifest, verified at export; worst joint, N·m/kg)", "",
+            "| check | value | passed |", "|---|---|---|"]
+    for name, c in (p.get("fp32_vs_pytorch_unfolded") or {}).items():
+        rows.append(f"| fp32 {name}: max abs vs PyTorch ({c.get('cycles')} cycles) | {_max(c.get('max_abs')):.2e} | "
+                    f"{c.get('passed')} |")
+    q = p.get("int8")
+    if isinstance(q, dict):
+        for k, label in (("max_abs_vs_fp32", "int8 max abs vs fp32"), ("rmse_increase_rel", "int8 RMSE increase (rel.)"),
+                         ("r2_drop", "int8 R² drop"), ("compression", "int8 compression (fp32/int8 bytes)")):
+            if k in q:
+                rows.append(f"| {label} | {_max(q[k]):.4g} | {q.get('passed')} |")
+    rows.append(f"| all checks | {len(p.get('mismatches') or [])} mismatches | {p.get('passed')} |")
     return "\n".join(rows)
 
 

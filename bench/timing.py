@@ -31,6 +31,7 @@ class LatencyStats:
 
     n: int
     min_us: float
+    p10_us: float
     p50_us: float
     p90_us: float
     p99_us: float
@@ -50,8 +51,8 @@ def summarize(samples_ns) -> LatencyStats:
     if not np.all(np.isfinite(a)) or np.any(a < 0):
         raise ValueError("summarize: samples must be finite and >= 0 nanoseconds")
     us = a / 1e3
-    p50, p90, p99 = np.percentile(us, [50, 90, 99], method=PERCENTILE_METHOD)
-    return LatencyStats(n=int(us.size), min_us=float(us.min()), p50_us=float(p50), p90_us=float(p90),
+    p10, p50, p90, p99 = np.percentile(us, [10, 50, 90, 99], method=PERCENTILE_METHOD)
+    return LatencyStats(n=int(us.size), min_us=float(us.min()), p10_us=float(p10), p50_us=float(p50), p90_us=float(p90),
                         p99_us=float(p99), max_us=float(us.max()), mean_us=float(us.mean()),
                         std_us=float(us.std(ddof=1)) if us.size > 1 else 0.0)
 

@@ -1,0 +1,191 @@
+"""pdckd.bench.gate / noise / targets on synthetic bench documents: pass, fail, and bad baselines."""
+
+import json
+
+import pytest
+
+from pdckd.bench import gate, noise, targets
+
+BASE_US = {  # plausible per-call minima, µs
+    "student.ort_fp32": 300.0, "student.ort_int8": 700.0, "student.ort_step": 17.0, "student.runtime": 320.0,
+    "student.openvino_f32": 400.0, "student.torch_eager": 1500.0, "teacher.torch_eager": 9000.0,
+    "reference.ort_gru": 290.0, "reference.numpy_gru": 2100.0,
+}
+
+
+def make_doc(scale: dict | None = None, factor: float = 1.0, skip: tuple = (), hidden: int = 128) -> dict:
+    """A minimal document: every stat = base * factor * scale[backend] (factor = machine speed)."""
+    lat = {}
+    for name, us in BASE_US.items():
+        model, engine = name.split(".")
+        if name in skip:
+            lat[name] = {"model": model, "engine": engine, "unit": "cycle", "status": "skipped", "reason": "not installed"}
+            continue
+        v = us * factor * (scale or {}).get(name, 1.0)
+        stats = {"n": 150, "min_us": v, "p10_us": v * 1.05, "p50_us": v * 1.1, "p90_us": v * 1.3, "p99_us": v * 2,
+                 "max_us": v * 3, "mean_us": v * 1.2, "std_us": v * 0.1}
+        lat[name] = {"model": model, "engine": engine, "unit": "sample" if "step" in name else "cycle",
+                     "status": "ok", "reason": None, "batch1": stats,
+                     "cold_start": {"repeats": 2, "session_ms": 3.0, "first_call_ms": 1.0, "total_ms": 4.0,
+                                    "total_ms_first": 5.0, "total_ms_max": 5.0}}
+    return {"latency": lat, "model": {"hidden": hidden, "layers": 1, "dir": "x"}, "mode": "quick",
+            "settings": {"threads": 2}, "machine": {"cpu_model": "test", "logical_cores": 2, "load_average_start": None,
+                                                   "load_average_end": None, "libraries": {}}}
+
+
+def baseline_of(doc: dict, threshold: float = 1.25) -> dict:
+    return gate.make_baseline(gate.measured_ratios(doc), threshold, model=doc["model"],
+                              source=gate.source_record(doc, runs=1), basis="test")
+
+
+def test_identical_run_passes_and_names_every_metric():
+    doc = make_doc()
+    checks = gate.check(doc, baseline_of(doc))
+    assert [c.metric for c in checks] == [gate.metric_name(n, d) for n, d in gate.GATE_METRICS]
+    assert all(c.passed for c in checks)
+    # ratios are exact quotients of the synthetic figures
+    fp32 = checks[0]
+    assert fp32.measured_ratio == pytest.approx(300.0 / 290.0, rel=1e-12, abs=0)  # same arithmetic both sides
+
+
+def test_a_uniformly_slower_machine_passes():
+    """A CI machine 2.7x slower moves every absolute time, not the in-run ratios."""
+    checks = gate.check(make_doc(factor=2.7), baseline_of(make_doc()))
+    assert all(c.passed for c in checks)
+
+
+def test_regression_fails_with_metric_baseline_measured_and_threshold():
+    base = baseline_of(make_doc(), threshold=1.25)
+    checks = gate.check(make_doc(scale={"student.ort_fp32": 1.30}), base)
+    bad = [c for c in checks if not c.passed]
+    assert [c.metric for c in bad] == ["student.ort_fp32.min/reference.ort_gru.min"]
+    msg = bad[0].message
+    for part in ("REGRESSION", "student.ort_fp32.min/reference.ort_gru.min", f"{300 / 290:.3f}",
+                 f"{300 * 1.3 / 290:.3f}", "1.25"):
+        assert part in msg
+    # the runtime's overhead ratio is runtime/ort_fp32: a slower fp32 model makes it *smaller*, still passing
+    rt = next(c for c in checks if c.metric.startswith("student.runtime"))
+    assert rt.passed and rt.measured_ratio < rt.baseline_ratio
+
+
+def test_threshold_edge_is_inclusive():
+    base = baseline_of(make_doc(), threshold=1.25)
+    at = gate.check(make_doc(scale={"student.ort_step": 1.25 * (1 - 1e-9)}), base)
+    over = gate.check(make_doc(scale={"student.ort_step": 1.25 * (1 + 1e-6)}), base)
+    assert all(c.passed for c in at)
+    assert [c.passed for c in over] == [True, True, False, True]
+
+
+def test_improvement_passes_and_says_rebaseline():
+    checks = gate.check(make_doc(scale={"student.ort_int8": 0.5}), baseline_of(make_doc()))
+    c = next(c for c in checks if "ort_int8" in c.metric)
+    assert c.passed and "re-baseline" in c.message
+
+
+def test_missing_backend_fails_not_passes():
+    checks = gate.check(make_doc(skip=("student.ort_int8",)), baseline_of(make_doc()))
+    c = next(c for c in checks if "ort_int8" in c.metric)
+    assert not c.passed and c.measured_ratio is None
+    assert "cannot be measured" in c.message and "not installed" in c.message
+
+
+def test_baseline_for_another_model_is_refused():
+    with pytest.raises(gate.GateError, match="hidden=128.*hidden=64"):
+        gate.check(make_doc(hidden=64), baseline_of(make_doc()))
+
+
+def test_gate_record_passed_is_and_of_metrics():
+    b = baseline_of(make_doc())
+    rec = gate.gate_record(gate.check(make_doc(scale={"student.ort_fp32": 2}), b), "b.json", b)
+    assert rec["passed"] is False and sum(not m["passed"] for m in rec["metrics"]) == 1
+
+
+def test_baseline_roundtrip(tmp_path):
+    b = baseline_of(make_doc())
+    p = gate.write_baseline(tmp_path / "sub" / "b.json", b)
+    assert gate.load_baseline(p) == json.loads(json.dumps(b))
+    assert not list((tmp_path / "sub").glob(".*tmp"))  # atomic write leaves no temp file
+
+
+@pytest.mark.parametrize("mutate,match", [
+    (lambda b: b.update(schema="other"), "not a pdckd-bench-baseline"),
+    (lambda b: b.update(schema_version=99), "schema_version 99"),
+    (lambda b: b.update(threshold=1.0), "threshold must be a number > 1"),
+    (lambda b: b.update(metrics={}), "no metrics"),
+    (lambda b: b["metrics"].update({"student.ort_fp32.min": {"ratio": 1.0}}), "not a ratio"),
+    (lambda b: b["metrics"].update({"student.ort_fp32.p42/reference.ort_gru.min": {"ratio": 1.0}}), "p42"),
+    (lambda b: b["metrics"].update({"student.ort_fp32.min/reference.ort_gru.min": {"ratio": -1}}), "positive 'ratio'"),
+])
+def test_bad_baselines_are_refused_with_a_reason(tmp_path, mutate, match):
+    b = baseline_of(make_doc())
+    mutate(b)
+    p = tmp_path / "b.json"
+    p.write_text(json.dumps(b))
+    with pytest.raises(gate.GateError, match=match):
+        gate.load_baseline(p)
+
+
+def test_missing_and_corrupt_baseline_files(tmp_path):
+    with pytest.raises(gate.GateError, match="not found"):
+        gate.load_baseline(tmp_path / "nope.json")
+    (tmp_path / "c.json").write_text('{"schema": "pdckd-bench-baseline", ')
+    with pytest.raises(gate.GateError, match="not valid JSON"):
+        gate.load_baseline(tmp_path / "c.json")
+
+
+def test_make_baseline_refuses_unmeasured_metrics_and_bad_threshold():
+    r = gate.measured_ratios(make_doc(skip=("student.runtime",)))
+    with pytest.raises(gate.GateError, match="unmeasured"):
+        gate.make_baseline(r, 1.25, model={}, source={}, basis="")
+    with pytest.raises(gate.GateError, match="threshold"):
+        gate.make_baseline(gate.measured_ratios(make_doc()), 0.9, model={}, source={}, basis="")
+
+
+def test_committed_baseline_is_valid_and_gates_every_metric():
+    b = gate.load_baseline(gate.default_baseline_path())
+    assert set(b["metrics"]) == {gate.metric_name(n, d) for n, d in gate.GATE_METRICS}
+    assert b["model"]["hidden"] == 128 and b["threshold"] > 1.0 and b["threshold_basis"]
+    assert b["noise"]["repeats"] >= 5  # the threshold was derived from measured run-to-run noise
+
+
+# ---------------------------------------------------------------- noise
+
+
+def test_noise_summary_and_threshold():
+    docs = [make_doc(scale={"student.ort_fp32": s}) for s in (1.0, 1.1, 0.95, 1.02, 1.0)]
+    summ = noise.summarize(docs)
+    m = summ["student.ort_fp32.min/reference.ort_gru.min"]
+    assert m["gated"] and m["median"] == pytest.approx(300 * 1.0 / 290, rel=1e-12, abs=0)
+    assert m["worst_dev"] == pytest.approx(1.1, rel=1e-12, abs=0)  # 1.1 / median 1.0
+    assert m["spread"] == pytest.approx(1.1 / 0.95, rel=1e-12, abs=0)
+    assert not summ["student.ort_fp32.p50/reference.ort_gru.p50"]["gated"]
+    th, basis = noise.threshold_from(summ)
+    assert th == noise.THRESHOLD_FLOOR  # 1 + 2 x 0.1 = 1.2 is below the floor
+    assert "student.ort_fp32.min/reference.ort_gru.min" in basis
+    th_big, _ = noise.threshold_from(noise.summarize([make_doc(scale={"student.ort_int8": s}) for s in (1, 1.3, 1)]))
+    assert th_big == pytest.approx(1.6, abs=0.005)  # 1 + 2 x 0.3
+
+
+def test_noise_needs_a_measured_metric():
+    docs = [make_doc(skip=tuple(BASE_US)), make_doc(skip=tuple(BASE_US))]
+    with pytest.raises(gate.GateError, match="no gated metric"):
+        noise.threshold_from(noise.summarize(docs))
+
+
+# ---------------------------------------------------------------- targets
+
+
+def test_targets_are_computed_from_the_run():
+    t = {x["name"]: x for x in targets.evaluate(make_doc())}
+    assert t["student ort fp32 p50"]["met"] is True  # 330 µs <= 500
+    assert t["student ort fp32 p50"]["measured"] == pytest.approx(330.0, rel=1e-12, abs=0)
+    assert t["ort fp32 faster than OpenVINO f32"]["met"] is True
+    assert t["ort fp32 vs PyTorch eager"]["measured"] == pytest.approx(5.0, rel=1e-12, abs=0)
+    assert t["student ort fp32 vs teacher"]["met"] is True
+    assert t["step model p50"]["met"] is True  # 17 * 1.1 = 18.7 µs <= 30
+    slow = {x["name"]: x for x in targets.evaluate(make_doc(scale={"student.ort_step": 2.0, "student.openvino_f32": 0.5},
+                                                            skip=("teacher.torch_eager",)))}
+    assert slow["step model p50"]["met"] is False and "1.25x the target" in slow["step model p50"]["note"]
+    assert slow["ort fp32 faster than OpenVINO f32"]["met"] is False
+    assert slow["student ort fp32 vs teacher"]["met"] is None and "skipped" in slow["student ort fp32 vs teacher"]["note"]
+    assert t["cold start"]["met"] is True and "student.runtime" in t["cold start"]["note"]
