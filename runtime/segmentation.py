@@ -36,10 +36,12 @@ class DetectorConfig:
     trough_window_s: float = 0.25  # give up waiting for the rise this long after the zero crossing
     stale_s: float = 4.0  # forget the peak history after this long without a swing peak
     sign: float = 1.0  # +1 when forward swing reads positive on the sensor axis (pdckd's synthetic data)
+    timing: str = "zero_crossing"  # time stamp of a confirmed heel strike: "zero_crossing" or "minimum"
 
     def __post_init__(self) -> None:
         if not (self.min_swing_peak > 0 and 0 < self.peak_fraction < 1 and self.history >= 1 and self.rise > 0
-                and self.trough_window_s > 0 and self.stale_s > 0 and self.sign in (1.0, -1.0)):
+                and self.trough_window_s > 0 and self.stale_s > 0 and self.sign in (1.0, -1.0)
+                and self.timing in ("zero_crossing", "minimum")):
             raise ValueError(f"invalid DetectorConfig {self}")
 
 
@@ -60,6 +62,7 @@ class HeelStrikeDetector:
         self._pk = 0.0
         self._pk_t = 0.0
         self._cross_t = 0.0
+        self._zc_t = 0.0
         self._min = 0.0
         self._min_t = 0.0
         self._before = None  # (t, s) of the sample before the running minimum
@@ -108,6 +111,11 @@ class HeelStrikeDetector:
             if s > self._pk:
                 self._pk, self._pk_t = s, t
             elif s <= 0.0:
+                # zero crossing, linearly interpolated between the last positive sample and this one
+                if prev is not None and prev[1] > 0.0:
+                    self._zc_t = prev[0] + (t - prev[0]) * prev[1] / (prev[1] - s)
+                else:
+                    self._zc_t = t
                 self._peaks.append(self._pk)
                 self._last_peak_t = self._pk_t
                 self._update_threshold()
@@ -123,5 +131,5 @@ class HeelStrikeDetector:
             self._after = (t, s)
         if s >= self._min + self.cfg.rise or t - self._cross_t > self.cfg.trough_window_s:
             self._state = SEEK
-            return self._refined()
+            return self._zc_t if self.cfg.timing == "zero_crossing" else self._refined()
         return None

@@ -1,38 +1,84 @@
 """Model artifacts and streams for the runtime tests (owned by the runtime tests, not a conftest).
 
-``make_artifacts`` builds a tiny, randomly initialised Student (hidden 16-32), saves it with
-``pdckd.checkpoint.save_student`` and exports it. TEMPORARY: until pdckd.export lands this module
-writes the contract itself (docs/contracts.md); it is switched to the real export afterwards.
+``make_artifacts`` trains a tiny Student (hidden 16) for a second on learnable cycles, saves it
+with ``pdckd.checkpoint.save_student`` and exports it with the real export pipeline
+(``pdckd.export.pipeline.run_export``), so the runtime is tested on exactly what pdckd-export writes.
 """
 
 from __future__ import annotations
 
-import datetime
-import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
 
 
-def _sha(p: Path) -> str:
-    return hashlib.sha256(p.read_bytes()).hexdigest()
+def training_cycles(n: int = 96, seed: int = 0):
+    """GaitCycles in plausible raw units (acc +-8 m/s^2 plus gravity on y, gyro +-2 rad/s) with a target
+    that has memory (a causal low-pass of a nonlinear map of the inputs), so a GRU can learn it and the
+    export's int8 accuracy budget means something."""
+    from pdckd.data.dataset import GaitCycles
+    from pdckd.schema import CHANNELS, N_CHANNELS, SEQ_LEN
+
+    rng = np.random.default_rng(seed)
+    ph = np.linspace(0.0, 1.0, SEQ_LEN)[None, :, None]
+    z = np.sin(2 * np.pi * (rng.uniform(1, 3, (n, 1, N_CHANNELS)) * ph + rng.uniform(0, 1, (n, 1, N_CHANNELS))))
+    acc = np.array(["_acc_" in c for c in CHANNELS])
+    grav = np.array([c.endswith("_acc_y") for c in CHANNELS])
+    x = z * np.where(acc, 8.0, 2.0) + np.where(grav, 9.81, 0.0)
+    drive = np.tanh(z @ rng.normal(0, 1 / np.sqrt(N_CHANNELS), (N_CHANNELS, 3)))
+    y = np.zeros_like(drive)
+    for k in range(1, SEQ_LEN):
+        y[:, k] = 0.85 * y[:, k - 1] + 0.15 * drive[:, k]
+    split = np.where(np.arange(n) % 4 == 0, 1, 0).astype(np.int8)  # a quarter for validation
+    return GaitCycles(x=x.astype(np.float32), y=(2 * y).astype(np.float32), duration=np.full(n, 1.1, np.float32),
+                      subject=(np.arange(n) % 8).astype(np.int32), activity=np.zeros(n, np.int32),
+                      mass=np.full(n, 70.0, np.float32), split=split)
 
 
-def tiny_student(hidden: int = 16, seed: int = 0):
+def tiny_student(cycles, hidden: int = 16, seed: int = 0, steps: int = 60):
     import torch
 
-    from pdckd.schema import N_CHANNELS
     from pdckd.student import Student, StudentConfig
 
     torch.manual_seed(seed)
     model = Student(StudentConfig(hidden=hidden))
-    rng = np.random.default_rng(seed)
-    # plausible raw-unit statistics: acc around g on some axis, gyro ~1 rad/s
-    mean = rng.normal(0, 2, N_CHANNELS).astype(np.float32)
-    std = rng.uniform(0.5, 4, N_CHANNELS).astype(np.float32)
-    model.set_normalization(torch.from_numpy(mean), torch.from_numpy(std))
+    tr = cycles.select("train")
+    xt, yt = torch.from_numpy(tr.x), torch.from_numpy(tr.y)
+    flat = xt.reshape(-1, xt.shape[-1])
+    model.set_normalization(flat.mean(0), flat.std(0))
+    opt = torch.optim.Adam(model.parameters(), lr=2e-2)
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(steps):
+        idx = torch.randint(0, len(xt), (32,), generator=g)
+        loss = ((model(xt[idx]) - yt[idx]) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
     return model.eval()
+
+
+def make_artifacts(out_dir: str | Path, hidden: int = 16, seed: int = 0) -> Path:
+    """Checkpoint + artifact directory written by pdckd.export; returns the artifact directory."""
+    import torch
+
+    from pdckd.checkpoint import save_student
+    from pdckd.export.parity import Budget
+    from pdckd.export.pipeline import ExportConfig, run_export
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cycles = training_cycles(seed=seed)
+    # tiny model: its file is mostly graph structure, so the >= 3x int8 size budget cannot hold
+    # (it does at hidden 128); fp32 default so the torch-parity tests compare like with like
+    cfg = ExportConfig(latency_runs=20, plot=False, default_variant="fp32", reference_cycles=1,
+                       budget=Budget(int8_min_compression=1.0))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # shared 2-core machine: a tiny GRU gains nothing from a second thread
+    try:
+        ckpt = save_student(out / "student.pt", tiny_student(cycles, hidden, seed))
+        return run_export(ckpt, out / "artifacts", cycles, cfg=cfg).out
+    finally:
+        torch.set_num_threads(threads)
 
 
 _CACHE: dict = {}
@@ -59,69 +105,6 @@ def copy_artifacts(dst: Path, hidden: int = 16, seed: int = 0) -> Path:
     return Path(shutil.copytree(artifacts(hidden, seed), Path(dst) / "artifacts"))
 
 
-def make_artifacts(out_dir: str | Path, hidden: int = 16, seed: int = 0) -> Path:
-    """Checkpoint + exported artifact directory; returns the artifact directory."""
-    import torch
-    from torch import nn
-
-    from pdckd.checkpoint import save_student
-    from pdckd.schema import CHANNEL_UNITS, CHANNELS, JOINTS, SAMPLE_RATE_HZ, SEQ_LEN, TORQUE_UNITS
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    model = tiny_student(hidden, seed)
-    ckpt = save_student(out / "student.pt", model)
-    art = out / "artifacts"
-    art.mkdir(exist_ok=True)
-
-    class Full(nn.Module):
-        def __init__(self, m):
-            super().__init__()
-            self.m = m
-
-        def forward(self, imu):
-            return self.m(imu)
-
-    class Step(nn.Module):
-        def __init__(self, m):
-            super().__init__()
-            self.m = m
-
-        def forward(self, imu, h_in):
-            h, h_out = self.m.gru(self.m.normalize(imu).unsqueeze(1), h_in)
-            return self.m.head(self.m.adapter(h[:, 0])), h_out
-
-    x = torch.zeros(1, SEQ_LEN, 24)
-    torch.onnx.export(Full(model), (x,), art / "student.onnx", input_names=["imu"], output_names=["torque"],
-                      dynamic_axes={"imu": {0: "batch"}, "torque": {0: "batch"}}, opset_version=17, dynamo=False)
-    h0 = torch.zeros(model.cfg.layers, 1, hidden)
-    torch.onnx.export(Step(model), (x[:, 0], h0), art / "student_step.onnx", input_names=["imu", "h_in"],
-                      output_names=["torque", "h_out"],
-                      dynamic_axes={"imu": {0: "batch"}, "h_in": {1: "batch"}, "torque": {0: "batch"},
-                                    "h_out": {1: "batch"}}, opset_version=17, dynamo=False)
-    from onnxruntime.quantization import quantize_dynamic
-
-    quantize_dynamic(str(art / "student.onnx"), str(art / "student_int8.onnx"))
-    models = {}
-    for v, f in (("fp32", "student.onnx"), ("int8", "student_int8.onnx"), ("step", "student_step.onnx")):
-        p = art / f
-        models[v] = {"file": f, "sha256": _sha(p), "bytes": p.stat().st_size}
-    models["step"]["state"] = {"name": "h_in", "shape": [model.cfg.layers, "batch", hidden]}
-    manifest = {
-        "format": "pdckd-onnx", "format_version": 1,
-        "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(),
-        "source_checkpoint": {"path": str(ckpt), "sha256": _sha(ckpt)},
-        "inputs": [{"name": "imu", "shape": ["batch", SEQ_LEN, 24], "dtype": "float32"}],
-        "outputs": [{"name": "torque", "shape": ["batch", SEQ_LEN, 3], "dtype": "float32"}],
-        "channels": list(CHANNELS), "channel_units": list(CHANNEL_UNITS), "joints": list(JOINTS),
-        "torque_units": TORQUE_UNITS, "seq_len": SEQ_LEN, "sample_rate_hz": SAMPLE_RATE_HZ, "opset": 17,
-        "hidden": hidden, "layers": model.cfg.layers, "models": models, "default_variant": "fp32",
-        "parity": {}, "versions": {},
-    }
-    (art / "manifest.json").write_text(json.dumps(manifest, indent=2))
-    return art
-
-
 def toy_stream(seconds: float = 20.0, cycle_s: float = 1.1, seed: int = 0, rate: float = 200.0):
     """A shaped, noisy 200 Hz stream for the fault-handling tests (not physics: the accuracy tests
     use pdckd's synthetic gait streams). Shank sagittal gyro: a mid-swing peak at 80 % of the
@@ -137,5 +120,8 @@ def toy_stream(seconds: float = 20.0, cycle_s: float = 1.1, seed: int = 0, rate:
     x[:, [i for i, c in enumerate(CHANNELS) if c.endswith("_acc_y")]] += GRAVITY
     x[:, CHANNELS.index("shank_gyro_z")] += g
     x[:, CHANNELS.index("thigh_gyro_z")] += 0.6 * g
-    hs = np.arange(0.02 * cycle_s, seconds, cycle_s)
+    # reference heel strikes: the noiseless signal's downward zero crossings (what the detector
+    # time-stamps), linearly interpolated
+    i = np.flatnonzero((g[:-1] > 0) & (g[1:] <= 0))
+    hs = t[i] + (t[i + 1] - t[i]) * g[i] / (g[i] - g[i + 1])
     return t, x.astype(np.float32), hs
