@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
                "a directory holding other files). Exit: 0 ok, 1 verification failed, 2 bad input.")
     p.add_argument("checkpoint", type=Path, help="student checkpoint (.pt) written by pdckd-train")
     p.add_argument("--out", type=Path, default=None, help="output directory (default: <checkpoint dir>/<stem>_onnx)")
-    p.add_argument("--opset", type=int, default=17, help="ONNX opset, 17..20 (default 17)")
+    p.add_argument("--opset", type=int, default=17, help="ONNX opset, 17..20 (default 17; 20 is the TorchScript exporter's maximum)")
     p.add_argument("--quantize", choices=("dynamic", "static", "none"), default="dynamic",
                    help="int8 variant: dynamic (default; Scan-form GRU, weights int8), static (QDQ, calibrated on "
                         "training cycles, unrolled GRU), none (fp32 only)")
@@ -107,9 +107,13 @@ def main(argv: list[str] | None = None) -> int:
                               "mismatches": getattr(e, "mismatches", [])}, indent=2))
         else:
             print(f"pdckd-export: {type(e).__name__}: {e}", file=sys.stderr)
-            if any(m.startswith("int8") for m in getattr(e, "mismatches", [])):
+            mism = getattr(e, "mismatches", [])
+            if any(m.startswith("int8 ") for m in mism) and not args.fp32_head:
                 print("pdckd-export: hint: --fp32-head keeps the tiny head in fp32 (measured ~3x less int8 error); "
                       "--quantize none ships fp32 only", file=sys.stderr)
+            if any("smaller than fp32" in m for m in mism) and args.quantize == "static":
+                print("pdckd-export: hint: static QDQ needs the unrolled GRU (onnxruntime's static quantiser does not "
+                      "enter Scan bodies), whose graph outweighs its int8 weights; use --quantize dynamic", file=sys.stderr)
             print(f"pdckd-export: {out} left unchanged", file=sys.stderr)
         return code
 

@@ -183,5 +183,9 @@ def build_matmul_gru(weights: FoldedWeights, *, form: str = "unrolled", seq_len:
         [helper.make_tensor_value_info(output_name, f, ["batch", seq_len, weights.n_joints])],
         initializer=g.inits,
     )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)], producer_name="pdckd.export")
+    opsets = [helper.make_opsetid("", opset)]
+    model = helper.make_model(graph, opset_imports=opsets, producer_name="pdckd.export")
+    # the lowest IR version the opset allows (8 for opset 17), as the torch exporter writes: onnx's
+    # default (the newest IR) would make the file unloadable by older onnxruntime releases
+    model.ir_version = helper.find_min_ir_version_for(opsets)
     return model

@@ -34,6 +34,7 @@ from .fold import FoldedStudent, StepStudent
 log = logging.getLogger(__name__)
 
 MIN_OPSET = 17
+MAX_OPSET = 20  # the TorchScript exporter's maximum in torch 2.13 (torch.onnx._constants)
 SEQ_INPUT, SEQ_OUTPUT = "imu", "torque"
 STEP_INPUTS, STEP_OUTPUTS = ("imu", "h_in"), ("torque", "h_out")
 

@@ -54,8 +54,8 @@ class ExportConfig:
     plot: bool = True
 
     def __post_init__(self) -> None:
-        if self.opset < onnx_export.MIN_OPSET:
-            raise ExportError(f"--opset {self.opset}: need >= {onnx_export.MIN_OPSET}")
+        if not onnx_export.MIN_OPSET <= self.opset <= onnx_export.MAX_OPSET:
+            raise ExportError(f"--opset {self.opset}: supported opsets are {onnx_export.MIN_OPSET}..{onnx_export.MAX_OPSET}")
         if self.quantize not in quantize.QUANT_MODES:
             raise ExportError(f"--quantize {self.quantize!r}: expected one of {quantize.QUANT_MODES}")
         if self.gru_form is not None and self.gru_form not in gru_ops.FORMS:
@@ -64,8 +64,9 @@ class ExportConfig:
             raise ExportError(f"--default {self.default_variant!r}: expected one of {DEFAULT_CHOICES}")
         if self.default_variant == "int8" and self.quantize == "none":
             raise ExportError("--default int8 needs a quantised model; --quantize none makes none")
-        if self.latency_runs < 1 or self.reference_cycles < 1 or self.threads < 1:
-            raise ExportError("latency runs, reference cycles and threads must be >= 1")
+        if self.latency_runs < 1 or self.reference_cycles < 1 or self.threads < 1 or self.calib_cycles < 1 \
+                or (self.max_val_cycles is not None and self.max_val_cycles < 1):
+            raise ExportError("latency runs, reference/validation/calibration cycles and threads must be >= 1")
 
     @property
     def form(self) -> str | None:
@@ -134,10 +135,10 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
                                 {"name": "h_out", "shape": [L, "batch", H], "dtype": "float32"}]}
         fp32_model = onnx_export.export_sequence(folded, opset=cfg.opset, seq_len=SEQ_LEN)
         onnx_export.save_inline(fp32_model, d / FP32_FILE)
-        onnx_export.check_onnx(d / FP32_FILE, expect=seq_sig)
+        ir = {"fp32": onnx_export.check_onnx(d / FP32_FILE, expect=seq_sig).ir_version}
         step_model = onnx_export.export_step(folded, opset=cfg.opset)
         onnx_export.save_inline(step_model, d / STEP_FILE)
-        onnx_export.check_onnx(d / STEP_FILE, expect=step_sig)
+        ir["step"] = onnx_export.check_onnx(d / STEP_FILE, expect=step_sig).ir_version
 
         # --- MatMul-form GRU (fp32, verified below) and its int8 quantisation
         mm_path = None
@@ -156,6 +157,7 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
                                           per_channel=cfg.per_channel, head_int8=cfg.head_int8)
         if cfg.quantize != "none":
             int8_model = onnx_export.check_onnx(d / INT8_FILE, expect=seq_sig)
+            ir["int8"] = int8_model.ir_version
             if not quantize.int8_weight_names(int8_model):
                 raise ExportError(f"{INT8_FILE}: the quantiser left no int8 weights in the graph")
 
@@ -193,13 +195,13 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
         default, rule = _choose_default(cfg, lat, sizes)
 
         # --- manifest, written last
-        models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op")}
+        models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op", ir_version=ir["fp32"])}
         if cfg.quantize != "none":
-            models["int8"] = file_entry(d / INT8_FILE, form=f"matmul_{cfg.form}", quantization={
+            models["int8"] = file_entry(d / INT8_FILE, form=f"matmul_{cfg.form}", ir_version=ir["int8"], quantization={
                 "mode": cfg.quantize, "weights": "int8", "per_channel": cfg.per_channel, "head_int8": cfg.head_int8,
                 "activations": "uint8 per call (dynamic)" if cfg.quantize == "dynamic" else "uint8 static (MinMax calibration)",
                 "int8_initializers": sorted(quantize.int8_weight_names(int8_model))})
-        models["step"] = file_entry(d / STEP_FILE, inputs=step_sig["inputs"], outputs=step_sig["outputs"],
+        models["step"] = file_entry(d / STEP_FILE, ir_version=ir["step"], inputs=step_sig["inputs"], outputs=step_sig["outputs"],
                                     state={"name": "h_in", "shape": [L, "batch", H], "initial": "zeros"})
         variants = {}
         for key in list(models):

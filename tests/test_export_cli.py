@@ -103,6 +103,7 @@ def test_export_writes_verified_artifacts(exported, trained):
     for key, entry in man["models"].items():
         f = out / entry["file"]
         assert entry["sha256"] == sha256_file(f) and entry["bytes"] == f.stat().st_size, key
+        assert entry["ir_version"] == 8, key  # opset 17's IR version in every artifact
     assert verify_hashes(out, man) == []
 
 
@@ -237,8 +238,9 @@ def test_bad_output_dirs_are_refused(trained, tmp_path, capsys):
 
 def test_bad_options_and_missing_data(trained, tmp_path, capsys):
     ckpt, data = trained
-    rc, _, err = run([ckpt, "--out", tmp_path / "o1", "--opset", "16", *FAST], capsys)
-    assert rc == 2 and "opset" in err
+    for bad in ("16", "30"):
+        rc, _, err = run([ckpt, "--out", tmp_path / "o1", "--opset", bad, *FAST], capsys)
+        assert rc == 2 and "supported opsets are 17..20" in err
     s = Student(StudentConfig(hidden=4))
     save_student(tmp_path / "nodata.pt", s)
     rc, _, err = run([tmp_path / "nodata.pt", "--out", tmp_path / "o2", *FAST], capsys)

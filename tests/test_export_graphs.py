@@ -148,6 +148,7 @@ def test_dynamic_int8_quantises_the_recurrent_weights(tmp_path):
     ops = _ops(m.graph)
     assert ops["MatMulInteger"] == 3 and ops["DynamicQuantizeLinear"] == 3, dict(ops)  # input proj, W_hh, head
     assert ops["MatMul"] == 0, "every MatMul must be quantised"
+    assert m.ir_version == 8, "opset 17's IR version, loadable by older onnxruntime releases"
     body = [n for n in m.graph.node if n.op_type == "Scan"][0].attribute
     body_ops = _ops([a for a in body if a.name == "body"][0].g)
     assert body_ops["MatMulInteger"] == 1, "the recurrent h W_hh^T inside the Scan body must be int8"
@@ -217,3 +218,16 @@ def test_fp32_head_option_quantises_only_the_gru(tmp_path):
     head = [n for n in m.graph.node if n.name == quantize.HEAD_NODE]
     assert head and head[0].op_type == "MatMul"
     assert {t.name: t.data_type for t in m.graph.initializer}["head_W_T"] == onnx.TensorProto.FLOAT
+
+
+@pytest.mark.parametrize("opset", [18, 20])
+def test_other_opsets_export_and_check(opset, tmp_path):
+    s, f = _folded(hidden=8)
+    for name, m in {"seq": onnx_export.export_sequence(f, opset=opset, seq_len=101),
+                    "step": onnx_export.export_step(f, opset=opset),
+                    "mm": gru_ops.build_matmul_gru(folded_weights(f), form="scan", opset=opset)}.items():
+        onnx_export.save_inline(m, tmp_path / f"{name}.onnx")
+        assert onnx_export.check_onnx(tmp_path / f"{name}.onnx").opset_import[0].version == opset
+    x = _x(2)
+    # tol: float32 rounding only, as for opset 17
+    np.testing.assert_allclose(parity.run_sequence(parity.session(tmp_path / "mm.onnx"), x), _torch(s, x), rtol=1e-5, atol=1e-5)
