@@ -96,6 +96,14 @@ def _check_checkpoint_meta(path: Path, ckpt: dict) -> None:
         raise CheckpointError(f"{path}: seq_len {ckpt.get('seq_len')} differs from this pdckd's {SEQ_LEN}")
 
 
+def _check_weights(path: Path, student) -> None:
+    bad = [k for k, v in student.state_dict().items() if not bool(v.isfinite().all())]
+    if bad:
+        raise CheckpointError(f"{path}: non-finite (NaN/inf) values in {bad}")
+    if not bool((student.in_std > 0).all()):
+        raise CheckpointError(f"{path}: normalisation in_std must be > 0 for every channel")
+
+
 def _choose_default(cfg: ExportConfig, lat: dict, sizes: dict) -> tuple[str, str]:
     cands = [k for k in ("fp32", "int8") if k in lat]
     if cfg.default_variant != "auto":
@@ -117,8 +125,10 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
     """
     t_start = time.perf_counter()
     checkpoint, out = Path(checkpoint), Path(out)
+    ckpt_sha = sha256_file(checkpoint) if checkpoint.is_file() else None  # hashed before loading: what was verified
     student, ckpt = load_student(checkpoint)
     _check_checkpoint_meta(checkpoint, ckpt)
+    _check_weights(checkpoint, student)
     x_val, y_val = _val_arrays(data.select("val"), cfg.max_val_cycles)
     folded = FoldedStudent(student)
     weights = folded_weights(folded)
@@ -213,7 +223,7 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
             latency.plot(samples, d / PLOT_FILE, f"{checkpoint.name}: batch 1, {cfg.threads} threads, {cfg.latency_runs} runs")
         manifest: dict[str, Any] = {
             "format": FORMAT, "format_version": FORMAT_VERSION, "created_utc": utc_now(),
-            "source_checkpoint": {"path": str(checkpoint), "sha256": sha256_file(checkpoint),
+            "source_checkpoint": {"path": str(checkpoint), "sha256": ckpt_sha,
                                   "format_version": ckpt["format_version"]},
             "inputs": seq_sig["inputs"], "outputs": seq_sig["outputs"],
             "channels": list(CHANNELS), "channel_units": list(CHANNEL_UNITS), "joints": list(JOINTS),

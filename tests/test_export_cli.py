@@ -200,10 +200,14 @@ def _bad_checkpoints(d: pathlib.Path, good: pathlib.Path) -> dict:
     ck2 = dict(ck, state_dict={k.replace("gru.", "rnn."): v for k, v in ck["state_dict"].items()})
     torch.save(ck2, d / "wrongstate.pt")
     torch.save(dict(ck, format_version=99), d / "future.pt")
+    torch.save(dict(ck, state_dict={k: v * float("nan") if k == "head.bias" else v for k, v in ck["state_dict"].items()}),
+               d / "nan.pt")
+    torch.save(dict(ck, seq_len=100), d / "seqlen.pt")
     return {"missing.pt": "not found", "empty.pt": "empty", "truncated.pt": "truncated or corrupt",
             # random bytes are not a zip, so torch tries a legacy pickle and weights_only refuses it
             "corrupt.pt": "refused to load", "pickle.pt": "unsafe pickle", "wrongkeys.pt": "missing keys",
-            "wrongstate.pt": "state_dict does not match", "future.pt": "unsupported format_version"}
+            "wrongstate.pt": "state_dict does not match", "future.pt": "unsupported format_version",
+            "nan.pt": "non-finite", "seqlen.pt": "seq_len 100"}
 
 
 def test_bad_checkpoints_are_refused(trained, tmp_path, capsys):
