@@ -45,8 +45,8 @@ def measure(models: dict[str, tuple[Path, dict[str, np.ndarray]]], *, runs: int 
     return out, samples
 
 
-def plot(samples: dict[str, np.ndarray], path: Path, title: str) -> Path:
-    """Latency distribution per variant (PNG, matplotlib Agg)."""
+def plot(samples: dict[str, np.ndarray], path: Path, title: str, labels: dict[str, str] | None = None) -> Path:
+    """Latency distribution per variant (PNG, matplotlib Agg); whiskers at p1/p99."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -55,7 +55,7 @@ def plot(samples: dict[str, np.ndarray], path: Path, title: str) -> Path:
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
     names = list(samples)
     ax.boxplot([samples[k] for k in names], whis=(1, 99), showfliers=False)
-    ax.set_xticks(range(1, len(names) + 1), names)
+    ax.set_xticks(range(1, len(names) + 1), [(labels or {}).get(k, k) for k in names])
     ax.set_yscale("log")
     ax.set_ylabel("ms per call (batch 1)")
     ax.set_title(title, fontsize=9)

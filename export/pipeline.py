@@ -220,7 +220,9 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
                 v.update(rep.accuracy[key])
             variants[key] = v
         if cfg.plot:
-            latency.plot(samples, d / PLOT_FILE, f"{checkpoint.name}: batch 1, {cfg.threads} threads, {cfg.latency_runs} runs")
+            latency.plot(samples, d / PLOT_FILE, f"{checkpoint.name}: batch 1, {cfg.threads} threads, {cfg.latency_runs} "
+                         f"interleaved runs; whiskers p1/p99", {"fp32": "fp32\n(101-step cycle)",
+                                                                "int8": "int8\n(101-step cycle)", "step": "step\n(1 sample)"})
         manifest: dict[str, Any] = {
             "format": FORMAT, "format_version": FORMAT_VERSION, "created_utc": utc_now(),
             "source_checkpoint": {"path": str(checkpoint), "sha256": ckpt_sha,
