@@ -94,7 +94,7 @@ def write_demo(path: Path, seconds: float, stream_index: int = 0) -> Path:
     from pdckd.data.cache import load_default
     from pdckd.schema import CHANNELS
 
-    streams = load_default(size="quick", seed=0).streams
+    streams = load_default(size="quick", seed=0, progress=False).streams
     s = streams[stream_index % len(streams)]
     n = min(s.t.shape[0], int(round(seconds * 200.0)))
     return write_csv(path, s.t[:n] - s.t[0], s.imu[:n], CHANNELS)

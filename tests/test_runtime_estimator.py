@@ -274,3 +274,18 @@ def test_non_finite_model_output_is_raised_not_returned(tmp_path, art):
     est = TorqueEstimator(d)
     with pytest.raises(ModelOutputError, match="non-finite torque"):
         est.predict(_cycles(1))
+
+
+def test_manifest_default_variant_is_used(tmp_path):
+    d = copy_artifacts(tmp_path)
+    _edit_manifest(d, default_variant="int8")
+    est = TorqueEstimator(d)
+    assert est.variant == "int8" and est.path.name == "student_int8.onnx"
+    assert TorqueEstimator(d, variant="fp32").variant == "fp32"
+
+
+def test_threads_setting_is_validated(art):
+    assert TorqueEstimator(art, threads=1).settings.intra_op_threads == 1
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            TorqueEstimator(art, threads=bad)

@@ -52,3 +52,15 @@ def test_replay_fast_and_csv_errors(csv_path, tmp_path, capsys):
     assert "ignoring columns not used by the model: battery" in cap.out
     assert "bad.csv:3" in cap.err and "could not convert" in cap.err
     assert main([str(tmp_path / "none.csv"), "--model", str(artifacts(16))]) == 2
+
+
+def test_write_demo_from_the_synthetic_streams_and_replay_it(tmp_path, capsys):
+    p = tmp_path / "demo.csv"
+    assert main(["--write-demo", str(p), "--seconds", "8"]) == 0
+    header = p.read_text().splitlines()[0].split(",")
+    assert header == ["t", *CHANNELS]
+    assert len(p.read_text().splitlines()) == 1 + 1600
+    capsys.readouterr()
+    assert main([str(p), "--model", str(artifacts(16)), "--speed", "0"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\ncycle") + out.startswith("cycle") >= 3 and "done: 1600 samples" in out
