@@ -2,6 +2,7 @@
 
     pdckd-bench [--model DIR] [--checkpoint student.pt] [--teacher teacher.pt] [--threads 2]
                 [--json PATH] [--png PATH] [--check [BASELINE]] [--write-baseline PATH] [--quick]
+                [--from-json RESULT]
     pdckd-bench noise  --repeat 5 [bench options]      run-to-run spread of the gate ratios
     pdckd-bench pareto [options]                       student hidden-size sweep: latency vs accuracy
 
@@ -57,8 +58,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write this run's gate ratios as a baseline (prefer `pdckd-bench noise --write-baseline`)")
     p.add_argument("--threshold", type=float, default=None,
                    help="threshold for --write-baseline (default: gate.DEFAULT_THRESHOLD, from measured noise)")
+    p.add_argument("--from-json", type=Path, default=None, metavar="RESULT",
+                   help="do not measure: re-read a result written by --json (e.g. to gate it against another "
+                        "baseline, or to write a baseline from it)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     return p
+
+
+def load_result(path: Path) -> dict:
+    from . import schema
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise BenchInputError(f"--from-json {path}: file not found") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise BenchInputError(f"--from-json {path}: not valid JSON: {e}") from e
+    try:
+        schema.validate(doc)
+    except schema.SchemaError as e:
+        raise BenchInputError(f"--from-json {path}: not a pdckd-bench v1 result: {e}") from e
+    return doc
 
 
 def _sha256(path: Path) -> str:
@@ -168,7 +188,10 @@ def main(argv: list[str] | None = None) -> int:
         from .pareto import main as pareto_main
 
         return pareto_main(argv[1:])
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.from_json is not None and args.png is not None:
+        parser.error("--png needs the per-call samples of a live run; it cannot be used with --from-json")
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from ..errors import PdckdError
     from ..runtime.errors import PdckdRuntimeError
@@ -180,12 +203,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.check is not None:
             bpath = gate.default_baseline_path() if args.check == "default" else Path(args.check)
             baseline = gate.load_baseline(bpath)  # fail before minutes of timing, not after
-        doc, samples = run_bench(args, progress=progress)
+        if args.from_json is not None:
+            doc, samples = load_result(args.from_json), {}
+            doc["gate"] = None
+        else:
+            doc, samples = run_bench(args, progress=progress)
         if baseline is not None:
             checks = gate.check(doc, baseline, str(bpath))
             doc["gate"] = gate.gate_record(checks, str(bpath), baseline)
         schema.validate(doc)  # never write a document that breaks its own schema
-    except (BenchInputError, PdckdError, PdckdRuntimeError, gate.GateError) as e:
+    except (BenchInputError, PdckdError, PdckdRuntimeError, gate.GateError, schema.SchemaError) as e:
         print(f"pdckd-bench: error: {e}", file=sys.stderr)
         return 2
     print(table.render(doc))

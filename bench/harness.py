@@ -51,7 +51,7 @@ class BenchSettings:
     def quick(cls, threads: int = 2) -> "BenchSettings":
         """CI mode: ~150 runs per backend; a few seconds on a student-sized model."""
         return cls(threads=threads, runs=150, warmup=20, rounds=10, batch_runs=15, cold_repeats=2,
-                   slow_budget_s=3.0, min_runs=20, mode="quick")
+                   slow_budget_s=1.0, min_runs=20, mode="quick")
 
     def __post_init__(self) -> None:
         for f in ("threads", "runs", "rounds", "batch", "batch_runs", "cold_repeats", "min_runs"):

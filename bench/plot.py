@@ -38,7 +38,7 @@ def latency_png(doc: dict, samples_ns: dict[str, np.ndarray], path: str | os.Pat
     names = sorted(samples_ns, key=lambda n: float(np.median(samples_ns[n])))
     fig, ax = plt.subplots(figsize=(9, 0.55 * len(names) + 1.8))
     data = [np.asarray(samples_ns[n], np.float64) / 1e3 for n in names]
-    ax.boxplot(data, vert=False, whis=(1, 99), showfliers=False, widths=0.55)
+    ax.boxplot(data, orientation="horizontal", whis=(1, 99), showfliers=False, widths=0.55)
     rng = np.random.default_rng(0)
     for i, d in enumerate(data, start=1):
         pick = d if d.size <= 2000 else rng.choice(d, 2000, replace=False)

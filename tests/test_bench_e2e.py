@@ -1,0 +1,214 @@
+"""pdckd-bench end to end on a tiny model (hidden 16) exported with the real pdckd.export pipeline.
+
+One quick bench run (module fixture, a few seconds) feeds every test here: the JSON validates
+against schema v1, the table and PNG are written, the gate passes against a baseline of the run's
+own ratios and fails (exit 1, metric named) against a tightened one. No speed is asserted.
+"""
+
+import copy
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pdckd.bench import cli, gate, schema
+
+HIDDEN = 16
+
+
+def _tiny_export(tmp: Path) -> tuple[Path, Path, Path]:
+    """Checkpoint, teacher checkpoint and exported directory of a random tiny student."""
+    import torch
+
+    from pdckd.bench.backends import make_inputs
+    from pdckd.checkpoint import atomic_torch_save, save_student
+    from pdckd.data.dataset import GaitCycles
+    from pdckd.export.parity import Budget
+    from pdckd.export.pipeline import ExportConfig, run_export
+    from pdckd.schema import CHANNELS, JOINTS, SEQ_LEN
+    from pdckd.student import Student, StudentConfig
+    from pdckd.teacher import TEACHER_PRESETS, Teacher
+
+    torch.manual_seed(0)
+    n = 16
+    x = make_inputs(n, seed=3)
+    m = Student(StudentConfig(hidden=HIDDEN)).eval()
+    flat = x.reshape(-1, x.shape[-1])
+    m.set_normalization(torch.from_numpy(flat.mean(0)), torch.from_numpy(flat.std(0)))
+    with torch.no_grad():
+        y = m(torch.from_numpy(x)).numpy()
+    # labels = the model plus noise: fp32 and int8 then have a finite, comparable error vs labels
+    y = (y + np.random.default_rng(0).normal(0, 0.5, y.shape) * y.std()).astype(np.float32)
+    ckpt = save_student(tmp / "student.pt", m)
+    data = GaitCycles(x=x, y=y, duration=np.full(n, 1.1, np.float32), subject=np.arange(n, dtype=np.int32),
+                      activity=np.zeros(n, np.int32), mass=np.full(n, 70.0, np.float32),
+                      split=np.array([0, 1] * (n // 2), np.int8))
+    # a hidden-16 graph is mostly overhead, so int8 cannot reach the 3x size budget meant for real models
+    cfg = ExportConfig(budget=Budget(int8_min_compression=1.0), latency_runs=5, latency_warmup=1, plot=False,
+                       reference_cycles=1)
+    out = run_export(ckpt, tmp / "onnx", data, cfg=cfg).out
+    t = Teacher(TEACHER_PRESETS["quick"]).eval()
+    teacher = atomic_torch_save({"format": "pdckd-teacher", "format_version": 1, "config": asdict(t.cfg),
+                                 "state_dict": t.state_dict(), "channels": list(CHANNELS), "joints": list(JOINTS),
+                                 "seq_len": SEQ_LEN}, tmp / "teacher.pt")
+    return ckpt, teacher, out
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("bench")
+    ckpt, teacher, model = _tiny_export(tmp)
+    # the measured run is gated too (against ratios no real run can exceed), so the live path of
+    # --check is exercised; pass/fail decisions are then tested on the saved result (--from-json)
+    loose = {gate.metric_name(n, d): 1000.0 for n, d in gate.GATE_METRICS}
+    gate.write_baseline(tmp / "loose.json", gate.make_baseline(loose, 1.25, model={"hidden": HIDDEN, "layers": 1},
+                                                               source={}, basis="test"))
+    args = ["--model", str(model), "--quick", "--runs", "30", "--threads", "1", "--quiet", "--no-teacher-onnx",
+            "--json", str(tmp / "b.json"), "--png", str(tmp / "b.png"), "--write-baseline", str(tmp / "base.json"),
+            "--check", str(tmp / "loose.json")]
+    rc = cli.main(args)
+    return {"rc": rc, "tmp": tmp, "model": model, "ckpt": ckpt, "teacher": teacher,
+            "doc": json.loads((tmp / "b.json").read_text()), "args": args}
+
+
+def test_run_writes_valid_json_png_and_baseline(run, capsys):
+    assert run["rc"] == 0
+    doc = run["doc"]
+    schema.validate(doc)
+    assert doc["schema"] == "pdckd-bench" and doc["schema_version"] == 1 and doc["mode"] == "quick"
+    assert doc["gate"]["passed"] and len(doc["gate"]["metrics"]) == len(gate.GATE_METRICS)
+    png = run["tmp"] / "b.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    gate.load_baseline(run["tmp"] / "base.json")
+
+
+def test_every_backend_is_measured_or_skipped_with_a_reason(run):
+    lat = run["doc"]["latency"]
+    must_run = ("student.ort_fp32", "student.ort_int8", "student.ort_step", "student.runtime", "student.torch_eager",
+                "reference.ort_gru", "reference.numpy_gru")
+    for b in must_run:
+        assert lat[b]["status"] == "ok", (b, lat[b]["reason"])
+        assert lat[b]["batch1"]["n"] == 30 and lat[b]["throughput"]["batch"] == 32
+    # no --checkpoint/--teacher given: found through the manifest's source checkpoint and beside it
+    assert lat["student.torch_eager"]["artifact"] == str(run["ckpt"])
+    assert lat["teacher.torch_eager"]["status"] == "ok" and lat["teacher.torch_eager"]["artifact"] == str(run["teacher"])
+    assert lat["teacher.ort_fp32"]["status"] == "skipped" and "not requested" in lat["teacher.ort_fp32"]["reason"]
+    ov = lat["student.openvino_f32"]
+    assert ov["status"] == "ok" or "openvino" in ov["reason"]
+
+
+def test_in_run_parity_against_pytorch(run):
+    lat = run["doc"]["latency"]
+    # fp32 paths compute the same float32 function as PyTorch: rounding-level differences only
+    # (export's own budget is 1e-4 N*m/kg); atol 1e-5 fails bf16 (~1e-3) and any real mismatch.
+    for b in ("student.ort_fp32", "student.ort_step", "student.runtime", "student.openvino_f32"):
+        if lat[b]["status"] == "ok":
+            assert lat[b]["parity"]["against"] == "student.torch_eager"
+            assert lat[b]["parity"]["max_abs"] < 1e-5, b
+    # int8 weights: quantisation error, bounded but not rounding-level (export verified accuracy)
+    assert 0 < lat["student.ort_int8"]["parity"]["max_abs"] < 0.5
+    if lat["student.openvino_f32"]["status"] == "ok":
+        assert "32" in lat["student.openvino_f32"]["info"]["inference_precision"]
+
+
+def test_costs_artifacts_and_parity_record(run):
+    doc = run["doc"]
+    c = doc["costs"]
+    assert c["student"]["status"] == "ok" and c["student"]["flops"]["agree"]
+    assert c["student"]["params"] == c["student"]["params_analytic"]
+    # deployed graph: GRU 3H(24+H)+6H, folded head 3H+3, normalisation 2x24 = numbers stored
+    H = HIDDEN
+    assert c["student"]["params_deployed"] == 3 * H * (24 + H) + 6 * H + 3 * H + 3 + 48
+    assert c["teacher"]["status"] == "ok" and c["reduction_pct"]["params"] == pytest.approx(
+        100 * (1 - c["student"]["params"] / c["teacher"]["params"]), rel=1e-12, abs=1e-12)
+    man = json.loads((run["model"] / "manifest.json").read_text())
+    for v in ("fp32", "int8", "step"):
+        a = doc["artifacts"][f"student_{v}"]
+        assert a["bytes"] == man["models"][v]["bytes"] and a["matches_manifest"]
+    assert doc["parity_manifest"] == man["parity"]
+    assert {t["name"] for t in doc["targets"]} >= {"student ort fp32 p50", "step model p50", "cold start"}
+
+
+def test_machine_record(run):
+    m = run["doc"]["machine"]
+    assert m["threads"]["requested"] == 1 and m["threads"]["torch_intra_op"] == 1
+    assert m["threads"]["onnxruntime_session"]["intra_op_threads"] == 1
+    assert m["libraries"]["onnxruntime"] and m["libraries"]["numpy"] and m["cpu_model"]
+
+
+def _gate(run, tmp, baseline: dict, capsys):
+    p = tmp / "gate_base.json"
+    gate.write_baseline(p, baseline)
+    capsys.readouterr()
+    rc = cli.main(["--from-json", str(run["tmp"] / "b.json"), "--check", str(p)])
+    return rc, capsys.readouterr()
+
+
+def test_gate_cli_passes_and_fails(run, tmp_path, capsys):
+    base = gate.load_baseline(run["tmp"] / "base.json")
+    rc, out = _gate(run, tmp_path, base, capsys)  # a run against the baseline written from itself
+    assert rc == 0 and out.out.count("ok student.") == len(gate.GATE_METRICS)
+    loose = copy.deepcopy(base)
+    for v in loose["metrics"].values():
+        v["ratio"] *= 100  # nothing measured can be 100x above its own run
+    rc, out = _gate(run, tmp_path, loose, capsys)
+    assert rc == 0 and "latency gate passed" in out.out
+    tight = copy.deepcopy(base)
+    tight["metrics"]["student.ort_fp32.min/reference.ort_gru.min"]["ratio"] /= 100
+    rc, out = _gate(run, tmp_path, tight, capsys)
+    assert rc == 1
+    assert "REGRESSION student.ort_fp32.min/reference.ort_gru.min" in out.err and "threshold" in out.err
+    assert "latency gate FAILED" in out.err
+
+
+def test_bad_inputs_exit_2_with_a_named_problem(run, tmp_path, capsys):
+    assert cli.main(["--model", str(tmp_path), "--quick", "--quiet"]) == 2
+    assert "no manifest.json" in capsys.readouterr().err
+    (tmp_path / "b.json").write_text("{")
+    assert cli.main(["--model", str(run["model"]), "--quick", "--quiet", "--check", str(tmp_path / "b.json")]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+    assert cli.main(["--from-json", str(tmp_path / "b.json")]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+    bad = copy.deepcopy(run["doc"])
+    bad["schema_version"] = 9
+    (tmp_path / "v9.json").write_text(json.dumps(bad))
+    assert cli.main(["--from-json", str(tmp_path / "v9.json")]) == 2
+    assert "schema_version" in capsys.readouterr().err
+    other = tmp_path / "other.pt"
+    other.write_bytes(b"not the checkpoint")
+    assert cli.main(["--model", str(run["model"]), "--quick", "--quiet", "--checkpoint", str(other)]) == 2
+    assert "sha256 differs" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("path,value,match", [
+    (("schema_version",), 2, r"\$\.schema_version"),
+    (("latency", "student.ort_fp32", "batch1", "p50_us"), -1.0, r"p50_us"),
+    (("latency", "student.ort_fp32", "batch1", "p90_us"), 0.0, r"min <= p10 <= p50"),
+    (("latency", "student.ort_fp32", "status"), "broken", r"ok\|skipped\|failed"),
+    (("latency", "student.ort_fp32", "reason"), "x", r"null for an ok backend"),
+    (("machine", "threads", "requested"), 7, r"threads\.requested"),
+    (("created_utc",), "yesterday", r"created_utc"),
+])
+def test_schema_rejects_mutations_naming_the_path(run, path, value, match):
+    doc = copy.deepcopy(run["doc"])
+    d = doc
+    for k in path[:-1]:
+        d = d[k]
+    d[path[-1]] = value
+    with pytest.raises(schema.SchemaError, match=match):
+        schema.validate(doc)
+
+
+def test_schema_rejects_missing_keys(run):
+    for k in ("latency", "machine", "gate"):
+        doc = copy.deepcopy(run["doc"])
+        del doc[k]
+        with pytest.raises(schema.SchemaError, match=k):
+            schema.validate(doc)
+    doc = copy.deepcopy(run["doc"])
+    doc["latency"]["student.ort_int8"] = {"model": "student", "engine": "onnxruntime", "unit": "cycle",
+                                          "artifact": None, "status": "skipped", "reason": ""}
+    with pytest.raises(schema.SchemaError, match="reason"):
+        schema.validate(doc)
