@@ -116,6 +116,96 @@ def _choose_default(cfg: ExportConfig, lat: dict, sizes: dict) -> tuple[str, str
                   f"{100 * cfg.tie_rel:g} % of it go to the smaller file ({figs})")
 
 
+def _signatures(L: int, H: int) -> tuple[dict, dict]:
+    seq = {"inputs": [{"name": "imu", "shape": ["batch", SEQ_LEN, len(CHANNELS)], "dtype": "float32"}],
+           "outputs": [{"name": "torque", "shape": ["batch", SEQ_LEN, len(JOINTS)], "dtype": "float32"}]}
+    step = {"inputs": [{"name": "imu", "shape": ["batch", len(CHANNELS)], "dtype": "float32"},
+                       {"name": "h_in", "shape": [L, "batch", H], "dtype": "float32"}],
+            "outputs": [{"name": "torque", "shape": ["batch", len(JOINTS)], "dtype": "float32"},
+                        {"name": "h_out", "shape": [L, "batch", H], "dtype": "float32"}]}
+    return seq, step
+
+
+@dataclass
+class _Built:
+    """What _build wrote into the staging directory."""
+
+    ir: dict[str, int]  # variant -> ONNX IR version
+    matmul: Path | None  # scratch fp32 MatMul-form graph (verified, then deleted)
+    int8: onnx.ModelProto | None
+
+
+def _build(d: Path, folded: FoldedStudent, data: GaitCycles, cfg: ExportConfig, seq_sig: dict, step_sig: dict) -> _Built:
+    """Write student.onnx, student_step.onnx and (unless --quantize none) student_int8.onnx; check each."""
+    log.info("exporting fp32 sequence and step models (opset %d)", cfg.opset)
+    onnx_export.save_inline(onnx_export.export_sequence(folded, opset=cfg.opset, seq_len=SEQ_LEN), d / FP32_FILE)
+    ir = {"fp32": onnx_export.check_onnx(d / FP32_FILE, expect=seq_sig).ir_version}
+    onnx_export.save_inline(onnx_export.export_step(folded, opset=cfg.opset), d / STEP_FILE)
+    ir["step"] = onnx_export.check_onnx(d / STEP_FILE, expect=step_sig).ir_version
+    if cfg.form is None:
+        return _Built(ir, None, None)
+    log.info("building the MatMul-form GRU (%s)", cfg.form)
+    mm_model = gru_ops.build_matmul_gru(folded_weights(folded), form=cfg.form, seq_len=SEQ_LEN, opset=cfg.opset)
+    mm_path = onnx_export.save_inline(mm_model, d / f".matmul_{cfg.form}_fp32.onnx")
+    onnx_export.check_onnx(mm_path, expect=seq_sig)
+    if cfg.quantize == "none":
+        return _Built(ir, mm_path, None)
+    log.info("quantising to int8 (%s)", cfg.quantize)
+    if cfg.quantize == "dynamic":
+        quantize.quantize_dynamic_int8(mm_model, d / INT8_FILE, per_channel=cfg.per_channel, head_int8=cfg.head_int8)
+    else:
+        train = data.select("train")
+        if len(train) == 0:
+            raise DataError("static quantisation calibrates on training cycles, but the 'train' split is empty")
+        quantize.quantize_static_int8(mm_model, d / INT8_FILE, np.asarray(train.x[:cfg.calib_cycles], np.float32),
+                                      per_channel=cfg.per_channel, head_int8=cfg.head_int8)
+    int8 = onnx_export.check_onnx(d / INT8_FILE, expect=seq_sig)
+    ir["int8"] = int8.ir_version
+    if not quantize.int8_weight_names(int8):
+        raise ExportError(f"{INT8_FILE}: the quantiser left no int8 weights in the graph")
+    return _Built(ir, mm_path, int8)
+
+
+def _verify(d: Path, student, folded: FoldedStudent, built: _Built, x: np.ndarray, y: np.ndarray,
+            cfg: ExportConfig) -> parity.ParityReport:
+    """Every parity check on the files as written; raises ParityError listing every failure."""
+    log.info("verifying on %d validation cycles", len(x))
+    rep = parity.ParityReport(n_cycles=len(x), n_reference_cycles=min(cfg.reference_cycles, len(x)), budget=cfg.budget)
+    y_ref = parity.run_torch(student, x)  # the trained, unfolded model: (N, T, J)
+    parity.check_fp32(rep, "pytorch_folded", parity.run_torch(folded, x), y_ref)
+    y32 = parity.run_sequence(parity.session(d / FP32_FILE), x)
+    parity.check_fp32(rep, "onnxruntime_fp32", y32, y_ref)
+    k = rep.n_reference_cycles
+    parity.check_fp32(rep, "onnx_reference_evaluator", parity.run_reference(onnx.load(str(d / FP32_FILE)), x[:k]), y_ref[:k])
+    parity.check_fp32(rep, "step_model_rolled",
+                      parity.roll_step(parity.session(d / STEP_FILE), x, folded.layers, folded.hidden), y_ref)
+    if built.matmul is not None:
+        parity.check_fp32(rep, f"matmul_{cfg.form}_fp32", parity.run_sequence(parity.session(built.matmul), x), y_ref)
+        built.matmul.unlink()  # scratch: verified, not shipped
+    rep.accuracy["fp32"] = {"rmse": parity.rmse_per_joint(y32, y), "r2": parity.r2_per_joint(y32, y)}
+    if built.int8 is not None:
+        y8 = parity.run_sequence(parity.session(d / INT8_FILE), x)
+        parity.check_int8(rep, y32, y8, y, (d / FP32_FILE).stat().st_size, (d / INT8_FILE).stat().st_size)
+    if rep.mismatches:
+        raise ParityError(rep.mismatches)
+    return rep
+
+
+def _measure(d: Path, x1: np.ndarray, L: int, H: int, with_int8: bool, cfg: ExportConfig, title: str):
+    """Interleaved batch-1 latency of each artifact (and latency.png); the default variant is chosen on it."""
+    log.info("measuring latency (%d runs, %d threads)", cfg.latency_runs, cfg.threads)
+    bench = {"fp32": (d / FP32_FILE, {"imu": x1})}
+    if with_int8:
+        bench["int8"] = (d / INT8_FILE, {"imu": x1})
+    bench["step"] = (d / STEP_FILE, {"imu": x1[:, 0], "h_in": np.zeros((L, 1, H), np.float32)})
+    lat, samples = latency.measure(bench, runs=cfg.latency_runs, warmup=cfg.latency_warmup, threads=cfg.threads)
+    if cfg.plot:
+        latency.plot(samples, d / PLOT_FILE, f"{title}: batch 1, {cfg.threads} threads, {cfg.latency_runs} "
+                     f"interleaved runs; whiskers p1/p99",
+                     {"fp32": "fp32\n(101-step cycle)", "int8": "int8\n(101-step cycle)", "step": "step\n(1 sample)"})
+    return lat
+
+
 def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg: ExportConfig = ExportConfig(),
                data_desc: dict | None = None) -> ExportResult:
     """Export ``checkpoint`` into ``out``. ``data`` holds labelled cycles with train/val splits.
@@ -131,102 +221,28 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
     _check_weights(checkpoint, student)
     x_val, y_val = _val_arrays(data.select("val"), cfg.max_val_cycles)
     folded = FoldedStudent(student)
-    weights = folded_weights(folded)
     L, H = folded.layers, folded.hidden
+    seq_sig, step_sig = _signatures(L, H)
 
     with Staging(out, force=cfg.force) as stage:
         d = stage.path
-        # --- fp32 sequence model (one GRU op) and step model, via the TorchScript exporter
-        seq_sig = {"inputs": [{"name": "imu", "shape": ["batch", SEQ_LEN, len(CHANNELS)], "dtype": "float32"}],
-                   "outputs": [{"name": "torque", "shape": ["batch", SEQ_LEN, len(JOINTS)], "dtype": "float32"}]}
-        step_sig = {"inputs": [{"name": "imu", "shape": ["batch", len(CHANNELS)], "dtype": "float32"},
-                               {"name": "h_in", "shape": [L, "batch", H], "dtype": "float32"}],
-                    "outputs": [{"name": "torque", "shape": ["batch", len(JOINTS)], "dtype": "float32"},
-                                {"name": "h_out", "shape": [L, "batch", H], "dtype": "float32"}]}
-        fp32_model = onnx_export.export_sequence(folded, opset=cfg.opset, seq_len=SEQ_LEN)
-        onnx_export.save_inline(fp32_model, d / FP32_FILE)
-        ir = {"fp32": onnx_export.check_onnx(d / FP32_FILE, expect=seq_sig).ir_version}
-        step_model = onnx_export.export_step(folded, opset=cfg.opset)
-        onnx_export.save_inline(step_model, d / STEP_FILE)
-        ir["step"] = onnx_export.check_onnx(d / STEP_FILE, expect=step_sig).ir_version
+        built = _build(d, folded, data, cfg, seq_sig, step_sig)
+        rep = _verify(d, student, folded, built, x_val, y_val, cfg)
+        lat = _measure(d, x_val[:1], L, H, built.int8 is not None, cfg, checkpoint.name)
 
-        # --- MatMul-form GRU (fp32, verified below) and its int8 quantisation
-        mm_path = None
-        if cfg.form is not None:
-            mm_model = gru_ops.build_matmul_gru(weights, form=cfg.form, seq_len=SEQ_LEN, opset=cfg.opset)
-            mm_path = d / f".matmul_{cfg.form}_fp32.onnx"  # scratch, removed before commit
-            onnx_export.save_inline(mm_model, mm_path)
-            onnx_export.check_onnx(mm_path, expect=seq_sig)
-        if cfg.quantize == "dynamic":
-            quantize.quantize_dynamic_int8(mm_model, d / INT8_FILE, per_channel=cfg.per_channel, head_int8=cfg.head_int8)
-        elif cfg.quantize == "static":
-            train = data.select("train")
-            if len(train) == 0:
-                raise DataError("static quantisation calibrates on training cycles, but the 'train' split is empty")
-            quantize.quantize_static_int8(mm_model, d / INT8_FILE, np.asarray(train.x[:cfg.calib_cycles], np.float32),
-                                          per_channel=cfg.per_channel, head_int8=cfg.head_int8)
-        if cfg.quantize != "none":
-            int8_model = onnx_export.check_onnx(d / INT8_FILE, expect=seq_sig)
-            ir["int8"] = int8_model.ir_version
-            if not quantize.int8_weight_names(int8_model):
-                raise ExportError(f"{INT8_FILE}: the quantiser left no int8 weights in the graph")
-
-        # --- parity on validation cycles
-        rep = parity.ParityReport(n_cycles=len(x_val), n_reference_cycles=min(cfg.reference_cycles, len(x_val)),
-                                  budget=cfg.budget)
-        y_ref = parity.run_torch(student, x_val)  # the trained, unfolded model: (N, T, J)
-        parity.check_fp32(rep, "pytorch_folded", parity.run_torch(folded, x_val), y_ref)
-        sess32 = parity.session(d / FP32_FILE)
-        y32 = parity.run_sequence(sess32, x_val)
-        parity.check_fp32(rep, "onnxruntime_fp32", y32, y_ref)
-        k = rep.n_reference_cycles
-        parity.check_fp32(rep, "onnx_reference_evaluator", parity.run_reference(fp32_model, x_val[:k]), y_ref[:k])
-        parity.check_fp32(rep, "step_model_rolled", parity.roll_step(parity.session(d / STEP_FILE), x_val, L, H), y_ref)
-        if mm_path is not None:
-            parity.check_fp32(rep, f"matmul_{cfg.form}_fp32", parity.run_sequence(parity.session(mm_path), x_val), y_ref)
-            mm_path.unlink()
-        rep.accuracy["fp32"] = {"rmse": parity.rmse_per_joint(y32, y_val), "r2": parity.r2_per_joint(y32, y_val)}
-        if cfg.quantize != "none":
-            y8 = parity.run_sequence(parity.session(d / INT8_FILE), x_val)
-            parity.check_int8(rep, y32, y8, y_val, (d / FP32_FILE).stat().st_size, (d / INT8_FILE).stat().st_size)
-        if rep.mismatches:
-            raise ParityError(rep.mismatches)
-
-        # --- latency (batch 1, one cycle), interleaved; the default deployable is chosen on it
-        x1 = {"imu": x_val[:1]}
-        bench = {"fp32": (d / FP32_FILE, x1)}
-        if cfg.quantize != "none":
-            bench["int8"] = (d / INT8_FILE, x1)
-        bench["step"] = (d / STEP_FILE, {"imu": x_val[0, :1], "h_in": np.zeros((L, 1, H), np.float32)})
-        lat, samples = latency.measure(bench, runs=cfg.latency_runs, warmup=cfg.latency_warmup, threads=cfg.threads)
-        sizes = {"fp32": (d / FP32_FILE).stat().st_size}
-        if cfg.quantize != "none":
-            sizes["int8"] = (d / INT8_FILE).stat().st_size
-        default, rule = _choose_default(cfg, lat, sizes)
-
-        # --- manifest, written last
-        models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op", ir_version=ir["fp32"])}
-        if cfg.quantize != "none":
-            models["int8"] = file_entry(d / INT8_FILE, form=f"matmul_{cfg.form}", ir_version=ir["int8"], quantization={
+        models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op", ir_version=built.ir["fp32"])}
+        if built.int8 is not None:
+            models["int8"] = file_entry(d / INT8_FILE, form=f"matmul_{cfg.form}", ir_version=built.ir["int8"], quantization={
                 "mode": cfg.quantize, "weights": "int8", "per_channel": cfg.per_channel, "head_int8": cfg.head_int8,
                 "activations": "uint8 per call (dynamic)" if cfg.quantize == "dynamic" else "uint8 static (MinMax calibration)",
-                "int8_initializers": sorted(quantize.int8_weight_names(int8_model))})
-        models["step"] = file_entry(d / STEP_FILE, ir_version=ir["step"], inputs=step_sig["inputs"], outputs=step_sig["outputs"],
-                                    state={"name": "h_in", "shape": [L, "batch", H], "initial": "zeros"})
-        variants = {}
-        for key in list(models):
-            v = {"bytes": models[key]["bytes"], "latency": lat[key]}
-            if key in rep.accuracy:
-                v.update(rep.accuracy[key])
-            variants[key] = v
-        if cfg.plot:
-            latency.plot(samples, d / PLOT_FILE, f"{checkpoint.name}: batch 1, {cfg.threads} threads, {cfg.latency_runs} "
-                         f"interleaved runs; whiskers p1/p99", {"fp32": "fp32\n(101-step cycle)",
-                                                                "int8": "int8\n(101-step cycle)", "step": "step\n(1 sample)"})
+                "int8_initializers": sorted(quantize.int8_weight_names(built.int8))})
+        models["step"] = file_entry(d / STEP_FILE, ir_version=built.ir["step"], inputs=step_sig["inputs"],
+                                    outputs=step_sig["outputs"], state={"name": "h_in", "shape": [L, "batch", H], "initial": "zeros"})
+        default, rule = _choose_default(cfg, lat, {k: models[k]["bytes"] for k in ("fp32", "int8") if k in models})
+        variants = {k: {"bytes": models[k]["bytes"], "latency": lat[k], **rep.accuracy.get(k, {})} for k in models}
         manifest: dict[str, Any] = {
             "format": FORMAT, "format_version": FORMAT_VERSION, "created_utc": utc_now(),
-            "source_checkpoint": {"path": str(checkpoint), "sha256": ckpt_sha,
-                                  "format_version": ckpt["format_version"]},
+            "source_checkpoint": {"path": str(checkpoint), "sha256": ckpt_sha, "format_version": ckpt["format_version"]},
             "inputs": seq_sig["inputs"], "outputs": seq_sig["outputs"],
             "channels": list(CHANNELS), "channel_units": list(CHANNEL_UNITS), "joints": list(JOINTS),
             "torque_units": TORQUE_UNITS, "seq_len": SEQ_LEN, "time_axis": "fixed",
@@ -242,7 +258,7 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
         if cfg.plot:
             manifest["reports"] = {"latency_plot": file_entry(d / PLOT_FILE)}
         manifest["export_seconds"] = round(time.perf_counter() - t_start, 2)
-        write_manifest(d, manifest)
+        write_manifest(d, manifest)  # last: a directory with a manifest is a verified one
         stage.commit()
     log.info("exported %s -> %s in %.1f s", checkpoint, out, time.perf_counter() - t_start)
     return ExportResult(out=out, manifest=manifest, seconds=time.perf_counter() - t_start)
