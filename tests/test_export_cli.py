@@ -225,7 +225,7 @@ def test_bad_output_dirs_are_refused(trained, tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     cases = {tmp_path / "afile": "not a directory", tmp_path / "afile" / "sub": "cannot create parent"}
     if sys.platform.startswith("linux"):
-        cases[pathlib.Path("/proc/pdckd-export-test")] = "proc"  # read-only for every user, root included
+        cases[pathlib.Path("/proc/pdckd-export-test")] = "cannot create a staging directory"  # unwritable even for root
     for out, needle in cases.items():
         rc, _, err = run([ckpt, "--out", out, *FAST], capsys)
         assert rc == 2 and "OutputDirError" in err and needle in err, (out, err)
