@@ -1,0 +1,416 @@
+"""Gait templates per activity: joint angles, cadence, ground reaction force and centre of pressure.
+
+Each activity (``pdckd.schema.ACTIVITIES``) is described by key points read off published mean
+curves — Winter (1991, normal cadence) for level walking, McIntosh et al. (2006) and Lay et al.
+(2006) for ramps, Riener et al. (2002), Protopapadaki et al. (2007) and Bovi et al. (2011) for
+stairs — and turned into smooth templates:
+
+* joint angles (hip flexion, knee flexion, ankle dorsiflexion, degrees) and pelvis tilt, obliquity
+  and rotation are periodic over the gait cycle: a periodic cubic spline through the key points is
+  projected on the first ``N_HARMONICS`` Fourier harmonics, so a template and its phase derivatives
+  are exact and C∞;
+* the vertical and anterior-posterior GRF (body weights) live on the stance phase only: key points
+  (in % of stance) are projected on a sine series ``Σ c_k sin(kπ s)``, which is 0 at heel strike
+  (s = 0) and toe-off (s = 1);
+* the CoP runs along the sole from heel to toe, ``x(s) = x0 + (x1 − x0)(s + Σ b_k sin(kπ s))`` in
+  fractions of foot length from the heel.
+
+The GRF templates are shapes: :mod:`pdckd.data.synthetic` rescales them per subject so that the
+stride's vertical impulse of both legs equals body weight × stride time and the horizontal impulse
+is zero (steady periodic locomotion on any terrain).
+
+Phase: ``chi`` in radians, 0 at right heel strike, 2π at the next one. A ``Jet`` carries a
+quantity and its first two time derivatives through the chain rule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.interpolate import CubicSpline, PchipInterpolator
+
+from ..errors import DataError
+from ..schema import ACTIVITIES
+
+N_HARMONICS = 8  # joint-angle templates: enough for the knee's swing peak, smooth beyond
+N_STANCE_TERMS = 14  # GRF sine series on the stance phase
+N_COP_TERMS = 6
+_DENSE = 1000
+
+
+# --------------------------------------------------------------------------- jets
+@dataclass(frozen=True)
+class Jet:
+    """A signal and its first two time derivatives, arrays of equal shape."""
+
+    v: np.ndarray
+    d: np.ndarray
+    dd: np.ndarray
+
+    @staticmethod
+    def const(x, shape) -> "Jet":
+        v = np.broadcast_to(np.asarray(x, dtype=np.float64), shape).copy()
+        z = np.zeros_like(v)
+        return Jet(v, z, z.copy())
+
+    def __add__(self, o):
+        if isinstance(o, Jet):
+            return Jet(self.v + o.v, self.d + o.d, self.dd + o.dd)
+        return Jet(self.v + o, self.d, self.dd)
+
+    __radd__ = __add__
+
+    def __neg__(self):
+        return Jet(-self.v, -self.d, -self.dd)
+
+    def __sub__(self, o):
+        return self + (-o)
+
+    def __rsub__(self, o):
+        return (-self) + o
+
+    def __mul__(self, o):
+        if isinstance(o, Jet):
+            return Jet(self.v * o.v, self.d * o.v + self.v * o.d, self.dd * o.v + 2 * self.d * o.d + self.v * o.dd)
+        return Jet(self.v * o, self.d * o, self.dd * o)
+
+    __rmul__ = __mul__
+
+    def compose(self, f: np.ndarray, f1: np.ndarray, f2: np.ndarray) -> "Jet":
+        """g(self) given g, g', g'' evaluated at self.v (chain rule)."""
+        return Jet(f, f1 * self.d, f2 * self.d ** 2 + f1 * self.dd)
+
+    def sin(self) -> "Jet":
+        s, c = np.sin(self.v), np.cos(self.v)
+        return self.compose(s, c, -s)
+
+    def cos(self) -> "Jet":
+        s, c = np.sin(self.v), np.cos(self.v)
+        return self.compose(c, -s, -c)
+
+
+def smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quintic smoothstep S(u) = 6u⁵ − 15u⁴ + 10u³ clamped to [0, 1], with S' and S'' (C2 at both ends)."""
+    u = np.clip(u, 0.0, 1.0)
+    return (u ** 3 * (10 - 15 * u + 6 * u ** 2), 30 * u ** 2 * (1 - u) ** 2, 60 * u * (1 - u) * (1 - 2 * u))
+
+
+# --------------------------------------------------------------------------- templates
+@dataclass(frozen=True)
+class FourierSeries:
+    """f(χ) = a0 + Σ_k a_k cos kχ + b_k sin kχ, χ in radians (period 2π)."""
+
+    a0: float
+    a: np.ndarray  # (K,)
+    b: np.ndarray  # (K,)
+
+    def eval(self, chi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        k = np.arange(1, len(self.a) + 1)
+        kc = np.multiply.outer(chi, k)
+        c, s = np.cos(kc), np.sin(kc)
+        f = self.a0 + c @ self.a + s @ self.b
+        f1 = s @ (-k * self.a) + c @ (k * self.b)
+        f2 = -(c @ (k ** 2 * self.a) + s @ (k ** 2 * self.b))
+        return f, f1, f2
+
+    def of(self, chi: Jet) -> Jet:
+        return chi.compose(*self.eval(chi.v))
+
+    def of_basis(self, basis: "PhaseBasis") -> Jet:
+        """Same as ``of(basis.chi)`` from precomputed cos kχ, sin kχ (one trig evaluation per trial)."""
+        n = len(self.a)
+        k = np.arange(1, n + 1)
+        c, s = basis.c[:, :n], basis.s[:, :n]
+        f = self.a0 + c @ self.a + s @ self.b
+        f1 = s @ (-k * self.a) + c @ (k * self.b)
+        f2 = -(c @ (k ** 2 * self.a) + s @ (k ** 2 * self.b))
+        return basis.chi.compose(f, f1, f2)
+
+    def __call__(self, pct) -> np.ndarray:
+        """Value at a percentage of the cycle (for reading templates, not for simulation)."""
+        return self.eval(2 * np.pi * np.asarray(pct, dtype=np.float64) / 100.0)[0]
+
+
+@dataclass(frozen=True)
+class PhaseBasis:
+    """cos kχ and sin kχ, k = 1..n, for a phase jet χ."""
+
+    chi: Jet
+    c: np.ndarray  # (M, n)
+    s: np.ndarray  # (M, n)
+
+    @classmethod
+    def of(cls, chi: Jet, n: int = N_HARMONICS) -> "PhaseBasis":
+        kc = np.multiply.outer(chi.v, np.arange(1, n + 1))
+        return cls(chi, np.cos(kc), np.sin(kc))
+
+    def half_cycle_later(self) -> "PhaseBasis":
+        """The basis of χ + π (the other leg): cos k(χ+π) = (−1)^k cos kχ."""
+        sign = (-1.0) ** np.arange(1, self.c.shape[1] + 1)
+        return PhaseBasis(self.chi + np.pi, self.c * sign, self.s * sign)
+
+
+
+def fit_periodic(keypoints: tuple[tuple[float, float], ...], n_harm: int = N_HARMONICS) -> FourierSeries:
+    """Periodic cubic spline through (percent of cycle, value) key points, projected on n_harm harmonics."""
+    p = np.array([k[0] for k in keypoints], dtype=np.float64)
+    v = np.array([k[1] for k in keypoints], dtype=np.float64)
+    if p[0] != 0 or not (np.diff(p) > 0).all() or p[-1] >= 100:
+        raise DataError("key points must start at 0 % and increase strictly below 100 %")
+    spline = CubicSpline(np.append(p, 100.0), np.append(v, v[0]), bc_type="periodic")
+    x = np.arange(_DENSE) * 100.0 / _DENSE
+    c = np.fft.rfft(spline(x)) / _DENSE
+    return FourierSeries(float(c[0].real), 2 * c[1:n_harm + 1].real, -2 * c[1:n_harm + 1].imag)
+
+
+@dataclass(frozen=True)
+class StanceSeries:
+    """f(s) = Σ_k c_k sin(kπ s) on the stance phase s ∈ [0, 1], zero outside."""
+
+    c: np.ndarray  # (K,)
+
+    def eval(self, s: np.ndarray) -> np.ndarray:
+        k = np.arange(1, len(self.c) + 1)
+        inside = (s >= 0) & (s <= 1)
+        return np.where(inside, np.sin(np.pi * np.multiply.outer(np.clip(s, 0, 1), k)) @ self.c, 0.0)
+
+    def eval_basis(self, basis: np.ndarray) -> np.ndarray:
+        """f from a precomputed ``stance_basis`` (M, ≥K)."""
+        return basis[:, : len(self.c)] @ self.c
+
+    def integral(self) -> float:
+        """∫_0^1 f(s) ds."""
+        k = np.arange(1, len(self.c) + 1)
+        return float(np.sum(self.c * (1 - np.cos(k * np.pi)) / (k * np.pi)))
+
+    def scaled(self, factor: float) -> "StanceSeries":
+        return StanceSeries(self.c * factor)
+
+    def __add__(self, o: "StanceSeries") -> "StanceSeries":
+        return StanceSeries(self.c + o.c)
+
+    def __call__(self, pct_stance) -> np.ndarray:
+        return self.eval(np.asarray(pct_stance, dtype=np.float64) / 100.0)
+
+
+def stance_basis(s: np.ndarray, n: int = N_STANCE_TERMS) -> np.ndarray:
+    """(M, n) sin(kπ s) inside the stance phase (0 <= s <= 1), 0 outside."""
+    inside = (s >= 0) & (s <= 1)
+    return np.sin(np.pi * np.multiply.outer(np.clip(s, 0, 1), np.arange(1, n + 1))) * inside[:, None]
+
+
+def _dense_pchip(keypoints) -> tuple[np.ndarray, np.ndarray]:
+    p = np.array([k[0] for k in keypoints], dtype=np.float64) / 100.0
+    v = np.array([k[1] for k in keypoints], dtype=np.float64)
+    s = (np.arange(_DENSE) + 0.5) / _DENSE
+    return s, PchipInterpolator(p, v)(s)
+
+
+def _sine_project(s: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
+    """Least-squares coefficients of Σ_k c_k sin(kπ s) on the midpoint grid s (orthogonal there: DST-II)."""
+    basis = np.sin(np.pi * np.multiply.outer(s, np.arange(1, n + 1)))
+    return 2.0 * (basis.T @ y) / s.size
+
+
+def fit_stance(keypoints, n: int = N_STANCE_TERMS) -> StanceSeries:
+    """Least-squares sine series through (percent of stance, value) key points (PCHIP in between)."""
+    if keypoints[0][0] != 0 or keypoints[-1][0] != 100 or keypoints[0][1] != 0 or keypoints[-1][1] != 0:
+        raise DataError("stance key points must run from (0, 0) to (100, 0)")
+    s, y = _dense_pchip(keypoints)
+    return StanceSeries(_sine_project(s, y, n))
+
+
+@dataclass(frozen=True)
+class CopProfile:
+    """CoP along the sole, fraction of foot length from the heel: x0 + (x1 − x0)(s + Σ b_k sin kπs).
+
+    Usually heel to toe (walking, ramps, stair ascent); in stair descent it lands on the forefoot and
+    moves back while the heel is lowered, so it need not be monotone."""
+
+    x0: float
+    x1: float
+    b: np.ndarray
+
+    def eval(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Value and first two derivatives with respect to the stance fraction s (clamped to [0, 1])."""
+        inside = (s >= 0) & (s <= 1)
+        s = np.clip(s, 0.0, 1.0)
+        k = np.arange(1, len(self.b) + 1)
+        ks = np.pi * np.multiply.outer(s, k)
+        span = self.x1 - self.x0
+        f = self.x0 + span * (s + np.sin(ks) @ self.b)
+        f1 = np.where(inside, span * (1 + np.cos(ks) @ (np.pi * k * self.b)), 0.0)
+        f2 = np.where(inside, -span * (np.sin(ks) @ ((np.pi * k) ** 2 * self.b)), 0.0)
+        return f, f1, f2
+
+    def __call__(self, pct_stance) -> np.ndarray:
+        return self.eval(np.asarray(pct_stance, dtype=np.float64) / 100.0)[0]
+
+
+def fit_cop(keypoints, n: int = N_COP_TERMS) -> CopProfile:
+    s, y = _dense_pchip(keypoints)
+    x0, x1 = keypoints[0][1], keypoints[-1][1]
+    b = _sine_project(s, (y - x0) / (x1 - x0) - s, n)
+    prof = CopProfile(float(x0), float(x1), b)
+    x = prof.eval(s)[0]
+    if x.min() < 0.0 or x.max() > 1.0:
+        raise DataError("CoP template leaves the sole (fraction of foot length outside [0, 1])")
+    return prof
+
+
+# --------------------------------------------------------------------------- activities
+@dataclass(frozen=True)
+class ActivityPattern:
+    name: str
+    stride_time: float  # s, population mean
+    stance: float  # toe-off, fraction of the cycle
+    hip: FourierSeries  # degrees, flexion +
+    knee: FourierSeries  # degrees, flexion +
+    ankle: FourierSeries  # degrees, dorsiflexion +
+    pelvis_tilt: FourierSeries  # degrees about +Z (posterior tilt +), relative to standing
+    pelvis_obliquity: FourierSeries  # degrees about +X (right side up +)
+    pelvis_rotation: FourierSeries  # degrees about +Y (right side backward +)
+    grf_vertical: StanceSeries  # body weights (shape; rescaled per subject for the impulse)
+    grf_ap: StanceSeries  # body weights, + anterior (propulsive)
+    cop: CopProfile  # fraction of foot length from the heel
+
+    def joints(self) -> tuple[FourierSeries, FourierSeries, FourierSeries]:
+        return self.hip, self.knee, self.ankle
+
+
+#: quiet-standing posture (hip, knee, ankle, degrees) and CoP (fraction of foot length from the heel)
+STANDING_ANGLES_DEG = (2.0, 3.0, 1.0)
+STANDING_COP = 0.42
+
+# Key points: (percent of cycle, degrees) for angles, (percent of stance, body weights) for GRF,
+# (percent of stance, fraction of foot length from heel) for the CoP.
+_KEYPOINTS: dict[str, dict] = {
+    "level_walk": dict(
+        stride_time=1.10, stance=0.62,
+        hip=((0, 18.2), (5, 18.8), (12, 18.4), (20, 11.9), (30, 1.4), (40, -8.7), (46, -11), (52, -11.4), (57, -10.3), (62, -4.6), (68, 7.9), (75, 17.6), (82, 21.5), (88, 22), (94, 20.5)),
+        knee=((0, 5.9), (5, 13.4), (12, 21), (20, 16), (30, 8.5), (40, 5.5), (46, 10.9), (52, 19.4), (57, 27.5), (62, 39.5), (67, 56.7), (72, 65), (77, 58.3), (83, 42.1), (90, 21.4), (96, 8)),
+        # foot angle to the ground during stance (flat from loading response to heel off), degrees;
+        # the ankle in stance follows from it, ankle = foot - (thigh - knee)
+        foot=((0, 13.8), (3, 7.6), (6, 2.1), (9, 2), (12, 0), (25, 0), (36, 0), (40, -3.9), (44, -7.1), (48, -12.6), (52, -18.2), (56, -25.8), (60, -44.2)),
+        ankle_swing=((66, -20), (72, -8.2), (80, -3.7), (88, 0.3), (95, -0.1)),
+        grf_v=((0, 0), (3, 0.35), (7, 0.75), (12, 0.98), (18, 1.08), (22.6, 1.10), (30, 1.02), (38, 0.82),
+               (48.4, 0.70), (58, 0.80), (68, 0.98), (77.4, 1.10), (84, 1.02), (90, 0.75), (95, 0.38), (100, 0)),
+        grf_ap=((0, 0), (3, -0.001), (8, -0.093), (15, -0.133), (22, -0.098), (35, -0.029), (46, 0.002), (55, 0.045), (65, 0.054), (75, 0.103), (82, 0.119), (90, 0.175), (96, 0.076), (100, 0)),
+        cop=((0, 0.057), (10, 0.238), (20, 0.293), (40, 0.471), (60, 0.558), (77, 0.80), (90, 0.83), (100, 0.85)),
+        pelvis_tilt=2.0, pelvis_tilt_mean=0.0, pelvis_obliquity=4.0, pelvis_rotation=4.0,
+    ),
+    "ramp_ascent": dict(  # ~10 deg incline: the stance foot lies flat on the ramp (foot angle +10)
+        stride_time=1.15, stance=0.63,
+        hip=((0, 30), (8, 29), (15, 25), (25, 15), (35, 5), (45, -3), (52, -6), (58, -3), (64, 5), (72, 18),
+             (80, 29), (88, 33), (94, 32)),
+        knee=((0, 12), (6, 17), (12, 22), (20, 20), (30, 13), (40, 8), (48, 9), (54, 16), (60, 30), (65, 44),
+              (72, 64), (78, 63), (84, 48), (90, 28), (96, 14)),
+        foot=((0, 18), (4, 13), (8, 10.5), (12, 10), (25, 10), (38, 10), (44, 7), (48, 3), (52, -4), (56, -15),
+              (60, -30)),
+        ankle_swing=((68, -12), (74, -3), (82, 5), (90, 5), (96, 3)),
+        grf_v=((0, 0), (3, 0.35), (8, 0.8), (14, 1.02), (22, 1.08), (30, 0.98), (40, 0.84), (50, 0.8), (60, 0.88),
+               (70, 1.04), (78, 1.14), (85, 1.08), (91, 0.8), (96, 0.4), (100, 0)),
+        grf_ap=((0, 0), (4, -0.04), (10, -0.10), (18, -0.10), (28, -0.04), (40, 0.04), (55, 0.12), (70, 0.2),
+                (80, 0.25), (90, 0.17), (96, 0.06), (100, 0)),
+        cop=((0, 0.08), (10, 0.22), (20, 0.32), (40, 0.45), (60, 0.58), (77, 0.73), (90, 0.80), (100, 0.84)),
+        pelvis_tilt=2.0, pelvis_tilt_mean=-4.0, pelvis_obliquity=4.0, pelvis_rotation=4.0,
+    ),
+    "ramp_descent": dict(  # ~10 deg decline (foot angle -10 when flat on the ramp)
+        stride_time=1.08, stance=0.62,
+        hip=((0, 20), (8, 18), (15, 14), (25, 6), (35, -1), (45, -6), (52, -7), (58, -3), (64, 5), (72, 14),
+             (80, 20), (88, 22), (94, 21)),
+        knee=((0, 6), (6, 18), (14, 30), (22, 32), (32, 28), (42, 24), (50, 28), (56, 38), (62, 50), (68, 64),
+              (74, 70), (80, 62), (86, 42), (92, 20), (97, 8)),
+        foot=((0, 5), (3, -2), (6, -7), (9, -9.5), (12, -10), (25, -10), (38, -10), (44, -13), (50, -19),
+              (55, -30), (59, -43)),
+        ankle_swing=((66, -15), (72, -8), (80, -2), (88, 0), (95, 0)),
+        grf_v=((0, 0), (3, 0.4), (7, 0.9), (12, 1.2), (18, 1.25), (25, 1.08), (35, 0.82), (48, 0.72), (60, 0.8),
+               (70, 0.92), (78, 0.98), (85, 0.9), (91, 0.7), (96, 0.35), (100, 0)),
+        grf_ap=((0, 0), (3, -0.08), (8, -0.2), (15, -0.27), (24, -0.2), (36, -0.08), (48, 0), (60, 0.05),
+                (72, 0.1), (82, 0.12), (90, 0.08), (96, 0.03), (100, 0)),
+        cop=((0, 0.06), (10, 0.22), (20, 0.33), (40, 0.44), (60, 0.55), (77, 0.68), (90, 0.77), (100, 0.82)),
+        pelvis_tilt=2.0, pelvis_tilt_mean=1.0, pelvis_obliquity=4.0, pelvis_rotation=4.0,
+    ),
+    "stair_ascent": dict(  # forefoot/midfoot placement on the tread, trunk leaning forward
+        stride_time=1.25, stance=0.63,
+        hip=((0, 58), (8, 56), (15, 50), (25, 38), (35, 26), (45, 15), (55, 8), (62, 10), (68, 25), (75, 45),
+             (82, 60), (88, 65), (94, 62)),
+        knee=((0, 60), (6, 60), (12, 55), (20, 42), (30, 25), (40, 13), (50, 9), (57, 12), (63, 25), (70, 62),
+              (76, 88), (82, 92), (88, 80), (94, 67)),
+        foot=((0, 4), (4, 1), (8, 0), (25, 0), (45, 0), (50, -4), (55, -12), (60, -25)),
+        ankle_swing=((68, -10), (75, 5), (82, 12), (90, 8), (96, 4)),
+        grf_v=((0, 0), (3, 0.3), (8, 0.75), (15, 1.0), (22, 1.1), (30, 1.05), (40, 0.9), (50, 0.85), (60, 0.92),
+               (70, 1.05), (78, 1.12), (85, 1.0), (91, 0.7), (96, 0.35), (100, 0)),
+        grf_ap=((0, 0), (5, -0.04), (12, -0.06), (25, -0.02), (40, 0.03), (55, 0.07), (70, 0.1), (82, 0.1),
+                (92, 0.06), (100, 0)),
+        cop=((0, 0.40), (10, 0.45), (30, 0.52), (50, 0.58), (70, 0.66), (85, 0.74), (100, 0.80)),
+        pelvis_tilt=1.5, pelvis_tilt_mean=-15.0, pelvis_obliquity=3.0, pelvis_rotation=3.0,
+    ),
+    "stair_descent": dict(  # forefoot landing, heel lowered, body lowered on a flexing knee
+        stride_time=1.10, stance=0.62,
+        hip=((0, 14), (10, 10), (20, 10), (30, 13), (40, 19), (46, 24), (52, 28), (58, 31), (64, 34), (72, 36),
+             (80, 32), (88, 24), (94, 18)),
+        knee=((0, 8), (6, 14), (14, 20), (24, 25), (34, 32), (44, 45), (52, 62), (58, 78), (64, 90), (70, 96),
+              (76, 88), (84, 58), (92, 24), (97, 11)),
+        foot=((0, -15), (4, -9), (8, -4), (12, -1), (16, 0), (30, 0), (36, 0), (40, -3), (46, -10), (52, -20),
+              (58, -32)),
+        ankle_swing=((66, 0), (72, -15), (80, -25), (88, -25), (95, -22)),
+        grf_v=((0, 0), (3, 0.5), (7, 1.1), (12, 1.4), (17, 1.35), (25, 1.05), (35, 0.8), (48, 0.72), (60, 0.8),
+               (72, 0.92), (80, 0.95), (87, 0.85), (93, 0.6), (97, 0.3), (100, 0)),
+        grf_ap=((0, 0), (4, -0.06), (10, -0.1), (20, -0.06), (35, 0.0), (50, 0.04), (65, 0.07), (80, 0.08),
+                (92, 0.05), (100, 0)),
+        cop=((0, 0.66), (10, 0.55), (20, 0.50), (40, 0.52), (60, 0.60), (80, 0.70), (100, 0.78)),
+        pelvis_tilt=1.5, pelvis_tilt_mean=-2.0, pelvis_obliquity=3.0, pelvis_rotation=3.0,
+    ),
+}
+
+
+def _pelvis(tilt_amp: float, obl_amp: float, rot_amp: float, tilt_mean: float = 0.0):
+    """Pelvis angles: tilt (mean + an oscillation twice per stride), obliquity and rotation once per
+    stride (right side up in right single support, right side forward at right heel strike)."""
+    tilt = FourierSeries(tilt_mean, np.array([0.0, tilt_amp]), np.zeros(2))
+    obl = FourierSeries(0.0, np.zeros(1), np.array([obl_amp]))
+    rot_ = FourierSeries(0.0, np.array([-rot_amp]), np.zeros(1))
+    return tilt, obl, rot_
+
+
+def _ankle_keypoints(k: dict, hip: FourierSeries, knee: FourierSeries, tilt: FourierSeries):
+    """Ankle key points: from the stance foot angle (foot = tilt + hip - knee + ankle) and the swing ones."""
+    pts = [(p, f - float(tilt(p) + hip(p) - knee(p))) for p, f in k["foot"]]
+    return tuple(sorted(pts + list(k["ankle_swing"])))
+
+
+def build_pattern(name: str, k: dict) -> ActivityPattern:
+    """Fit the templates of one activity from its key points (see ``_KEYPOINTS``)."""
+    tilt, obl, rot_ = _pelvis(k["pelvis_tilt"], k["pelvis_obliquity"], k["pelvis_rotation"], k["pelvis_tilt_mean"])
+    hip, knee = fit_periodic(k["hip"]), fit_periodic(k["knee"])
+    return ActivityPattern(
+        name=name, stride_time=k["stride_time"], stance=k["stance"],
+        hip=hip, knee=knee, ankle=fit_periodic(_ankle_keypoints(k, hip, knee, tilt)),
+        pelvis_tilt=tilt, pelvis_obliquity=obl, pelvis_rotation=rot_,
+        grf_vertical=fit_stance(k["grf_v"]), grf_ap=fit_stance(k["grf_ap"]), cop=fit_cop(k["cop"]),
+    )
+
+
+@lru_cache(maxsize=None)
+def pattern(activity: str) -> ActivityPattern:
+    """The template of one activity (fitted once, cached)."""
+    if activity not in _KEYPOINTS:
+        raise DataError(f"unknown activity {activity!r}; expected one of {ACTIVITIES}")
+    return build_pattern(activity, _KEYPOINTS[activity])
+
+
+def _treadmill_keypoints(level: dict) -> dict:
+    """Treadmill walking: the level-walk pattern at the belt's imposed speed — a little faster cadence,
+    slightly smaller hip and knee excursions, a longer stance, a smaller braking force (Riley et al. 2007)."""
+    k = dict(level)
+    k["stride_time"], k["stance"] = 1.06, 0.63
+    k["hip"] = tuple((p, 0.95 * v + 0.8) for p, v in level["hip"])
+    k["knee"] = tuple((p, 0.96 * v) for p, v in level["knee"])
+    k["grf_ap"] = tuple((p, 0.85 * v if v < 0 else v) for p, v in level["grf_ap"])
+    return k
+
+
+_KEYPOINTS["treadmill"] = _treadmill_keypoints(_KEYPOINTS["level_walk"])

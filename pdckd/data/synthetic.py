@@ -1,0 +1,537 @@
+"""The embedded default dataset: deterministic, physics-based synthetic right-leg gait.
+
+One trial = one subject doing one activity: a continuous 200 Hz recording that starts with quiet
+standing, ramps into gait over ``ramp_cycles`` strides and then walks ``cycles_per_trial`` steady
+strides whose durations vary stride to stride. How a trial is built:
+
+1. **Phase.** Heel-strike times t_k come from the subject's cadence with stride-to-stride noise;
+   the stride count Φ(t) is a quintic spline through (t_k, k), so Φ(t_k) = k exactly (the ground
+   truth heel strikes) and the phase ψ = 2πΦ is C4. A per-subject warp χ = ψ + ε sin 2ψ moves toe-off
+   while keeping both heel strikes (and the left leg's, at χ + π) in place.
+2. **Joint angles** (:mod:`pdckd.data.gait_patterns`): template(χ), with subject offsets and
+   amplitude scales and stride-level offsets/scales interpolated between strides by cubic splines,
+   so every angle is C2 across cycle boundaries; blended from the standing posture by a quintic
+   ramp. The left leg uses the same pattern half a cycle later.
+3. **Hip trajectory from ground contact.** The stance foot rolls on its centre of pressure: the
+   foot's material point under the CoP has zero velocity, which fixes the hip velocity
+   v_H = −Σ ω_i × r_i (+ the CoP's own motion along the sole) from each leg's angles. Through
+   double support the two legs' hip velocities are blended with a C2 weight, and the hip position
+   is their integral. Stance feet therefore stay (nearly) still and the pelvis vaults over them;
+   ramp and stair rises emerge from the joint angles at foot contact.
+4. **Ground reaction force and CoP** (templates) on the right foot, scaled per subject so that the
+   stride's vertical impulse of both legs is body weight × stride time and its horizontal impulse 0.
+5. **Inverse dynamics** (:func:`pdckd.data.dynamics.newton_euler`) from the foot up with Winter's
+   segment parameters → hip/knee/ankle moments in N·m/kg (extensor/plantarflexor +).
+6. **IMUs** (:mod:`pdckd.data.imu_sim`) on pelvis, thigh, shank, foot from the same kinematics.
+
+Cycles (heel strike to heel strike) are cut from the steady part of each stream and resampled
+linearly to 101 points — what a streaming runtime does with detected heel strikes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+from scipy.interpolate import CubicSpline, make_interp_spline
+
+from ..errors import DataError
+from ..schema import ACTIVITIES, CHANNELS, GRAVITY, N_CHANNELS, SAMPLE_RATE_HZ, SEGMENTS, SEQ_LEN
+from . import dynamics as dyn
+from . import gait_patterns as gp
+from . import imu_sim
+from .dataset import SPLITS, GaitCycles, GaitStream
+
+log = logging.getLogger(__name__)
+
+#: bump when the generator's output changes for a given config (invalidates caches)
+GENERATOR_VERSION = 1
+SPLIT_FRACTIONS = (0.7, 0.2, 0.1)
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Everything that determines the synthetic dataset. Same config → identical arrays."""
+
+    seed: int = 0
+    n_subjects: int = 22
+    cycles_per_trial: int = 24  # steady strides cut into GaitCycles per subject x activity
+    activities: tuple[str, ...] = ACTIVITIES
+    fs: float = SAMPLE_RATE_HZ  # Hz
+    standing_s: float = 1.5  # quiet standing at the start of each stream
+    ramp_cycles: int = 2  # strides of gait initiation (amplitude ramp), not cut into cycles
+    tail_s: float = 0.3  # recording after the last heel strike
+    # variability (1 = realistic, 0 = every subject/stride is the template)
+    subject_variation: float = 1.0
+    stride_variation: float = 1.0
+    stride_cv: float = 0.02  # stride-time coefficient of variation within a trial
+    # IMU imperfections
+    acc_noise_std: float = 0.05  # m/s^2 white noise
+    gyro_noise_std: float = 0.01  # rad/s
+    acc_bias_std: float = 0.10  # m/s^2, constant per sensor and trial
+    gyro_bias_std: float = 0.01  # rad/s
+    sta_scale: float = 1.0  # soft-tissue artefact amplitude (0 = rigidly attached sensors)
+    misalign_max_deg: float = 10.0  # sensor-to-segment rotation angle, uniform in [0, max]
+    site_jitter_m: float = 0.01  # sensor placement scatter around the nominal site
+    out_of_plane: float = 1.0  # pelvic obliquity / rotation amplitude scale
+
+    def __post_init__(self) -> None:
+        unknown = [a for a in self.activities if a not in ACTIVITIES]
+        if unknown or not self.activities or len(set(self.activities)) != len(self.activities):
+            raise DataError(f"activities must be distinct names from {ACTIVITIES}, got {self.activities}")
+        if self.n_subjects < 3:
+            raise DataError(f"n_subjects must be >= 3 (one per split), got {self.n_subjects}")
+        if self.cycles_per_trial < 1 or self.ramp_cycles < 1:
+            raise DataError("cycles_per_trial and ramp_cycles must be >= 1")
+        if not (50.0 <= self.fs <= 5000.0):
+            raise DataError(f"fs must be in [50, 5000] Hz, got {self.fs}")
+        if self.standing_s < 0.2 or not (0.05 <= self.tail_s <= 0.8):
+            raise DataError("standing_s must be >= 0.2 s and tail_s in [0.05, 0.8] s")
+        knobs = ("subject_variation", "stride_variation", "stride_cv", "acc_noise_std", "gyro_noise_std",
+                 "acc_bias_std", "gyro_bias_std", "sta_scale", "misalign_max_deg", "site_jitter_m", "out_of_plane")
+        bad = [k for k in knobs if not (np.isfinite(getattr(self, k)) and getattr(self, k) >= 0)]
+        if bad:
+            raise DataError(f"config knobs must be finite and >= 0: {bad}")
+        if self.stride_cv > 0.1 or self.misalign_max_deg > 45:
+            raise DataError("stride_cv must be <= 0.1 and misalign_max_deg <= 45")
+
+    def noiseless(self, misalign: bool = False) -> "SynthConfig":
+        """A copy with ideal sensors: no noise, bias, soft-tissue artefact (and misalignment unless asked)."""
+        return replace(self, acc_noise_std=0.0, gyro_noise_std=0.0, acc_bias_std=0.0, gyro_bias_std=0.0,
+                       sta_scale=0.0, misalign_max_deg=self.misalign_max_deg if misalign else 0.0)
+
+    def key(self) -> str:
+        """Hash of the config and the generator version (cache key)."""
+        blob = json.dumps({"config": asdict(self), "generator": GENERATOR_VERSION}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+SIZES = {
+    "default": SynthConfig(),
+    "quick": SynthConfig(n_subjects=10, cycles_per_trial=4),
+}
+
+
+@dataclass(frozen=True)
+class Subject:
+    index: int
+    height: float
+    mass: float
+    leg: dyn.LegModel
+    stride_factor: float
+    joint_offset: np.ndarray  # (3,) deg
+    joint_scale: np.ndarray  # (3,)
+    warp: float
+    grf_coef_scale: np.ndarray  # (N_STANCE_TERMS,)
+    ap_scale: float
+    cop_shift: np.ndarray  # (2,) fraction of foot length at heel strike, toe-off
+    pelvis_scale: np.ndarray  # (3,) tilt, obliquity, rotation
+    sites: np.ndarray  # (4, 3) m, sensor sites in segment frames
+    misalign: np.ndarray  # (4, 3, 3)
+    sta_disp: np.ndarray  # (4, 3, 3) m/rad: sensor x joint (hip, knee, ankle) x axis
+    sta_rot: np.ndarray  # (4, 3, 3) rad/rad
+
+
+@dataclass(frozen=True)
+class StreamTruth:
+    """Ground truth behind one stream (same samples as the stream)."""
+
+    joint_angle_deg: np.ndarray  # (M, 3) hip flexion, knee flexion, ankle dorsiflexion
+    segment_angle: np.ndarray  # (M, 4) rad about +Z: pelvis tilt, thigh, shank, foot
+    grf: np.ndarray  # (M, 2) N/kg on the right foot, global (anterior, up)
+    cop: np.ndarray  # (M,) fraction of foot length from the heel, right foot
+    hip_pos: np.ndarray  # (M, 2) m, right hip joint centre, global
+    walk_start: float  # s: end of quiet standing
+    misalign: np.ndarray  # (4, 3, 3) sensor-to-segment rotations (pelvis, thigh, shank, foot)
+    sites: np.ndarray  # (4, 3) m sensor sites in the segment frames
+    height: float
+    stance_fraction: float  # toe-off of the mean stride, fraction of the cycle
+
+
+@dataclass(frozen=True)
+class SyntheticData:
+    config: SynthConfig
+    cycles: GaitCycles
+    streams: list[GaitStream]
+    truth: list[StreamTruth]
+    cycle_stream: np.ndarray  # (N,) int32: index into streams
+    cycle_start: np.ndarray  # (N,) float64 s: the cycle's heel strike in its stream
+    cycle_angles: np.ndarray  # (N, 101, 3) float32 deg (truth)
+    cycle_grf: np.ndarray  # (N, 101, 2) float32 N/kg (truth)
+    generation_seconds: float = field(default=float("nan"), compare=False)
+
+
+# --------------------------------------------------------------------------- subjects
+_NOMINAL_SITES = {  # m in segment frames for a 1.75 m subject (thigh/shank y as length fractions)
+    "pelvis": (-0.14, 0.06, -0.09),  # sacrum: posterior, superior, medial of the right hip centre
+    "thigh": (0.02, -0.50, 0.08),  # lateral mid-thigh
+    "shank": (0.03, -0.35, 0.05),  # lateral-anterior upper shank
+    "foot": (0.06, 0.00, 0.01),  # dorsum, mid-foot
+}
+_STA_AMP = {  # (displacement m/rad, rotation rad/rad) per joint (hip, knee, ankle) driving each sensor
+    "pelvis": ((0.003, 0, 0), (0.02, 0, 0)),
+    "thigh": ((0.004, 0.006, 0), (0.02, 0.03, 0)),
+    "shank": ((0, 0.004, 0.002), (0, 0.02, 0.01)),
+    "foot": ((0, 0, 0.002), (0, 0, 0.01)),
+}
+
+
+def sample_subject(cfg: SynthConfig, index: int) -> Subject:
+    rng = np.random.default_rng([cfg.seed, 1, index])
+    sv = cfg.subject_variation
+    height = float(np.clip(1.72 + 0.09 * sv * rng.standard_normal(), 1.52, 1.95))
+    bmi = float(np.clip(23.5 + 2.5 * sv * rng.standard_normal(), 18.5, 31.0))
+    mass = bmi * height ** 2
+    leg = dyn.LegModel.from_subject(height, mass)
+    scale = height / 1.75
+    sites = []
+    for seg in SEGMENTS:
+        x, y, z = _NOMINAL_SITES[seg]
+        if seg == "thigh":
+            y *= leg.thigh.length / scale
+        elif seg == "shank":
+            y *= leg.shank.length / scale
+        sites.append(np.array([x, y, z]) * scale + cfg.site_jitter_m * rng.uniform(-1, 1, 3))
+    misalign = np.stack([imu_sim.random_misalignment(rng, cfg.misalign_max_deg) for _ in SEGMENTS])
+    sta_d, sta_r = np.zeros((4, 3, 3)), np.zeros((4, 3, 3))
+    for i, seg in enumerate(SEGMENTS):
+        amp_d, amp_r = _STA_AMP[seg]
+        for j in range(3):
+            sta_d[i, j] = cfg.sta_scale * amp_d[j] * rng.standard_normal(3) / np.sqrt(3)
+            sta_r[i, j] = cfg.sta_scale * amp_r[j] * rng.standard_normal(3) / np.sqrt(3)
+    return Subject(
+        index=index, height=height, mass=mass, leg=leg,
+        stride_factor=float(np.exp(0.06 * sv * rng.standard_normal())),
+        joint_offset=sv * rng.normal(0, [3.0, 3.0, 2.5]),
+        joint_scale=1 + sv * rng.normal(0, 0.07, 3),
+        warp=float(0.03 * sv * rng.standard_normal()),
+        grf_coef_scale=1 + sv * rng.normal(0, 0.05, gp.N_STANCE_TERMS),
+        ap_scale=float(np.clip(1 + 0.12 * sv * rng.standard_normal(), 0.6, 1.4)),
+        cop_shift=sv * rng.normal(0, 0.02, 2),
+        pelvis_scale=np.clip(1 + 0.2 * sv * rng.standard_normal(3), 0.3, 1.7) * np.array([1, cfg.out_of_plane, cfg.out_of_plane]),
+        sites=np.stack(sites), misalign=misalign, sta_disp=sta_d, sta_rot=sta_r,
+    )
+
+
+# --------------------------------------------------------------------------- planar vector jets
+def _sv(s: gp.Jet, v: gp.Jet) -> gp.Jet:
+    """scalar jet (M,) times vector jet (M, 2)."""
+    a, b = s.v[:, None], v.v
+    return gp.Jet(a * b, s.d[:, None] * b + a * v.d, s.dd[:, None] * b + 2 * s.d[:, None] * v.d + a * v.dd)
+
+
+def _rot_const(phi: gp.Jet, vec: np.ndarray) -> gp.Jet:
+    """R(φ(t)) v for a constant planar vector v."""
+    r = dyn.rot(phi.v, np.broadcast_to(vec, phi.v.shape + (2,)))
+    p = dyn.perp(r)
+    return gp.Jet(r, phi.d[:, None] * p, phi.dd[:, None] * p - (phi.d ** 2)[:, None] * r)
+
+
+def _rot_var(phi: gp.Jet, vec: gp.Jet) -> gp.Jet:
+    """R(φ(t)) v(t)."""
+    r, rd, rdd = (dyn.rot(phi.v, x) for x in (vec.v, vec.d, vec.dd))
+    w, wd = phi.d[:, None], phi.dd[:, None]
+    return gp.Jet(r, w * dyn.perp(r) + rd, wd * dyn.perp(r) - w ** 2 * r + 2 * w * dyn.perp(rd) + rdd)
+
+
+def _spline_jet(t_knots: np.ndarray, values: np.ndarray, t: np.ndarray) -> gp.Jet:
+    """C2 cubic spline through per-stride values (natural ends), evaluated with derivatives."""
+    cs = CubicSpline(t_knots, values, bc_type="natural", axis=0)
+    return gp.Jet(cs(t), cs(t, 1), cs(t, 2))
+
+
+# --------------------------------------------------------------------------- one trial
+@dataclass(frozen=True)
+class _Leg:
+    angles: list[gp.Jet]  # hip, knee, ankle, rad
+    phi: list[gp.Jet]  # thigh, shank, foot absolute, rad
+    cop_frac: gp.Jet  # fraction of foot length from heel
+    stance_u: np.ndarray  # stance fraction (0..1 in stance)
+
+
+def _leg_kinematics(pat: gp.ActivityPattern, basis: gp.PhaseBasis, ramp: gp.Jet, offs, scales,
+                    tilt: gp.Jet, cop_shift: np.ndarray) -> _Leg:
+    deg = np.pi / 180.0
+    chi = basis.chi
+    angles = []
+    for j, series in enumerate(pat.joints()):
+        f = series.of_basis(basis)
+        g = (f - series.a0) * scales[j] + (series.a0 + offs[j])
+        stand = gp.STANDING_ANGLES_DEG[j]
+        angles.append((ramp * (g - stand) + stand) * deg)
+    hip, knee, ankle = angles
+    th = tilt + hip
+    sh = th - knee
+    ft = sh + ankle
+    chi_to = 2 * np.pi * pat.stance
+    x = np.mod(chi.v, 2 * np.pi)
+    u = gp.Jet(x / chi_to, chi.d / chi_to, chi.dd / chi_to)
+    f, f1, f2 = pat.cop.eval(u.v)
+    inside = (u.v >= 0) & (u.v <= 1)
+    uc = np.clip(u.v, 0, 1)
+    f = f + cop_shift[0] + (cop_shift[1] - cop_shift[0]) * uc
+    f1 = f1 + np.where(inside, cop_shift[1] - cop_shift[0], 0.0)
+    cop = u.compose(f, f1, f2)
+    cop = ramp * (cop - gp.STANDING_COP) + gp.STANDING_COP
+    return _Leg(angles, [th, sh, ft], cop, u.v)
+
+
+def _hip_velocity(leg: dyn.LegModel, lk: _Leg) -> tuple[np.ndarray, np.ndarray, gp.Jet]:
+    """Hip velocity and acceleration that keep this leg's CoP material point still."""
+    m = lk.cop_frac.v.shape[0]
+    scale = leg.foot_length
+    pf = gp.Jet(np.column_stack([(lk.cop_frac.v - dyn.ANKLE_FROM_HEEL) * scale, np.full(m, leg.sole_y)]),
+                np.column_stack([lk.cop_frac.d * scale, np.zeros(m)]),
+                np.column_stack([lk.cop_frac.dd * scale, np.zeros(m)]))
+    r = _rot_const(lk.phi[0], leg.thigh.distal) + _rot_const(lk.phi[1], leg.shank.distal) + _rot_var(lk.phi[2], pf)
+    slide = dyn.rot(lk.phi[2].v, pf.d)  # the CoP's own motion along the sole (not a material velocity)
+    v = -r.d + slide
+    a = -r.dd + lk.phi[2].d[:, None] * dyn.perp(slide) + dyn.rot(lk.phi[2].v, pf.dd)
+    return v, a, r
+
+
+def _support_weight(pat: gp.ActivityPattern, chi: gp.Jet) -> gp.Jet:
+    """C2 weight of the right leg in setting the hip path: 1 in right single support, 0 in right
+    swing, quintic smoothstep through each double support."""
+    chi_to = 2 * np.pi * pat.stance
+    ds = chi_to - np.pi
+    x = np.mod(chi.v, 2 * np.pi)
+    s1, d1, dd1 = gp.smoothstep(x / ds)
+    s2, d2, dd2 = gp.smoothstep((x - np.pi) / ds)
+    first = x < np.pi
+    w = np.where(first, s1, 1 - s2)
+    w1 = np.where(first, d1, -d2) / ds
+    w2 = np.where(first, dd1, -dd2) / ds ** 2
+    return chi.compose(w, w1, w2)
+
+
+def _stride_times(cfg: SynthConfig, t_mean: float, rng: np.random.Generator) -> np.ndarray:
+    """Stride durations: AR(1) around the trial mean (stride-to-stride correlation 0.5), clipped."""
+    n = cfg.cycles_per_trial + 3
+    e = np.zeros(n)
+    z = rng.standard_normal(n)
+    for i in range(n):
+        e[i] = 0.5 * (e[i - 1] if i else 0.0) + np.sqrt(1 - 0.25) * z[i]
+    return np.clip(t_mean * (1 + cfg.stride_cv * cfg.stride_variation * e), 0.9, 1.4)
+
+
+def _grf_shapes(pat: gp.ActivityPattern, subj: Subject, warp: float) -> tuple[gp.StanceSeries, float, float]:
+    """Subject's vertical GRF shape with its impulse scale k_v, and the AP correction λ.
+
+    k_v makes the right leg's mean vertical force over a stride 0.5 BW (the left leg carries the
+    other half); λ·vertical added to the AP shape makes the AP impulse 0.
+    """
+    fv = gp.StanceSeries(pat.grf_vertical.c * subj.grf_coef_scale)
+    psi = (np.arange(2048) + 0.5) * 2 * np.pi / 2048
+    chi = psi + warp * np.sin(2 * psi)
+    basis = gp.stance_basis(np.mod(chi, 2 * np.pi) / (2 * np.pi * pat.stance))
+    iv = fv.eval_basis(basis).mean()
+    iap = pat.grf_ap.eval_basis(basis).mean()
+    return fv, 0.5 / iv, -iap / iv
+
+
+def simulate_trial(cfg: SynthConfig, subj: Subject, activity: int) -> tuple[GaitStream, StreamTruth, np.ndarray]:
+    """One continuous stream; returns (stream, truth, steady heel-strike times)."""
+    pat = gp.pattern(ACTIVITIES[activity])
+    rng = np.random.default_rng([cfg.seed, 2, subj.index, activity])
+    sv, tv = cfg.subject_variation, cfg.stride_variation
+    t_mean = float(np.clip(pat.stride_time * subj.stride_factor * np.exp(0.03 * sv * rng.standard_normal()), 0.92, 1.38))
+    offs0 = subj.joint_offset + sv * rng.normal(0, 1.0, 3)
+    scale0 = subj.joint_scale * (1 + sv * rng.normal(0, 0.02, 3))
+    warp0 = subj.warp + 0.01 * sv * rng.standard_normal()
+
+    # heel strikes: constant stride before the steady part (masked by the ramp), noisy after
+    strides = _stride_times(cfg, t_mean, rng)
+    t_walk = cfg.standing_s
+    t_first = t_walk + cfg.ramp_cycles * t_mean
+    n_pre = int(np.ceil(t_first / t_mean)) + 2
+    pre = t_first - t_mean * np.arange(n_pre, 0, -1)
+    post = t_first + np.concatenate([[0.0], np.cumsum(strides)])
+    knots = np.concatenate([pre, post])
+    steady = post[: cfg.cycles_per_trial + 1]
+    t_end = steady[-1] + cfg.tail_s
+    t = np.arange(int(np.floor(t_end * cfg.fs)) + 1) / cfg.fs
+    m = t.size
+
+    phase = make_interp_spline(knots, np.arange(knots.size, dtype=np.float64), k=5)
+    phid = phase(t, 1)
+    if not (phid > 0).all():
+        raise DataError("internal: gait phase not monotone (stride times too irregular)")
+    psi = gp.Jet(2 * np.pi * phase(t), 2 * np.pi * phid, 2 * np.pi * phase(t, 2))
+
+    # stride-level variation, one value per heel strike (none before the steady part)
+    nk = knots.size
+    steady_mask = (knots >= t_first - 1e-9).astype(np.float64)[:, None]
+    offs = _spline_jet(knots, offs0 + tv * steady_mask * rng.normal(0, 0.8, (nk, 3)), t)
+    scales = _spline_jet(knots, scale0 * (1 + tv * steady_mask * rng.normal(0, 0.02, (nk, 3))), t)
+    warp = _spline_jet(knots, warp0 + tv * steady_mask[:, 0] * rng.normal(0, 0.01, nk), t)
+    amp = _spline_jet(knots, 1 + tv * steady_mask[:, 0] * rng.normal(0, 0.03, nk), t)
+    offs_j = [gp.Jet(offs.v[:, j], offs.d[:, j], offs.dd[:, j]) for j in range(3)]
+    scales_j = [gp.Jet(scales.v[:, j], scales.d[:, j], scales.dd[:, j]) for j in range(3)]
+
+    chi = psi + warp * (psi * 2.0).sin()
+    r, r1, r2 = gp.smoothstep((t - t_walk) / (t_first - t_walk))
+    ramp = gp.Jet(r, r1 / (t_first - t_walk), r2 / (t_first - t_walk) ** 2)
+
+    deg = np.pi / 180
+    ps = subj.pelvis_scale
+    basis = gp.PhaseBasis.of(chi)
+    tilt = ramp * pat.pelvis_tilt.of_basis(basis) * (ps[0] * deg)
+    obliq = ramp * pat.pelvis_obliquity.of_basis(basis) * (ps[1] * deg)
+    prot = ramp * pat.pelvis_rotation.of_basis(basis) * (ps[2] * deg)
+
+    right = _leg_kinematics(pat, basis, ramp, offs_j, scales_j, tilt, subj.cop_shift)
+    left = _leg_kinematics(pat, basis.half_cycle_later(), ramp, offs_j, scales_j, tilt, subj.cop_shift)
+    leg = subj.leg
+    v_r, a_r, r_r = _hip_velocity(leg, right)
+    v_l, a_l, _ = _hip_velocity(leg, left)
+    w = _support_weight(pat, chi)
+    wv, wd = w.v[:, None], w.d[:, None]
+    hip_v = wv * v_r + (1 - wv) * v_l
+    hip_a = wv * a_r + (1 - wv) * a_l + wd * (v_r - v_l)
+    # position: 4th-order Hermite integration of the velocity (positions enter no dynamics)
+    h = 1.0 / cfg.fs
+    steps = 0.5 * h * (hip_v[1:] + hip_v[:-1]) + h * h / 12 * (hip_a[:-1] - hip_a[1:])
+    hip_pos = np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)]) + np.array([0.0, -r_r.v[0, 1]])
+
+    # ground reaction force on the right foot
+    fv, k_v, lam = _grf_shapes(pat, subj, warp0)
+    bw = subj.mass * GRAVITY
+    sb = gp.stance_basis(right.stance_u)
+    fv_u = fv.eval_basis(sb)
+    f_vert = ramp.v * amp.v * k_v * fv_u + (1 - ramp.v) * 0.5
+    f_ap = ramp.v * amp.v * k_v * (subj.ap_scale * (pat.grf_ap.eval_basis(sb) + lam * fv_u))
+    grf = bw * np.column_stack([f_ap, f_vert])
+    cop_frac = right.cop_frac.v
+    cop_foot = np.column_stack([(cop_frac - dyn.ANKLE_FROM_HEEL) * leg.foot_length, np.full(m, leg.sole_y)])
+
+    phi = np.column_stack([p.v for p in right.phi])
+    motion = dyn.ChainMotion(hip_a, phi, np.column_stack([p.d for p in right.phi]),
+                             np.column_stack([p.dd for p in right.phi]))
+    torque = dyn.newton_euler(leg, motion, grf, cop_foot).schema_moments(subj.mass)
+
+    # IMUs
+    r_pel, w_pel, al_pel = imu_sim.euler_kinematics(
+        "zxy", np.column_stack([tilt.v, obliq.v, prot.v]), np.column_stack([tilt.d, obliq.d, prot.d]),
+        np.column_stack([tilt.dd, obliq.dd, prot.dd]))
+    a3 = np.column_stack([hip_a, np.zeros(m)])
+    knee_acc = hip_a + _rot_const(right.phi[0], leg.thigh.distal).dd
+    ankle_acc = knee_acc + _rot_const(right.phi[1], leg.shank.distal).dd
+    seg_motion = [
+        imu_sim.SegmentMotion(r_pel, None, w_pel, al_pel, a3),
+        imu_sim.SegmentMotion.planar(right.phi[0].v, right.phi[0].d, right.phi[0].dd, hip_a),
+        imu_sim.SegmentMotion.planar(right.phi[1].v, right.phi[1].d, right.phi[1].dd, knee_acc),
+        imu_sim.SegmentMotion.planar(right.phi[2].v, right.phi[2].d, right.phi[2].dd, ankle_acc),
+    ]
+    mean_angles = np.array([s.a0 for s in pat.joints()]) * deg
+    # soft-tissue artefact driven by the joint motions (deviation from the template mean), per sensor
+    dj = [np.column_stack([a.v for a in right.angles]) - mean_angles,
+          np.column_stack([a.d for a in right.angles]), np.column_stack([a.dd for a in right.angles])]
+    imu = np.empty((m, N_CHANNELS))
+    for i, seg in enumerate(SEGMENTS):
+        sta = None
+        if cfg.sta_scale > 0:
+            kd, kr = subj.sta_disp[i], subj.sta_rot[i]  # (joint, axis)
+            sta = imu_sim.SoftTissue(dj[0] @ kd, dj[1] @ kd, dj[2] @ kd, dj[0] @ kr, dj[1] @ kr)
+        acc, gyro = imu_sim.ideal_imu(seg_motion[i], subj.sites[i], subj.misalign[i], sta)
+        noise = imu_sim.SensorNoise(cfg.acc_noise_std, cfg.gyro_noise_std, cfg.acc_bias_std * rng.standard_normal(3),
+                                    cfg.gyro_bias_std * rng.standard_normal(3))
+        acc, gyro = imu_sim.add_noise(acc, gyro, noise, rng)
+        imu[:, 6 * i: 6 * i + 3] = acc
+        imu[:, 6 * i + 3: 6 * i + 6] = gyro
+
+    stream = GaitStream(t=t, imu=imu.astype(np.float32), torque=torque.astype(np.float32),
+                        heel_strikes=steady.copy(), subject=subj.index, activity=activity, mass=float(subj.mass))
+    stance_frac = float(np.mean((grf[:, 1] > 1e-9 * bw)[t >= steady[0]]))
+    truth = StreamTruth(
+        joint_angle_deg=np.column_stack([a.v for a in right.angles]).astype(np.float32) / np.float32(deg),
+        segment_angle=np.column_stack([tilt.v, phi]).astype(np.float32),
+        grf=(grf / subj.mass).astype(np.float32), cop=cop_frac.astype(np.float32),
+        hip_pos=hip_pos.astype(np.float32), walk_start=t_walk, misalign=subj.misalign.copy(),
+        sites=subj.sites.copy(), height=subj.height, stance_fraction=stance_frac,
+    )
+    return stream, truth, steady
+
+
+# --------------------------------------------------------------------------- cycles and splits
+def resample_cycles(t: np.ndarray, signals: np.ndarray, heel_strikes: np.ndarray, n: int = SEQ_LEN) -> np.ndarray:
+    """(K−1, n, C): each heel-strike-to-heel-strike interval linearly resampled to n points."""
+    hs = np.asarray(heel_strikes, dtype=np.float64)
+    if hs.ndim != 1 or hs.size < 2 or not (np.diff(hs) > 0).all():
+        raise DataError("need >= 2 strictly increasing heel strikes to cut cycles")
+    if hs[0] < t[0] or hs[-1] > t[-1]:
+        raise DataError(f"heel strikes [{hs[0]:.3f}, {hs[-1]:.3f}] s outside the stream [{t[0]:.3f}, {t[-1]:.3f}] s")
+    frac = np.linspace(0.0, 1.0, n)
+    tq = hs[:-1, None] + frac[None, :] * np.diff(hs)[:, None]  # (K-1, n)
+    pos = (tq - t[0]) * (t.size - 1) / (t[-1] - t[0])
+    i0 = np.clip(np.floor(pos).astype(np.int64), 0, t.size - 2)
+    # exact fractional position from the actual time stamps (robust to rounding of the grid)
+    wgt = (tq - t[i0]) / (t[i0 + 1] - t[i0])
+    sig = signals.reshape(signals.shape[0], -1)
+    out = sig[i0] * (1 - wgt[..., None]) + sig[i0 + 1] * wgt[..., None]
+    return out.reshape(tq.shape + signals.shape[1:])
+
+
+def split_subjects(n_subjects: int, seed: int) -> np.ndarray:
+    """(n_subjects,) int8 split per subject: 7:2:1 train/val/test by largest remainder, seeded."""
+    if n_subjects < 3:
+        raise DataError(f"need >= 3 subjects for a train/val/test split, got {n_subjects}")
+    exact = np.array(SPLIT_FRACTIONS) * n_subjects
+    counts = np.floor(exact).astype(int)
+    counts = np.maximum(counts, 1)
+    while counts.sum() < n_subjects:
+        counts[np.argmax(exact - counts)] += 1
+    while counts.sum() > n_subjects:
+        counts[np.argmax(counts)] -= 1
+    labels = np.repeat(np.arange(3, dtype=np.int8), counts)
+    return np.random.default_rng([seed, 3]).permutation(labels)
+
+
+def generate(cfg: SynthConfig = SynthConfig(), progress: bool = True) -> SyntheticData:
+    """Generate the dataset of ``cfg`` (deterministic in ``cfg``)."""
+    from tqdm.auto import tqdm
+
+    t0 = time.perf_counter()
+    split = split_subjects(cfg.n_subjects, cfg.seed)
+    acts = [ACTIVITIES.index(a) for a in cfg.activities]
+    streams, truths = [], []
+    xs, ys, durs, subj_ids, act_ids, masses, splits, cstream, cstart, cang, cgrf = ([] for _ in range(11))
+    jobs = [(s, a) for s in range(cfg.n_subjects) for a in acts]
+    subjects: dict[int, Subject] = {}
+    for s, a in tqdm(jobs, desc="synthetic gait", unit="trial", disable=not progress, leave=False):
+        if s not in subjects:
+            subjects[s] = sample_subject(cfg, s)
+        stream, truth, hs = simulate_trial(cfg, subjects[s], a)
+        k = len(hs) - 1
+        xs.append(resample_cycles(stream.t, stream.imu, hs))
+        ys.append(resample_cycles(stream.t, stream.torque, hs))
+        cang.append(resample_cycles(stream.t, truth.joint_angle_deg, hs))
+        cgrf.append(resample_cycles(stream.t, truth.grf, hs))
+        durs.append(np.diff(hs))
+        subj_ids.append(np.full(k, s))
+        act_ids.append(np.full(k, a))
+        masses.append(np.full(k, stream.mass))
+        splits.append(np.full(k, split[s]))
+        cstream.append(np.full(k, len(streams)))
+        cstart.append(hs[:-1])
+        streams.append(stream)
+        truths.append(truth)
+    cycles = GaitCycles(
+        x=np.concatenate(xs).astype(np.float32), y=np.concatenate(ys).astype(np.float32),
+        duration=np.concatenate(durs).astype(np.float32), subject=np.concatenate(subj_ids).astype(np.int32),
+        activity=np.concatenate(act_ids).astype(np.int32), mass=np.concatenate(masses).astype(np.float32),
+        split=np.concatenate(splits).astype(np.int8),
+    )
+    dt = time.perf_counter() - t0
+    log.info("generated %d cycles, %d streams in %.2f s", len(cycles), len(streams), dt)
+    return SyntheticData(cfg, cycles, streams, truths, np.concatenate(cstream).astype(np.int32),
+                         np.concatenate(cstart), np.concatenate(cang).astype(np.float32),
+                         np.concatenate(cgrf).astype(np.float32), dt)
+
+
+__all__ = ["SynthConfig", "SIZES", "SyntheticData", "StreamTruth", "Subject", "generate", "simulate_trial",
+           "sample_subject", "resample_cycles", "split_subjects", "GENERATOR_VERSION", "CHANNELS", "SPLITS"]
