@@ -1,21 +1,29 @@
 """Real-time right heel-strike detection on the shank's sagittal gyroscope.
 
 The shank's sagittal angular velocity ``s(t)`` (sensor z axis, positive = distal end swinging
-forward) has one large positive peak per stride, at mid-swing. After it the shank decelerates,
-``s`` crosses zero just before initial contact, and the first minimum after the crossing marks
-the heel strike (Aminian et al. 2002; Salarian et al. 2004). The detector is a causal state
-machine fed one sample at a time:
+forward, the convention of pdckd.data.imu_sim) has one large positive peak per stride, at
+mid-swing. After it the shank decelerates, ``s`` crosses zero around initial contact, and a
+trough follows as the knee flexes under load (Aminian et al. 2002; Salarian et al. 2004). The
+detector is a causal state machine fed one sample at a time:
 
     SEEK   wait for s > threshold (a mid-swing candidate)
-    PEAK   track the maximum while s > 0; s <= 0 confirms the swing peak (zero crossing)
-    TROUGH track the minimum; it is confirmed as the heel strike when s rises ``rise`` above it,
-           or ``trough_window_s`` after the zero crossing (bounds the latency)
+    PEAK   track the maximum while s > 0; s <= 0 ends the swing (the zero crossing)
+    TROUGH track the minimum; it is confirmed when s rises ``rise`` above it, or
+           ``trough_window_s`` after the zero crossing (bounds the latency)
+
+A confirmed peak -> crossing -> trough sequence is a heel strike. Its time stamp (``timing``) is
+the zero crossing, linearly interpolated between samples, or the trough's minimum (parabolic
+vertex). Measured against the synthetic ground truth (quick dataset, all six activities) the
+zero crossing is the better estimate: median error about -13 ms, against about +60 ms for the
+minimum, which lags initial contact by the loading response. Recordings with a sharp heel-impact
+transient may favour ``"minimum"``: measure with labelled data (e.g. Camargo's gcRight).
 
 Adaptive threshold: ``max(min_swing_peak, peak_fraction * median(last swing peaks))``, so the
-smaller positive bumps of stance never start a cycle once a few strides were seen, and a
-stale history (no swing peak for ``stale_s``) falls back to the absolute floor. The heel-strike
-time is refined below the sample period with a parabola through the minimum and its neighbours.
-Detection latency is the rise (or the window) after the minimum: typically 20-60 ms.
+smaller positive bumps of stance never start a stride once a few strides were seen; a stale
+history (no stride for ``stale_s``) falls back to the absolute floor. Refractory period: a
+candidate sooner than ``refractory`` x the median recent stride after the last heel strike is
+ignored (stairs can show a second swing-like bump). Latency: a heel strike is confirmed when
+the trough is (typically 60-120 ms after it).
 """
 
 from __future__ import annotations
@@ -34,14 +42,18 @@ class DetectorConfig:
     history: int = 5  # swing peaks kept for the median
     rise: float = 0.15  # rad/s above the running minimum that confirms it
     trough_window_s: float = 0.25  # give up waiting for the rise this long after the zero crossing
-    stale_s: float = 4.0  # forget the peak history after this long without a swing peak
+    stale_s: float = 4.0  # forget the peak and stride history after this long without a swing peak
+    refractory: float = 0.6  # a heel strike sooner than this x median recent stride after the last is ignored
+    min_stride_s: float = 0.6  # ... and always one sooner than this (the shortest plausible stride)
+    max_stride_s: float = 2.0  # strides longer than this do not enter the stride history
     sign: float = 1.0  # +1 when forward swing reads positive on the sensor axis (pdckd's synthetic data)
     timing: str = "zero_crossing"  # time stamp of a confirmed heel strike: "zero_crossing" or "minimum"
 
     def __post_init__(self) -> None:
         if not (self.min_swing_peak > 0 and 0 < self.peak_fraction < 1 and self.history >= 1 and self.rise > 0
                 and self.trough_window_s > 0 and self.stale_s > 0 and self.sign in (1.0, -1.0)
-                and self.timing in ("zero_crossing", "minimum")):
+                and self.timing in ("zero_crossing", "minimum") and 0 <= self.refractory < 1
+                and 0 <= self.min_stride_s < self.max_stride_s):
             raise ValueError(f"invalid DetectorConfig {self}")
 
 
@@ -51,7 +63,9 @@ class HeelStrikeDetector:
     def __init__(self, cfg: DetectorConfig = DetectorConfig()):
         self.cfg = cfg
         self._peaks: deque[float] = deque(maxlen=cfg.history)
+        self._strides: deque[float] = deque(maxlen=cfg.history)
         self._last_peak_t = float("-inf")
+        self._min_gap = cfg.min_stride_s
         self._update_threshold()
         self.reset()
 
@@ -68,6 +82,9 @@ class HeelStrikeDetector:
         self._before = None  # (t, s) of the sample before the running minimum
         self._after = None  # (t, s) of the sample after it
         self._prev = None  # previous sample (t, s)
+        self._last_hs = None  # last heel strike reported since the reset
+        self._last_pk = 0.0  # its swing peak
+        self.replaced = False  # the last heel strike returned by update() replaces the one before it
 
     @property
     def threshold(self) -> float:
@@ -103,6 +120,8 @@ class HeelStrikeDetector:
         if st == SEEK:
             if self._peaks and t - self._last_peak_t > self.cfg.stale_s:
                 self._peaks.clear()
+                self._strides.clear()
+                self._min_gap = self.cfg.min_stride_s
                 self._update_threshold()
             if s > self._thr:
                 self._state, self._pk, self._pk_t = PEAK, s, t
@@ -116,9 +135,6 @@ class HeelStrikeDetector:
                     self._zc_t = prev[0] + (t - prev[0]) * prev[1] / (prev[1] - s)
                 else:
                     self._zc_t = t
-                self._peaks.append(self._pk)
-                self._last_peak_t = self._pk_t
-                self._update_threshold()
                 self._state, self._cross_t = TROUGH, t
                 self._min, self._min_t, self._before, self._after = s, t, prev, None
             return None
@@ -131,5 +147,30 @@ class HeelStrikeDetector:
             self._after = (t, s)
         if s >= self._min + self.cfg.rise or t - self._cross_t > self.cfg.trough_window_s:
             self._state = SEEK
-            return self._zc_t if self.cfg.timing == "zero_crossing" else self._refined()
+            hs = self._zc_t if self.cfg.timing == "zero_crossing" else self._refined()
+            return self._accept(hs)
         return None
+
+    def _accept(self, hs: float) -> float | None:
+        """Refractory period: two heel strikes of the same foot cannot be closer than a plausible
+        stride (``min_stride_s``, and ``refractory`` x the median recent stride). A candidate inside
+        it is a second swing-like bump (e.g. on stairs): ignored if its swing peak is smaller than
+        the last heel strike's, else it *replaces* that one (``replaced`` is set), so a first
+        detection on the wrong bump does not lock the detector onto the wrong phase."""
+        self.replaced = False
+        last = self._last_hs
+        if last is not None:
+            gap = hs - last
+            if gap < self._min_gap:
+                if self._pk <= self._last_pk:
+                    return None
+                self.replaced = True
+            elif gap <= self.cfg.max_stride_s:
+                self._strides.append(gap)
+                self._min_gap = max(self.cfg.min_stride_s, self.cfg.refractory * statistics.median(self._strides))
+        self._last_hs, self._last_pk = hs, self._pk
+        # only the swing peaks of accepted strides set the threshold
+        self._peaks.append(self._pk)
+        self._last_peak_t = self._pk_t
+        self._update_threshold()
+        return hs

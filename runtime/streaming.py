@@ -363,6 +363,9 @@ class StreamingEstimator:
         cfg = self.config
         hs_out.append(hs)
         self.counts["heel_strikes"] += 1
+        if self._det.replaced:  # the previous one was a false start: no cycle from it
+            self._prev_hs = None
+            self.counts["heel_strikes_replaced"] += 1
         prev, self._prev_hs = self._prev_hs, hs
         if prev is None:
             return

@@ -100,3 +100,71 @@ def test_streamed_cycles_equal_predict_on_the_same_cycles(streams, streamed, est
         got = sum(1 for c in cycles if np.abs(gt - c.start).min() <= TOL and np.abs(gt - c.end).min() <= TOL)
         assert got >= gt.size - 1 - 1, (got, gt.size)  # at most one stride lost per stream
     assert n >= 5 * len(streams), n  # 4 labelled strides per quick stream, plus gait initiation
+
+
+# ---- the detector on hand-made signals --------------------------------------------------------------
+from pdckd.runtime import DetectorConfig, HeelStrikeDetector  # noqa: E402
+
+
+def _feed(det, t, g):
+    return [h for ti, gi in zip(t.tolist(), g.tolist()) if (h := det.update(ti, gi)) is not None]
+
+
+def _strides(cycle_s=1.1, n=8, extra_bump=0.0, stance_bump=0.8):
+    t = np.arange(0.0, n * cycle_s, 0.005)
+    ph = (t % cycle_s) / cycle_s
+    bump = lambda c, w: np.exp(-(((ph - c + 0.5) % 1.0 - 0.5) / w) ** 2)  # noqa: E731
+    g = 4.0 * bump(0.80, 0.08) - 1.5 * bump(0.02, 0.03) + stance_bump * bump(0.35, 0.10)
+    g += extra_bump * (bump(0.45, 0.04) - 0.6 * bump(0.52, 0.03))  # a second swing-like bump mid-stride
+    i = np.flatnonzero((g[:-1] > 0) & (g[1:] <= 0) & (np.r_[0, np.diff(g)][1:] < 0))
+    zc = t[i] + (t[i + 1] - t[i]) * g[i] / (g[i] - g[i + 1])
+    return t, g, zc
+
+
+def test_zero_crossing_timing_is_interpolated_between_samples():
+    t, g, zc = _strides()
+    swing_zc = zc[np.isin(np.round((zc % 1.1) / 1.1, 1), [0.0, 1.0])]  # the crossings after mid-swing
+    hs = np.array(_feed(HeelStrikeDetector(), t, g))
+    assert hs.size >= swing_zc.size - 1  # the last crossing's trough is cut off by the end of the signal
+    # linear interpolation of a smooth signal sampled at 5 ms: sub-millisecond
+    np.testing.assert_allclose(hs, swing_zc[:hs.size], rtol=0, atol=5e-4)
+
+
+def test_minimum_timing_uses_the_parabola_vertex():
+    t = np.arange(0.0, 2.0, 0.005)
+    tmin = 0.6337  # between samples, within the trough window after the zero crossing at 0.5 s
+    g = np.where(t < 0.5, 3.0 * np.sin(np.pi * t / 0.5), 0.0)  # a swing peak, then zero
+    g = g - np.where(t >= 0.5, np.clip(1.0 - 40.0 * (t - tmin) ** 2, 0.0, None), 0.0) - 1e-3  # trough at tmin
+    (hs,) = _feed(HeelStrikeDetector(DetectorConfig(timing="minimum")), t, g)
+    assert abs(hs - tmin) < 1e-4  # exact for a sampled parabola
+
+
+@pytest.mark.parametrize("start", [0.0, 0.45])  # 0.45: the signal starts just before the mid-stride bump
+def test_stance_bump_and_second_swing_bump_do_not_make_heel_strikes(start):
+    t, g, zc = _strides(extra_bump=2.2, stance_bump=1.2)
+    keep = t >= start
+    det = HeelStrikeDetector()
+    out = []
+    for ti, gi in zip(t[keep].tolist(), g[keep].tolist()):
+        h = det.update(ti, gi)
+        if h is not None:
+            if det.replaced:  # a first detection on the smaller bump is replaced by the real one
+                out.pop()
+            out.append(h)
+    hs = np.array(out)
+    # one heel strike per stride, at the crossing after the mid-swing peak: the mid-stride bump
+    # (55 % of the swing peak, above the threshold) falls in the refractory period; the 1.2 rad/s
+    # stance bump stays below the adaptive threshold
+    np.testing.assert_allclose(np.diff(hs), 1.1, rtol=0, atol=0.002)
+    np.testing.assert_allclose(hs % 1.1, 1.1 * 0.965, atol=0.05)
+    assert hs.size >= 6
+
+
+def test_threshold_adapts_and_a_stale_history_is_forgotten():
+    det = HeelStrikeDetector(DetectorConfig(stale_s=3.0))
+    t, g, _ = _strides(n=5)
+    _feed(det, t, g)
+    assert det.threshold == pytest.approx(0.4 * 4.0, rel=0.05)
+    quiet = np.arange(t[-1] + 0.005, t[-1] + 5.0, 0.005)
+    _feed(det, quiet, np.zeros(quiet.size))
+    assert det.threshold == DetectorConfig().min_swing_peak
