@@ -100,7 +100,7 @@ class ParityReport:
     def to_dict(self) -> dict:
         return {"joints": list(JOINTS), "n_val_cycles": self.n_cycles, "n_reference_cycles": self.n_reference_cycles,
                 "budget": asdict(self.budget), "fp32_vs_pytorch_unfolded": self.fp32, "accuracy_vs_labels": self.accuracy,
-                "int8": self.int8, "passed": not self.mismatches, "mismatches": list(self.mismatches)}
+                "int8": self.int8, "int8_eval_batch": 1, "passed": not self.mismatches, "mismatches": list(self.mismatches)}
 
 
 def _fmt(v: list[float]) -> str:

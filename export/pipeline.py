@@ -184,7 +184,9 @@ def _verify(d: Path, student, folded: FoldedStudent, built: _Built, x: np.ndarra
         built.matmul.unlink()  # scratch: verified, not shipped
     rep.accuracy["fp32"] = {"rmse": parity.rmse_per_joint(y32, y), "r2": parity.r2_per_joint(y32, y)}
     if built.int8 is not None:
-        y8 = parity.run_sequence(parity.session(d / INT8_FILE), x)
+        # batch 1, as deployed (one cycle per call): dynamic quantisation picks activation scales per call
+        # over the whole batch, so an int8 cycle's output depends slightly on the cycles batched with it
+        y8 = parity.run_sequence(parity.session(d / INT8_FILE), x, batch=1)
         parity.check_int8(rep, y32, y8, y, (d / FP32_FILE).stat().st_size, (d / INT8_FILE).stat().st_size)
     if rep.mismatches:
         raise ParityError(rep.mismatches)

@@ -54,7 +54,8 @@ def sweep(checkpoint: Path, cycles, *, runs: int, threads: int, max_val: int | N
     calib_x = np.ascontiguousarray(cycles.select("train").x[:calib])
     with tempfile.TemporaryDirectory(prefix="pdckd-sweep-") as tmp:
         paths = build_variants(student, Path(tmp), calib_x)
-        preds = {k: parity.run_sequence(parity.session(p), x) for k, p in paths.items()}
+        preds = {k: parity.run_sequence(parity.session(p), x, batch=1 if k.startswith("int8") else 256)
+                 for k, p in paths.items()}  # int8 at batch 1, as the export evaluates it (per-call scales)
         lat, _ = latency.measure({k: (p, {"imu": x[:1]}) for k, p in paths.items()}, runs=runs, threads=threads)
         sizes = {k: p.stat().st_size for k, p in paths.items()}
     ref = preds["fp32_gru_op"]
