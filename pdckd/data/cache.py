@@ -152,25 +152,22 @@ def load_synthetic(npz_path: Path, manifest_path: Path, cfg: SynthConfig) -> Syn
         raise DataError(f"{npz_path}: cannot read cached dataset: {e}") from e
 
 
-def load_default(size: str = "default", seed: int = 0, cache_dir: str | os.PathLike | None = None, *,
-                 use_cache: bool = True, progress: bool = True) -> SyntheticData:
-    """The embedded synthetic dataset of a preset size (``"default"`` or ``"quick"``), cached.
-
-    Regenerates (and rewrites the cache) when the cache is missing, foreign or corrupt.
-    """
+def load_or_generate(size: str = "default", seed: int = 0, cache_dir: str | os.PathLike | None = None, *,
+                     use_cache: bool = True, progress: bool = True) -> tuple[SyntheticData, bool]:
+    """(dataset, whether it came from the cache). See :func:`load_default`."""
     if size not in SIZES:
         raise DataError(f"unknown dataset size {size!r}; expected one of {sorted(SIZES)}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise DataError(f"seed must be a non-negative integer, got {seed!r}")
     cfg = replace(SIZES[size], seed=int(seed))
     if not use_cache:
-        return generate(cfg, progress=progress)
+        return generate(cfg, progress=progress), False
     npz, man = cache_paths(cfg, size, cache_dir)
     if man.exists() or npz.exists():
         try:
             data = load_synthetic(npz, man, cfg)
             log.info("loaded cached synthetic dataset %s (%d cycles)", npz, len(data.cycles))
-            return data
+            return data, True
         except DataError as e:
             log.warning("cache unusable, regenerating: %s", e)
     data = generate(cfg, progress=progress)
@@ -179,4 +176,14 @@ def load_default(size: str = "default", seed: int = 0, cache_dir: str | os.PathL
         log.info("cached synthetic dataset at %s", npz)
     except OSError as e:  # a read-only home must not stop the data from being used
         log.warning("could not write the dataset cache %s: %s", npz, e)
-    return data
+    return data, False
+
+
+def load_default(size: str = "default", seed: int = 0, cache_dir: str | os.PathLike | None = None, *,
+                 use_cache: bool = True, progress: bool = True) -> SyntheticData:
+    """The embedded synthetic dataset of a preset size (``"default"`` or ``"quick"``), cached.
+
+    Loads ``$PDCKD_CACHE`` (or ``~/.cache/pdckd``, or ``cache_dir``) when a complete, verified cache
+    of exactly this config exists; otherwise generates and rewrites the cache.
+    """
+    return load_or_generate(size, seed, cache_dir, use_cache=use_cache, progress=progress)[0]

@@ -206,7 +206,10 @@ def sample_subject(cfg: SynthConfig, index: int) -> Subject:
     return Subject(
         index=index, height=height, mass=mass, leg=leg,
         stride_factor=float(np.exp(0.06 * sv * rng.standard_normal())),
-        joint_offset=sv * rng.normal(0, [3.0, 3.0, 2.5]),
+        # posture: a "crouch" c flexes the knee by c and hip and ankle by c/2, which keeps the foot flat
+        # and the hip over the foot (independent joint offsets would tilt the whole leg over a CoP
+        # that the GRF template does not follow); plus small independent offsets
+        joint_offset=sv * (rng.normal(0, 3.0) * np.array([0.5, 1.0, 0.5]) + rng.normal(0, 1.0, 3)),
         joint_scale=1 + sv * rng.normal(0, 0.07, 3),
         warp=float(0.03 * sv * rng.standard_normal()),
         grf_coef_scale=1 + sv * rng.normal(0, 0.05, gp.N_STANCE_TERMS),
@@ -334,8 +337,29 @@ def _grf_shapes(pat: gp.ActivityPattern, subj: Subject, warp: float) -> tuple[gp
     return fv, 0.5 / iv, -iap / iv
 
 
+@dataclass(frozen=True)
+class TrialInternals:
+    """Float64 kinematics and loads behind a stream (for verification; not stored in the dataset)."""
+
+    leg: dyn.LegModel
+    motion: dyn.ChainMotion  # right leg: hip acceleration, segment angles and their derivatives
+    hip_pos: np.ndarray  # (M, 2) m
+    hip_vel: np.ndarray  # (M, 2) m/s
+    grf: np.ndarray  # (M, 2) N on the right foot
+    cop_foot: np.ndarray  # (M, 2) CoP in the foot frame, m
+    joint_angles: gp.Jet  # (M, 3) rad (hip, knee, ankle) with first and second time derivatives
+    support_weight: np.ndarray  # (M,) weight of the right leg in the hip path
+    segments: tuple  # (pelvis, thigh, shank, foot) imu_sim.SegmentMotion
+
+
 def simulate_trial(cfg: SynthConfig, subj: Subject, activity: int) -> tuple[GaitStream, StreamTruth, np.ndarray]:
     """One continuous stream; returns (stream, truth, steady heel-strike times)."""
+    stream, truth, steady, _ = simulate_trial_internals(cfg, subj, activity)
+    return stream, truth, steady
+
+
+def simulate_trial_internals(cfg: SynthConfig, subj: Subject, activity: int):
+    """:func:`simulate_trial` plus the :class:`TrialInternals` it was computed from."""
     pat = gp.pattern(ACTIVITIES[activity])
     rng = np.random.default_rng([cfg.seed, 2, subj.index, activity])
     sv, tv = cfg.subject_variation, cfg.stride_variation
@@ -454,7 +478,10 @@ def simulate_trial(cfg: SynthConfig, subj: Subject, activity: int) -> tuple[Gait
         hip_pos=hip_pos.astype(np.float32), walk_start=t_walk, misalign=subj.misalign.copy(),
         sites=subj.sites.copy(), height=subj.height, stance_fraction=stance_frac,
     )
-    return stream, truth, steady
+    ja = gp.Jet(np.column_stack([a.v for a in right.angles]), np.column_stack([a.d for a in right.angles]),
+                np.column_stack([a.dd for a in right.angles]))
+    internals = TrialInternals(leg, motion, hip_pos, hip_v, grf, cop_foot, ja, w.v, tuple(seg_motion))
+    return stream, truth, steady, internals
 
 
 # --------------------------------------------------------------------------- cycles and splits
@@ -533,5 +560,88 @@ def generate(cfg: SynthConfig = SynthConfig(), progress: bool = True) -> Synthet
                          np.concatenate(cgrf).astype(np.float32), dt)
 
 
+# --------------------------------------------------------------------------- reference agreement
+@dataclass(frozen=True)
+class Reference:
+    """One literature reference point of a mean curve (pdckd sign conventions)."""
+
+    activity: str
+    quantity: str  # "angle" (deg), "moment" (N·m/kg) or "grf" (body weights)
+    joint: str  # hip / knee / ankle, or "vertical" for the GRF
+    pct: float  # % of the gait cycle
+    value: float
+    kind: str  # "max" / "min" of the mean curve inside ``window``, or "value" at pct
+    window: tuple[int, int]
+    source: str
+
+
+_W, _B = "Winter 1991", "Bovi et al. 2011"
+REFERENCES = (
+    Reference("level_walk", "moment", "hip", 2, 0.60, "max", (0, 10), _W),
+    Reference("level_walk", "moment", "hip", 50, -0.40, "min", (40, 60), _W),
+    Reference("level_walk", "moment", "knee", 2, -0.28, "min", (0, 6), _W),
+    Reference("level_walk", "moment", "knee", 14, 0.62, "max", (8, 25), _W),
+    Reference("level_walk", "moment", "ankle", 48, 1.63, "max", (35, 60), _W),
+    Reference("level_walk", "angle", "hip", 0, 19.0, "value", (0, 0), _W),
+    Reference("level_walk", "angle", "hip", 52, -11.0, "min", (40, 65), _W),
+    Reference("level_walk", "angle", "hip", 88, 22.0, "max", (75, 100), _W),
+    Reference("level_walk", "angle", "knee", 12, 21.0, "max", (0, 30), _W),
+    Reference("level_walk", "angle", "knee", 72, 65.0, "max", (60, 85), _W),
+    Reference("level_walk", "angle", "ankle", 44, 10.0, "max", (30, 55), _W),
+    Reference("level_walk", "angle", "ankle", 66, -20.0, "min", (55, 80), _W),
+    Reference("level_walk", "grf", "vertical", 14, 1.10, "max", (5, 22), _W),
+    Reference("level_walk", "grf", "vertical", 30, 0.70, "min", (22, 40), _W),
+    Reference("level_walk", "grf", "vertical", 48, 1.10, "max", (40, 60), _W),
+    Reference("stair_ascent", "moment", "knee", 18, 1.16, "max", (5, 35), _B),
+    Reference("stair_ascent", "moment", "ankle", 55, 1.10, "max", (40, 65), _B),
+    Reference("stair_descent", "moment", "knee", 52, 1.17, "max", (35, 65), _B),
+)
+
+
+def mean_curve(data: SyntheticData, activity: str, quantity: str, joint: str) -> np.ndarray:
+    """(101,) mean over all cycles of one activity."""
+    sel = data.cycles.activity == ACTIVITIES.index(activity)
+    if not sel.any():
+        raise DataError(f"no cycles of {activity!r} in this dataset")
+    if quantity == "moment":
+        arr = data.cycles.y[sel, :, ("hip", "knee", "ankle").index(joint)]
+    elif quantity == "angle":
+        arr = data.cycle_angles[sel, :, ("hip", "knee", "ankle").index(joint)]
+    elif quantity == "grf":
+        arr = data.cycle_grf[sel, :, 1 if joint == "vertical" else 0] / GRAVITY
+    else:
+        raise DataError(f"unknown quantity {quantity!r}")
+    return arr.astype(np.float64).mean(0)
+
+
+def toe_off_pct(data: SyntheticData, activity: str) -> float:
+    """Mean toe-off (% cycle): first point after 20 % where the vertical GRF is back to zero."""
+    sel = data.cycles.activity == ACTIVITIES.index(activity)
+    fz = data.cycle_grf[sel, :, 1]
+    off = fz[:, 20:] <= 1e-6 * np.abs(fz).max()
+    return float((np.argmax(off, axis=1) + 20).mean())
+
+
+def measure_agreement(data: SyntheticData) -> list[dict]:
+    """Every reference point against the dataset's mean curve (activities absent are skipped)."""
+    out = []
+    present = {ACTIVITIES[a] for a in np.unique(data.cycles.activity)}
+    for ref in REFERENCES:
+        if ref.activity not in present:
+            continue
+        c = mean_curve(data, ref.activity, ref.quantity, ref.joint)
+        if ref.kind == "value":
+            i = int(round(ref.pct))
+        else:
+            lo, hi = ref.window
+            seg = c[lo:hi + 1]
+            i = lo + int(np.argmax(seg) if ref.kind == "max" else np.argmin(seg))
+        out.append({"activity": ref.activity, "quantity": ref.quantity, "joint": ref.joint, "kind": ref.kind,
+                    "ref_value": ref.value, "ref_pct": ref.pct, "value": round(float(c[i]), 3), "pct": i,
+                    "source": ref.source})
+    return out
+
+
 __all__ = ["SynthConfig", "SIZES", "SyntheticData", "StreamTruth", "Subject", "generate", "simulate_trial",
-           "sample_subject", "resample_cycles", "split_subjects", "GENERATOR_VERSION", "CHANNELS", "SPLITS"]
+           "sample_subject", "resample_cycles", "split_subjects", "GENERATOR_VERSION", "CHANNELS", "SPLITS",
+           "REFERENCES", "Reference", "measure_agreement", "mean_curve", "toe_off_pct"]
