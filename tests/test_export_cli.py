@@ -6,6 +6,7 @@ import pathlib
 import sys
 
 import numpy as np
+import onnx
 import pytest
 import torch
 
@@ -105,6 +106,12 @@ def test_export_writes_verified_artifacts(exported, trained):
         assert entry["sha256"] == sha256_file(f) and entry["bytes"] == f.stat().st_size, key
         assert entry["ir_version"] == 8, key  # opset 17's IR version in every artifact
     assert verify_hashes(out, man) == []
+    q = man["models"]["int8"]["quantization"]
+    assert q["mode"] == "dynamic" and "scan0_gru0_W_hh_T_quantized" in q["int8_initializers"]
+    m = onnx.load(str(out / "student_int8.onnx"))
+    body = [a.g for n in m.graph.node if n.op_type == "Scan" for a in n.attribute if a.name == "body"][0]
+    assert [n.op_type for n in body.node].count("MatMulInteger") == 1  # the shipped file's recurrence is int8
+    assert {t.name: t.data_type for t in body.initializer}["scan0_gru0_W_hh_T_quantized"] == onnx.TensorProto.INT8
 
 
 def test_parity_figures_recorded_and_within_budget(exported):
