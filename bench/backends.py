@@ -21,7 +21,8 @@ Backends (name = ``<model>.<engine>``):
   ``torch.inference_mode`` with ``torch.set_num_threads(threads)``.
 - ``teacher.torch_eager`` and ``teacher.ort_fp32`` (the teacher exported here with the legacy
   exporter, where it exports): the "2x faster than the teacher" claim.
-- ``reference.ort_gru`` / ``reference.numpy_gru``: fixed yardstick workloads with seeded weights,
+- ``reference.ort_gru`` / ``reference.ort_gru_step`` / ``reference.numpy_gru``: fixed yardstick
+  workloads (whole cycle in onnxruntime, one step in onnxruntime, whole cycle in numpy) with seeded weights,
   built here and independent of any artifact, so the regression gate can compare ratios measured
   within one run (see gate.py).
 """
@@ -127,10 +128,12 @@ class OrtStepRunner:
     """Step model: one 200 Hz sample per call, state carried; restarts from zero every 101 samples,
     as a streaming user would at each heel strike."""
 
-    def __init__(self, path: str | Path, threads: int, state: dict):
+    def __init__(self, path: str | Path | bytes, threads: int, state: dict):
         import onnxruntime as ort
 
-        self.sess = ort.InferenceSession(str(path), ort_session_options(threads), providers=["CPUExecutionProvider"])
+        src = path if isinstance(path, bytes) else str(path)
+        path = "<in-memory model>" if isinstance(path, bytes) else path
+        self.sess = ort.InferenceSession(src, ort_session_options(threads), providers=["CPUExecutionProvider"])
         names = [i.name for i in self.sess.get_inputs()]
         self.state_name = state.get("name", "h_in")
         if self.state_name not in names or len(names) != 2:
@@ -264,6 +267,33 @@ def reference_gru_weights(hidden: int = REF_HIDDEN, seed: int = REF_SEED) -> dic
             "Rb": u(3 * hidden), "head_w": u(N_JOINTS, hidden), "head_b": u(N_JOINTS)}
 
 
+def _reference_inits(hidden: int):
+    from onnx import numpy_helper
+
+    w = reference_gru_weights(hidden)
+    return [
+        numpy_helper.from_array(w["W"][None], "W"),  # (1, 3H, 24)
+        numpy_helper.from_array(w["R"][None], "R"),  # (1, 3H, H)
+        numpy_helper.from_array(np.concatenate([w["Wb"], w["Rb"]])[None], "B"),  # (1, 6H)
+        numpy_helper.from_array(np.ascontiguousarray(w["head_w"].T), "head_w"),  # (H, 3)
+        numpy_helper.from_array(w["head_b"], "head_b"),
+        numpy_helper.from_array(np.array([0], np.int64), "axis0"),
+        numpy_helper.from_array(np.array([1], np.int64), "axis1"),
+        numpy_helper.from_array(np.array([0, 1], np.int64), "axis01"),
+    ]
+
+
+def _reference_model(name: str, nodes, inputs, outputs, hidden: int) -> bytes:
+    import onnx
+    from onnx import helper
+
+    graph = helper.make_graph(nodes, name, inputs, outputs, initializer=_reference_inits(hidden))
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8  # readable by every onnxruntime >= 1.17 the package allows
+    onnx.checker.check_model(model)
+    return model.SerializeToString()
+
+
 def reference_gru_onnx(hidden: int = REF_HIDDEN) -> bytes:
     """ONNX graph of the reference GRU, built with onnx.helper: (B, 101, 24) -> (B, 101, 3).
 
@@ -271,18 +301,8 @@ def reference_gru_onnx(hidden: int = REF_HIDDEN) -> bytes:
     (linear_before_reset = 1, torch's formulation) -> Squeeze -> Transpose -> MatMul -> Add.
     Gates in ONNX order z, r, h; ``NumpyGRURunner`` computes the same function (tested).
     """
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
+    from onnx import TensorProto, helper
 
-    w = reference_gru_weights(hidden)
-    inits = [
-        numpy_helper.from_array(w["W"][None], "W"),  # (1, 3H, 24)
-        numpy_helper.from_array(w["R"][None], "R"),  # (1, 3H, H)
-        numpy_helper.from_array(np.concatenate([w["Wb"], w["Rb"]])[None], "B"),  # (1, 6H)
-        numpy_helper.from_array(np.ascontiguousarray(w["head_w"].T), "head_w"),  # (H, 3)
-        numpy_helper.from_array(w["head_b"], "head_b"),
-        numpy_helper.from_array(np.array([1], np.int64), "axis1"),
-    ]
     nodes = [
         helper.make_node("Transpose", ["imu"], ["x_tbc"], perm=[1, 0, 2]),
         helper.make_node("GRU", ["x_tbc", "W", "R", "B"], ["y4", ""], hidden_size=hidden, linear_before_reset=1),
@@ -291,15 +311,34 @@ def reference_gru_onnx(hidden: int = REF_HIDDEN) -> bytes:
         helper.make_node("MatMul", ["y_bth", "head_w"], ["mm"]),
         helper.make_node("Add", ["mm", "head_b"], ["torque"]),
     ]
-    graph = helper.make_graph(
-        nodes, "pdckd_bench_reference_gru",
+    return _reference_model(
+        "pdckd_bench_reference_gru", nodes,
         [helper.make_tensor_value_info("imu", TensorProto.FLOAT, ["batch", SEQ_LEN, N_CHANNELS])],
-        [helper.make_tensor_value_info("torque", TensorProto.FLOAT, ["batch", SEQ_LEN, N_JOINTS])],
-        initializer=inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8  # readable by every onnxruntime >= 1.17 the package allows
-    onnx.checker.check_model(model)
-    return model.SerializeToString()
+        [helper.make_tensor_value_info("torque", TensorProto.FLOAT, ["batch", SEQ_LEN, N_JOINTS])], hidden)
+
+
+def reference_gru_step_onnx(hidden: int = REF_HIDDEN) -> bytes:
+    """The same reference GRU, one step per call with explicit state (the step model's interface):
+    imu (B, 24), h_in (1, B, H) -> torque (B, 3), h_out (1, B, H). The yardstick for the per-sample
+    backend: a 17 µs call is mostly per-call overhead, which a 300 µs whole-cycle call does not
+    measure, and contention hits short and long calls differently (measured: a whole-cycle
+    yardstick left the step ratio's worst run-to-run deviation at 1.36)."""
+    from onnx import TensorProto, helper
+
+    nodes = [
+        helper.make_node("Unsqueeze", ["imu", "axis0"], ["x_1bc"]),
+        helper.make_node("GRU", ["x_1bc", "W", "R", "B", "", "h_in"], ["y4", "h_out"], hidden_size=hidden,
+                         linear_before_reset=1),
+        helper.make_node("Squeeze", ["y4", "axis01"], ["y_bh"]),
+        helper.make_node("MatMul", ["y_bh", "head_w"], ["mm"]),
+        helper.make_node("Add", ["mm", "head_b"], ["torque"]),
+    ]
+    return _reference_model(
+        "pdckd_bench_reference_gru_step", nodes,
+        [helper.make_tensor_value_info("imu", TensorProto.FLOAT, ["batch", N_CHANNELS]),
+         helper.make_tensor_value_info("h_in", TensorProto.FLOAT, [1, "batch", hidden])],
+        [helper.make_tensor_value_info("torque", TensorProto.FLOAT, ["batch", N_JOINTS]),
+         helper.make_tensor_value_info("h_out", TensorProto.FLOAT, [1, "batch", hidden])], hidden)
 
 
 class NumpyGRURunner:
@@ -427,6 +466,10 @@ def discover(model_dir: Path | None, checkpoint: Path | None, teacher: Path | No
     ref = reference_gru_onnx()
     backends.append(Backend("reference.ort_gru", "reference", "onnxruntime", "cycle",
                             make=lambda: OrtRunner(ref, threads), info={"hidden": REF_HIDDEN}))
+    ref_step = reference_gru_step_onnx()
+    backends.append(Backend("reference.ort_gru_step", "reference", "onnxruntime", "sample",
+                            make=lambda: OrtStepRunner(ref_step, threads, {"name": "h_in", "shape": [1, "batch", REF_HIDDEN]}),
+                            info={"hidden": REF_HIDDEN}))
     backends.append(Backend("reference.numpy_gru", "reference", "numpy", "cycle",
                             make=NumpyGRURunner, info={"hidden": REF_HIDDEN}))
     return backends, manifest

@@ -40,7 +40,7 @@ def add_bench_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--teacher", type=Path, default=None,
                    help="teacher.pt (default: teacher.pt beside the student checkpoint, if present)")
     p.add_argument("--threads", type=int, default=2, help="intra-op threads for every engine (default 2)")
-    p.add_argument("--quick", action="store_true", help="CI mode: ~150 timed runs per backend instead of 1000")
+    p.add_argument("--quick", action="store_true", help="CI mode: 200 timed runs per backend instead of 1000")
     p.add_argument("--runs", type=int, default=None, help="timed batch-1 runs per backend (overrides the mode)")
     p.add_argument("--no-teacher-onnx", action="store_true", help="do not export and time the teacher in onnxruntime")
 

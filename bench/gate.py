@@ -7,7 +7,9 @@ every figure. A ratio of two workloads timed interleaved in the same run cancels
     <backend>.<stat> / <backend>.<stat>        e.g. student.ort_fp32.min / reference.ort_gru.min
 
 where ``reference.ort_gru`` is a fixed GRU(24->128) yardstick built from seeded weights inside the
-bench (backends.reference_gru_onnx), run by the same onnxruntime with the same settings. The ratio
+bench (backends.reference_gru_onnx), run by the same onnxruntime with the same settings; the
+per-sample step model is compared with the same GRU stepped one sample per call
+(``reference.ort_gru_step``), a call of the same length and overhead structure. The ratio
 moves when *our* artifact gets slower relative to that yardstick (a graph that lost its fused GRU,
 an unfolded adapter, a bigger hidden size, runtime checks that got expensive), not when the machine
 does. A metric fails when
@@ -46,7 +48,7 @@ BASELINE_VERSION = 1
 GATE_METRICS: tuple[tuple[str, str], ...] = (
     ("student.ort_fp32.min", "reference.ort_gru.min"),
     ("student.ort_int8.min", "reference.ort_gru.min"),
-    ("student.ort_step.min", "reference.ort_gru.min"),
+    ("student.ort_step.min", "reference.ort_gru_step.min"),
     ("student.runtime.min", "student.ort_fp32.min"),
 )
 #: used by --write-baseline when no --threshold is given; derived in noise.py's measurement

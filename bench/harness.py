@@ -49,8 +49,8 @@ class BenchSettings:
 
     @classmethod
     def quick(cls, threads: int = 2) -> "BenchSettings":
-        """CI mode: ~150 runs per backend; a few seconds on a student-sized model."""
-        return cls(threads=threads, runs=150, warmup=20, rounds=10, batch_runs=15, cold_repeats=2,
+        """CI mode: 200 runs per backend; ~15 s for a hidden-128 student on 2 idle cores."""
+        return cls(threads=threads, runs=200, warmup=20, rounds=10, batch_runs=15, cold_repeats=2,
                    slow_budget_s=1.0, min_runs=20, mode="quick")
 
     def __post_init__(self) -> None:

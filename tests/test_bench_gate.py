@@ -9,7 +9,7 @@ from pdckd.bench import gate, noise, targets
 BASE_US = {  # plausible per-call minima, µs
     "student.ort_fp32": 300.0, "student.ort_int8": 700.0, "student.ort_step": 17.0, "student.runtime": 320.0,
     "student.openvino_f32": 400.0, "student.torch_eager": 1500.0, "teacher.torch_eager": 9000.0,
-    "reference.ort_gru": 290.0, "reference.numpy_gru": 2100.0,
+    "reference.ort_gru": 290.0, "reference.ort_gru_step": 16.0, "reference.numpy_gru": 2100.0,
 }
 
 
