@@ -70,7 +70,8 @@ class PhaseStepper:
             else:
                 w = (tg - prev[0]) / (t - prev[0])
                 xg = prev[1] + w * (x - prev[1])  # same linear interpolation as np.interp
-            y, self._h = self.model.step(xg[None].astype(np.float32), self._h)
+            # samples reaching here passed the stream's finiteness and range checks
+            y, self._h = self.model.step_checked_input(np.asarray(xg, np.float32).reshape(1, -1), self._h)
             self._y = y[0]
             if self.trace is not None:
                 self.trace.append((self._k, self._y))

@@ -74,10 +74,17 @@ class StepModel:
         if h.shape != (self.layers, b.shape[0], self.hidden) or h.dtype != np.float32:
             raise InvalidInputError(f"h: shape {h.shape} dtype {h.dtype}; expected float32 "
                                     f"({self.layers}, {b.shape[0]}, {self.hidden}) from initial_state()/step()")
-        y, h2 = self._session.run(self._outs, {self.input_name: b, self.state_name: h})
+        y, h2 = self.step_checked_input(b, h)
+        return (y[0] if single else y), h2
+
+    def step_checked_input(self, x32: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``step`` without the input checks, for callers that validated already (the streaming
+        runtime calls it ~100 times a second): x32 (B, C) float32 C-contiguous and finite, h from
+        initial_state()/step(). The output is still checked."""
+        y, h2 = self._session.run(self._outs, {self.input_name: x32, self.state_name: h})
         if not (np.isfinite(y).all() and np.isfinite(h2).all()):
             raise ModelOutputError(f"{self.model_file.path}: step model produced non-finite output for finite input")
-        return (y[0] if single else y), h2
+        return y, h2
 
     def run(self, x) -> np.ndarray:
         """Step through a whole sequence (T, C) from the zero state; returns (T, J). Convenience for checks."""
