@@ -44,8 +44,8 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from .cwt import CWT, fft_flops, matmul_flops
 from .schema import SEQ_LEN
-from .student import Student
-from .teacher import AttentionBlock, ResBlock, SelfAttention, Teacher
+from .student import Student, StudentConfig
+from .teacher import TEACHER_PRESETS, AttentionBlock, ResBlock, SelfAttention, Teacher
 
 
 @dataclass(frozen=True)
@@ -260,3 +260,25 @@ def model_cost(model: nn.Module, seq_len: int = SEQ_LEN, name: str | None = None
         cwt_in_flops=in_flops,
         breakdown=analytic_breakdown(model, seq_len),
     )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m pdckd.flops``: both counts for every teacher preset and students H = 64/128/256."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m pdckd.flops", description=main.__doc__)
+    ap.add_argument("--skip-paper", action="store_true", help="leave out the 32 M-parameter paper teacher")
+    args = ap.parse_args(argv)
+    models = [(f"teacher/{k}", Teacher(v)) for k, v in TEACHER_PRESETS.items() if not (args.skip_paper and k == "paper")]
+    models += [(f"student/H{h}", Student(StudentConfig(hidden=h))) for h in (64, 128, 256)]
+    print(f"{'model':16} {'params':>11} {'params(an.)':>11} {'MFLOPs':>10} {'MFLOPs(an.)':>11} "
+          f"{'MMACs':>9} {'net MMACs':>9} {'CWT MFLOPs':>10} agree")
+    for name, m in models:
+        c = model_cost(m, name=name)
+        print(f"{name:16} {c.params:>11,} {c.params_analytic:>11,} {c.flops / 1e6:>10.2f} {c.flops_analytic / 1e6:>11.2f} "
+              f"{c.macs / 1e6:>9.2f} {c.network_macs / 1e6:>9.2f} {c.cwt_flops / 1e6:>10.2f} {c.agree}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
