@@ -213,7 +213,7 @@ class CWT(nn.Module):
         return self._bank[key]
 
     def _fft(self, x: torch.Tensor) -> torch.Tensor:
-        t = x.shape[1]
+        t = int(x.shape[1])
         cdtype = torch.complex128 if x.dtype == torch.float64 else torch.complex64
         spec = torch.fft.fft(extend(x.transpose(1, 2), self.cfg.padding))  # (B, C, L)
         bank = self._cached("spectra", t, x.device, cdtype)  # (S, L)
@@ -225,7 +225,7 @@ class CWT(nn.Module):
             raise DataError(f"CWT input must be (B, T, C), got shape {tuple(x.shape)}")
         if not x.is_floating_point():
             raise DataError(f"CWT input must be a float tensor, got {x.dtype}")
-        b, t, c = x.shape
+        b, t, c = x.shape[0], int(x.shape[1]), int(x.shape[2])  # t, c fixed ints (cache key; ONNX tracing)
         if t < 2:
             raise DataError(f"CWT needs at least 2 time samples, got T={t}")
         if self.cfg.method == "fft":

@@ -193,7 +193,7 @@ class Teacher(nn.Module):
         self._check(x)
         xn = self.normalize(x)  # (B, T, C)
         img = self.cnn(self.stem(self.cwt(xn)))  # (B, C', S', T)
-        b, c, s, t = img.shape
+        b, c, s, t = img.shape[0], int(img.shape[1]), int(img.shape[2]), int(img.shape[3])  # batch stays symbolic
         tok = self.collapse(img.permute(0, 3, 1, 2).reshape(b, t, c * s))  # (B, T, D)
         if self.signal is not None:
             tok = tok + self.signal(xn)

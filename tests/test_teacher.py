@@ -140,3 +140,22 @@ def test_presets_are_configs():
     assert TEACHER_PRESETS["paper"].cwt.n_scales == 115  # the paper's scale count
     for cfg in TEACHER_PRESETS.values():
         assert cfg.anchor_dim == 256 and cfg.n_joints == 3 and cfg.n_channels == 24
+
+
+def test_exports_to_onnx_with_dynamic_batch(tmp_path):
+    """pdckd.bench exports the teacher with the legacy exporter; the CWT operator becomes a constant."""
+    ort = pytest.importorskip("onnxruntime")
+    import warnings
+
+    m = Teacher(QUICK).eval()
+    path = tmp_path / "teacher.onnx"
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")  # tracer warnings about the input checks
+        torch.onnx.export(m, (_x(2),), str(path), input_names=["imu"], output_names=["torque"],
+                          dynamic_axes={"imu": {0: "batch"}, "torque": {0: "batch"}}, opset_version=17, dynamo=False)
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    x = _x(3, seed=4)
+    with torch.no_grad():
+        ref = m(x).numpy()
+    # float32 in both runtimes, different kernels/summation order: ~1e-6 measured
+    assert abs(sess.run(None, {"imu": x.numpy()})[0] - ref).max() < 1e-4
