@@ -30,12 +30,11 @@ from .streaming import Cycle, StreamEvent, StreamingEstimator
 
 
 def _default_model() -> Path:
-    """``models/`` (the repository's shipped artifacts), or its only sub-directory with a manifest."""
-    root = Path("models")
-    if (root / "manifest.json").is_file():
-        return root
-    found = sorted(p.parent for p in root.glob("*/manifest.json"))
-    return found[0] if len(found) == 1 else root
+    """``./models`` if it holds a manifest, else the repository's shipped ``models/`` (editable install)."""
+    for root in (Path("models"), Path(__file__).resolve().parent.parent / "models"):
+        if (root / "manifest.json").is_file():
+            return root
+    return Path("models")  # reported as missing by the estimator
 
 
 def read_header(path: Path, channels: tuple[str, ...]) -> tuple[list[int], list[str]]:
