@@ -49,7 +49,7 @@ def summarize(data, wall_seconds: float, from_cache: bool) -> dict:
     }
 
 
-def _print_summary(s: dict, out: Path) -> None:
+def _print_summary(s: dict, out: Path, plots: bool = True) -> None:
     print(f"pdckd synthetic gait dataset  (key {s['key']}, seed {s['config']['seed']})")
     print(f"  {s['n_subjects']} subjects, {s['n_streams']} streams ({s['stream_seconds']:.0f} s at "
           f"{s['config']['fs']:.0f} Hz), {s['n_cycles']} cycles of 101 points")
@@ -74,7 +74,8 @@ def _print_summary(s: dict, out: Path) -> None:
         print(f"    {name:<40} {r['ref_value']:+7.2f} @{r['ref_pct']:>4.0f}%   {r['value']:+7.2f} @{r['pct']:>3d}%")
     how = "loaded from cache" if s["from_cache"] else "generated"
     print(f"\n  {how} in {s['wall_seconds']:.2f} s (generation took {s['generation_seconds']:.2f} s)")
-    print(f"  wrote {out / 'dataset_summary.json'}, {out / 'dataset_curves.png'}, {out / 'dataset_reference.png'}")
+    print(f"  wrote {out / 'dataset_summary.json'}" + ("" if not plots else
+          f", {out / 'dataset_curves.png'}, {out / 'dataset_reference.png'}"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -85,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-cache", action="store_true", help="generate afresh; neither read nor write the cache")
     p.add_argument("--cache-dir", type=Path, default=None, help="cache folder (default $PDCKD_CACHE or ~/.cache/pdckd)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures (summary only)")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.seed < 0:
@@ -104,12 +106,13 @@ def main(argv: list[str] | None = None) -> int:
         with os.fdopen(fd, "w") as f:
             json.dump(summary, f, indent=1)
         os.replace(tmp, args.out / "dataset_summary.json")
-        plot_curves(data, args.out / "dataset_curves.png")
-        plot_reference(data, args.out / "dataset_reference.png")
+        if not args.no_plots:
+            plot_curves(data, args.out / "dataset_curves.png")
+            plot_reference(data, args.out / "dataset_reference.png")
     except (PdckdError, OSError) as e:
         print(f"pdckd-data: error: {e}", file=sys.stderr)
         return 1
-    _print_summary(summary, args.out)
+    _print_summary(summary, args.out, plots=not args.no_plots)
     return 0
 
 

@@ -507,7 +507,7 @@ def split_subjects(n_subjects: int, seed: int) -> np.ndarray:
     """(n_subjects,) int8 split per subject: 7:2:1 train/val/test by largest remainder, seeded."""
     if n_subjects < 3:
         raise DataError(f"need >= 3 subjects for a train/val/test split, got {n_subjects}")
-    exact = np.array(SPLIT_FRACTIONS) * n_subjects
+    exact = np.round(np.array(SPLIT_FRACTIONS) * n_subjects, 9)  # ties (22 -> 15.4/4.4/2.2) go to train
     counts = np.floor(exact).astype(int)
     counts = np.maximum(counts, 1)
     while counts.sum() < n_subjects:
