@@ -225,3 +225,13 @@ def test_per_sample_mode_gives_an_output_for_every_sample_after_the_first_heel_s
         err = np.abs(y[sel] - c.torque[k_all[sel]])
         span = np.ptp(c.torque, axis=0).max()
         assert np.median(err) <= 0.02 * span and err.max() <= 0.15 * span, (c.index, np.median(err) / span, err.max() / span)
+
+
+def test_plausibility_limits_are_configurable(est):
+    t, x, _ = toy_stream(8.0)  # 1.1 s strides
+    cfg = StreamConfig(min_cycle_s=0.5, max_cycle_s=1.0)
+    _, cycles, events, hs = _run(est, t, x, [40] * 200, config=cfg)
+    assert not cycles and len(hs) >= 6
+    assert {e.kind for e in events} == {"implausible_cycle"} and "0.5-1.0 s" in events[0].detail
+    with pytest.raises(ValueError, match="invalid StreamConfig"):
+        StreamConfig(min_cycle_s=2.0, max_cycle_s=1.0)
