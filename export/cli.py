@@ -25,11 +25,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="pdckd-export",
         description="Fold, export (ONNX), quantise (int8) and verify a pdckd student checkpoint; write manifest.json.",
-        epilog="Output directory: built beside --out and renamed into place only after every check passed. An --out "
-               "holding files is refused unless --force, and --force replaces only a previous pdckd export (never "
-               "a directory holding other files). Exit: 0 ok, 1 verification failed, 2 bad input.")
+        epilog="Output: built beside --out and moved into place only after every check passed, manifest.json last. "
+               "An --out holding a previous export is refused unless --force; other files in --out (e.g. the "
+               "checkpoint) are never touched. Exit: 0 ok, 1 verification failed, 2 bad input.")
     p.add_argument("checkpoint", type=Path, help="student checkpoint (.pt) written by pdckd-train")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default: <checkpoint dir>/<stem>_onnx)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default: the checkpoint's directory, e.g. models/ for models/student.pt)")
     p.add_argument("--opset", type=int, default=17, help="ONNX opset, 17..20 (default 17; 20 is the TorchScript exporter's maximum)")
     p.add_argument("--quantize", choices=("dynamic", "static", "none"), default="dynamic",
                    help="int8 variant: dynamic (default; Scan-form GRU, weights int8), static (QDQ, calibrated on "
@@ -99,7 +100,7 @@ def render_table(manifest: dict, out: Path) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    out = args.out if args.out is not None else args.checkpoint.parent / f"{args.checkpoint.stem}_onnx"
+    out = args.out if args.out is not None else args.checkpoint.parent
 
     def fail(code: int, e: Exception) -> int:
         if args.json:

@@ -2,17 +2,21 @@
 
 Safe behaviour for the output directory (documented in the CLI help):
 
-- ``--out`` missing or empty: the staging directory is renamed onto it.
-- ``--out`` holding files: refused (OutputDirError) unless ``force``. With ``force`` it is replaced
-  only if everything in it is a pdckd export artifact (the names in ``ARTIFACT_NAMES``): then the
-  old directory is renamed aside, the new one renamed into place, and the old one deleted; if the
-  second rename fails the old directory is put back. A directory holding anything else (a
-  checkpoint, user files) is never deleted, ``force`` or not.
+- ``--out`` missing or empty: the staging directory is renamed onto it (one atomic rename).
+- ``--out`` holding a previous export (any of ``ARTIFACT_NAMES``): refused (OutputDirError) unless
+  ``force``; with ``force`` the previous export is replaced.
+- ``--out`` holding other files too (a checkpoint, notes: e.g. ``models/`` with ``student.pt``):
+  those are never touched, ``force`` or not. The artifacts are moved in file by file: the old
+  ``manifest.json`` is removed first, the model files renamed over the old ones, stale artifacts
+  of a previous export removed, and the new manifest renamed in last — an interrupted move leaves a
+  directory without a manifest, never one whose manifest describes other files.
+- ``--out`` holding only a previous export, with ``force``: the old directory is renamed aside, the
+  new one renamed into place (restored if that fails), the old one deleted.
 - ``--out`` a file, or its parent not writable: refused before any work is done.
 - Any failure while building (export, checks, parity): the staging directory is deleted, so no
   artifact is left behind as if valid; a directory with ``manifest.json`` is always a verified one.
 
-The staging directory lives in ``--out``'s parent so the final rename stays on one file system.
+The staging directory lives in ``--out``'s parent so every rename stays on one file system.
 """
 
 from __future__ import annotations
@@ -23,8 +27,13 @@ import tempfile
 from pathlib import Path
 
 from .errors import OutputDirError
+from .manifest import MANIFEST_NAME
 
-ARTIFACT_NAMES = frozenset({"student.onnx", "student_int8.onnx", "student_step.onnx", "manifest.json", "latency.png"})
+ARTIFACT_NAMES = frozenset({"student.onnx", "student_int8.onnx", "student_step.onnx", MANIFEST_NAME, "latency.png"})
+
+
+def _entries(out: Path) -> list[str]:
+    return sorted(p.name for p in out.iterdir()) if out.is_dir() else []
 
 
 def check_out_dir(out: Path, *, force: bool) -> None:
@@ -37,21 +46,16 @@ def check_out_dir(out: Path, *, force: bool) -> None:
             parent.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise OutputDirError(f"--out {out}: cannot create parent directory {parent}: {e.strerror or e}") from e
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputDirError(f"--out {out}: parent directory {parent} is not writable")
-    if out.is_dir():
-        entries = sorted(p.name for p in out.iterdir())
-        if entries and not force:
-            raise OutputDirError(f"--out {out}: already holds {', '.join(entries[:6])}{' ...' if len(entries) > 6 else ''}; "
-                                 f"pass --force to replace a previous export, or choose another --out")
-        foreign = [e for e in entries if e not in ARTIFACT_NAMES]
-        if foreign:
-            raise OutputDirError(f"--out {out}: holds files that are not pdckd export artifacts ({', '.join(foreign[:6])}); "
-                                 f"refusing to replace it even with --force")
+    if not os.access(parent, os.W_OK | os.X_OK) or (out.is_dir() and not os.access(out, os.W_OK | os.X_OK)):
+        raise OutputDirError(f"--out {out}: directory (or its parent {parent}) is not writable")
+    old = [e for e in _entries(out) if e in ARTIFACT_NAMES]
+    if old and not force:
+        raise OutputDirError(f"--out {out}: already holds a previous export ({', '.join(old)}); "
+                             f"pass --force to replace it, or choose another --out")
 
 
 class Staging:
-    """``with Staging(out, force) as tmp: ...write into tmp...; stage.commit()``; removed on any exception."""
+    """``with Staging(out, force) as stage: ...write into stage.path...; stage.commit()``; removed on any exception."""
 
     def __init__(self, out: Path, *, force: bool):
         self.out, self.force = Path(out), force
@@ -74,24 +78,45 @@ class Staging:
             shutil.rmtree(self.path, ignore_errors=True)
 
     def commit(self) -> Path:
-        """Move the staged directory to ``out`` (replacing a previous export only under ``force``)."""
+        """Move the staged artifacts to ``out`` (replacing a previous export only under ``force``)."""
         assert self.path is not None
         check_out_dir(self.out, force=self.force)  # re-check: the directory may have changed meanwhile
-        old = None
-        if self.out.is_dir():
-            if any(self.out.iterdir()):
-                old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.old-", dir=self.out.parent))
-                os.replace(self.out, old / "d")  # rename aside (same file system, no copying)
+        entries = _entries(self.out)
+        try:
+            if any(e not in ARTIFACT_NAMES for e in entries):
+                self._merge()
             else:
-                self.out.rmdir()
+                self._swap(bool(entries))
+        except OSError as e:
+            raise OutputDirError(f"--out {self.out}: cannot move the verified artifacts into place: {e}") from e
+        self.committed = True
+        return self.out
+
+    def _swap(self, has_old: bool) -> None:
+        old = None
+        if has_old:
+            old = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.old-", dir=self.out.parent))
+            os.replace(self.out, old / "d")  # rename aside (same file system, no copying)
+        elif self.out.is_dir():
+            self.out.rmdir()
         try:
             os.replace(self.path, self.out)
-        except OSError as e:
+        except OSError:
             if old is not None:
                 os.replace(old / "d", self.out)  # put the previous export back
                 shutil.rmtree(old, ignore_errors=True)
-            raise OutputDirError(f"--out {self.out}: cannot move the verified artifacts into place: {e}") from e
-        self.committed = True
+            raise
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
-        return self.out
+
+    def _merge(self) -> None:
+        new = sorted(p.name for p in self.path.iterdir())
+        (self.out / MANIFEST_NAME).unlink(missing_ok=True)  # first: the directory stops claiming to be verified
+        for name in new:
+            if name != MANIFEST_NAME:
+                os.replace(self.path / name, self.out / name)
+        for name in ARTIFACT_NAMES - set(new):  # stale files of a previous export (e.g. an int8 no longer made)
+            (self.out / name).unlink(missing_ok=True)
+        if MANIFEST_NAME in new:
+            os.replace(self.path / MANIFEST_NAME, self.out / MANIFEST_NAME)  # last
+        shutil.rmtree(self.path, ignore_errors=True)

@@ -147,13 +147,25 @@ def test_table_output_and_existing_dir_needs_force(exported, trained, capsys):
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]
 
 
-def test_force_never_deletes_foreign_files(trained, tmp_path, capsys):
-    ckpt, _ = trained
-    out = tmp_path / "out"
-    out.mkdir()
-    (out / "notes.txt").write_text("mine")
-    rc, _, err = run([ckpt, "--out", out, "--force", *FAST], capsys)
-    assert rc == 2 and "not pdckd export artifacts" in err and (out / "notes.txt").read_text() == "mine"
+def test_default_out_is_the_checkpoint_dir_and_other_files_are_never_touched(trained, tmp_path, capsys):
+    ckpt, data = trained
+    d = tmp_path / "models"
+    d.mkdir()
+    (d / "student.pt").write_bytes(ckpt.read_bytes())
+    (d / "notes.txt").write_text("mine")
+    keep = {n: sha256_file(d / n) for n in ("student.pt", "notes.txt")}
+    rc, _, _ = run([d / "student.pt", "--data", data, *FAST], capsys)  # no --out: beside the checkpoint
+    assert rc == 0 and (d / "manifest.json").is_file() and (d / "student_int8.onnx").is_file()
+    rc, _, err = run([d / "student.pt", "--data", data, *FAST], capsys)
+    assert rc == 2 and "--force" in err  # a previous export is never replaced silently
+    rc, _, _ = run([d / "student.pt", "--data", data, "--force", "--quantize", "none", *FAST], capsys)
+    assert rc == 0 and not (d / "student_int8.onnx").exists(), "stale artifact of the previous export left"
+    man = json.loads((d / "manifest.json").read_text())
+    assert set(man["models"]) == {"fp32", "step"} and verify_hashes(d, man) == []
+    assert {n: sha256_file(d / n) for n in keep} == keep
+    assert sorted(p.name for p in d.iterdir()) == ["manifest.json", "notes.txt", "student.onnx", "student.pt",
+                                                   "student_step.onnx"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "staging directory left behind"
 
 
 def test_parity_failure_lists_every_mismatch_and_leaves_nothing(trained, tmp_path, capsys, monkeypatch):
