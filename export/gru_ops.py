@@ -61,17 +61,19 @@ class _Graph:
         return self.op(op_type, inputs, 1, stem, **attrs)[0]
 
 
-def _cell(g: _Graph, gi_rz: str, gi_n: str, h_prev: str | None, whT: str, b_hh: str | None,
-          b_hh_rz: str, b_hh_n: str, split_hh: str, split_rz: str) -> str:
-    """Emit one GRU step; ``h_prev=None`` means h_{t-1} = 0. Returns the name of h_t (B, H)."""
+def _cell(g: _Graph, gi_rz: str, gi_n: str, h_prev: str | None, c: dict[str, str]) -> str:
+    """Emit one GRU step (``c``: the layer's initializer names from _layer_consts).
+
+    ``h_prev=None`` means h_{t-1} = 0. Returns the name of h_t (B, H).
+    """
     if h_prev is None:
         # h_{t-1} = 0: gh = b_hh, so no recurrent MatMul is needed
-        gh_rz, gh_n = b_hh_rz, b_hh_n
+        gh_rz, gh_n = c["b_hh_rz"], c["b_hh_n"]
     else:
-        gh = g.op1("Add", [g.op1("MatMul", [h_prev, whT], stem="rec_matmul"), b_hh])  # (B, 3H)
-        gh_rz, gh_n = g.op("Split", [gh, split_hh], 2, axis=-1)  # (B, 2H), (B, H)
+        gh = g.op1("Add", [g.op1("MatMul", [h_prev, c["whT"]], stem="rec_matmul"), c["b_hh"]])  # (B, 3H)
+        gh_rz, gh_n = g.op("Split", [gh, c["split_hh"]], 2, axis=-1)  # (B, 2H), (B, H)
     rz = g.op1("Sigmoid", [g.op1("Add", [gi_rz, gh_rz])])  # (B, 2H)
-    r, z = g.op("Split", [rz, split_rz], 2, axis=-1)  # (B, H) each
+    r, z = g.op("Split", [rz, c["split_rz"]], 2, axis=-1)  # (B, H) each
     n = g.op1("Tanh", [g.op1("Add", [gi_n, g.op1("Mul", [r, gh_n])])])  # (B, H)
     if h_prev is None:
         return g.op1("Sub", [n, g.op1("Mul", [z, n])])  # (1 - z) n
@@ -112,8 +114,7 @@ def _unrolled_layer(g: _Graph, seq: str, lw: GRULayerWeights, k: int, seq_len: i
         idx = g.init(f"t{t}", np.array(t, np.int64)) if k == 0 else f"t{t}"  # scalar index, shared by layers
         gi_rz = g.op1("Gather", [gi_rz_all, idx], axis=1)  # (B, 2H)
         gi_n = g.op1("Gather", [gi_n_all, idx], axis=1)  # (B, H)
-        h_prev = _cell(g, gi_rz, gi_n, h_prev, c["whT"], c["b_hh"], c["b_hh_rz"], c["b_hh_n"],
-                       c["split_hh"], c["split_rz"])
+        h_prev = _cell(g, gi_rz, gi_n, h_prev, c)
         hs.append(h_prev)
     flat = g.op1("Concat", hs, axis=1)  # (B, T*H)
     shape = g.init(f"gru{k}_seq_shape", np.array([0, seq_len, h], np.int64))  # 0 = keep batch
@@ -130,7 +131,7 @@ def _scan_body(lw: GRULayerWeights, k: int) -> onnx.GraphProto:
     c = _layer_consts(b, lw, k, first_step=False)
     hh = lw.w_hh.shape[1]
     h_in, gi_rz, gi_n = f"scan{k}_h_in", f"scan{k}_gi_rz_t", f"scan{k}_gi_n_t"
-    h_t = _cell(b, gi_rz, gi_n, h_in, c["whT"], c["b_hh"], c["b_hh_rz"], c["b_hh_n"], c["split_hh"], c["split_rz"])
+    h_t = _cell(b, gi_rz, gi_n, h_in, c)
     h_out = b.op1("Identity", [h_t], stem="h_state")  # a Scan body output cannot be listed twice
     h_scan = b.op1("Identity", [h_t], stem="h_scan")
     f = TensorProto.FLOAT
