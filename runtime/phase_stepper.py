@@ -25,6 +25,7 @@ from .step import StepModel
 class PhaseStepper:
     def __init__(self, model: StepModel, seq_len: int, max_cycle_s: float, initial_cycle_s: float):
         self.model = model
+        self._stream = model.stream()
         self.trace: list | None = None  # set to [] to record (grid index, torque) of every step (checks)
         self.seq_len = seq_len
         self.max_cycle_s = max_cycle_s
@@ -34,7 +35,6 @@ class PhaseStepper:
     def reset(self) -> None:
         """No heel strike known: no estimates until ``start`` is called."""
         self._t0 = None
-        self._h = None
         self._k = 0  # next grid index
         self._y = None  # latest torque (J,)
         self._prev = None  # (t, x) of the last sample seen
@@ -46,7 +46,8 @@ class PhaseStepper:
     def start(self, t0: float, t_buf: np.ndarray, x_buf: np.ndarray) -> None:
         """Heel strike at ``t0``: zero state, then replay the grid over buffered samples
         ``t_buf``/``x_buf`` (time order, covering ``t0`` to the newest sample)."""
-        self._t0, self._h, self._k, self._y = t0, self.model.initial_state(1), 0, None
+        self._t0, self._k, self._y = t0, 0, None
+        self._stream.reset()
         self._prev = None
         for i in range(t_buf.shape[0]):
             self.advance(float(t_buf[i]), x_buf[i])
@@ -71,8 +72,7 @@ class PhaseStepper:
                 w = (tg - prev[0]) / (t - prev[0])
                 xg = prev[1] + w * (x - prev[1])  # same linear interpolation as np.interp
             # samples reaching here passed the stream's finiteness and range checks
-            y, self._h = self.model.step_checked_input(np.asarray(xg, np.float32).reshape(1, -1), self._h)
-            self._y = y[0]
+            self._y = self._stream.step(xg).copy()
             if self.trace is not None:
                 self.trace.append((self._k, self._y))
             self._k += 1
