@@ -49,8 +49,10 @@ from .dataset import SPLITS, GaitCycles, GaitStream
 log = logging.getLogger(__name__)
 
 #: bump when the generator's output changes for a given config (invalidates caches)
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 SPLIT_FRACTIONS = (0.7, 0.2, 0.1)
+LEVEL_JOINT = 0  # hip: its offset sets the height of the landing heel (~1.7 cm/s of rise per degree)
+LEVEL_GROUND = ("level_walk", "treadmill")  # activities whose floor is level by construction
 
 
 @dataclass(frozen=True)
@@ -408,15 +410,32 @@ def simulate_trial_internals(cfg: SynthConfig, subj: Subject, activity: int):
     obliq = ramp * pat.pelvis_obliquity.of_basis(basis) * (ps[1] * deg)
     prot = ramp * pat.pelvis_rotation.of_basis(basis) * (ps[2] * deg)
 
-    right = _leg_kinematics(pat, basis, ramp, offs_j, scales_j, tilt, subj.cop_shift)
-    left = _leg_kinematics(pat, basis.half_cycle_later(), ramp, offs_j, scales_j, tilt, subj.cop_shift)
     leg = subj.leg
-    v_r, a_r, r_r = _hip_velocity(leg, right)
-    v_l, a_l, _ = _hip_velocity(leg, left)
     w = _support_weight(pat, chi)
     wv, wd = w.v[:, None], w.d[:, None]
-    hip_v = wv * v_r + (1 - wv) * v_l
-    hip_a = wv * a_r + (1 - wv) * a_l + wd * (v_r - v_l)
+    half = basis.half_cycle_later()
+
+    def walk(shift: float, joint: int = LEVEL_JOINT):
+        o = [oj + (shift if j == joint else 0.0) for j, oj in enumerate(offs_j)]
+        right = _leg_kinematics(pat, basis, ramp, o, scales_j, tilt, subj.cop_shift)
+        left = _leg_kinematics(pat, half, ramp, o, scales_j, tilt, subj.cop_shift)
+        v_r, a_r, r_r = _hip_velocity(leg, right)
+        v_l, a_l, _ = _hip_velocity(leg, left)
+        return right, r_r, wv * v_r + (1 - wv) * v_l, wv * a_r + (1 - wv) * a_l + wd * (v_r - v_l)
+
+    right, r_r, hip_v, hip_a = walk(0.0)
+    if ACTIVITIES[activity] in LEVEL_GROUND:
+        # The ground under each step emerges from the posture at foot contact; a subject's posture
+        # offsets would make "level" walking climb or descend by a few degrees. Like a walker keeping
+        # the feet on a level floor, tune the hip offset (which sets where the landing heel meets the
+        # ground) so that the pelvis neither rises nor falls over the steady strides; the rise is
+        # linear in the offset, so one secant step solves it.
+        steady_part = t >= steady[0]
+        rise0 = hip_v[steady_part, 1].mean()
+        rise1 = walk(1.0)[2][steady_part, 1].mean()
+        if abs(rise1 - rise0) > 1e-9:
+            shift = float(np.clip(-rise0 / (rise1 - rise0), -8.0, 8.0))
+            right, r_r, hip_v, hip_a = walk(shift)
     # position: 4th-order Hermite integration of the velocity (positions enter no dynamics)
     h = 1.0 / cfg.fs
     steps = 0.5 * h * (hip_v[1:] + hip_v[:-1]) + h * h / 12 * (hip_a[:-1] - hip_a[1:])
