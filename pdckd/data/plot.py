@@ -37,10 +37,11 @@ def _save(fig, path: str | os.PathLike) -> Path:
     return path
 
 
-def _band(ax, pct, curves, color):
+def _band(ax, pct, curves, color, label=None):
     mu, sd = curves.mean(0), curves.std(0)
-    ax.plot(pct, mu, color=color, lw=1.5)
+    line, = ax.plot(pct, mu, color=color, lw=1.5, label=label)
     ax.fill_between(pct, mu - sd, mu + sd, color=color, alpha=0.25, lw=0)
+    return line
 
 
 def plot_curves(data: SyntheticData, path: str | os.PathLike) -> Path:
@@ -93,10 +94,10 @@ def plot_reference(data: SyntheticData, path: str | os.PathLike) -> Path:
     for k, act in enumerate(("stair_ascent", "stair_descent")):
         sel = data.cycles.activity == ACTIVITIES.index(act)
         ax = axes[2, 1 + k]
-        for j in range(3):
-            if sel.any():
-                _band(ax, pct, data.cycles.y[sel, :, j], f"C{j}")
-        ax.legend(JOINTS if sel.any() else [], fontsize=7)
+        if sel.any():
+            for j in range(3):
+                _band(ax, pct, data.cycles.y[sel, :, j], f"C{j}", label=JOINTS[j])
+            ax.legend(fontsize=7)
         ax.set_title(f"{act}: moments (N·m/kg)", fontsize=9)
     for ref in REFERENCES:
         row = {"angle": 0, "moment": 1, "grf": 2}[ref.quantity]
