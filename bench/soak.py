@@ -63,7 +63,8 @@ class SoakStream:
 
     def __init__(self, trials, seconds: float, rates: FaultRates, chunk: int, cfg: StreamConfig, seed: int):
         self.trials, self.seconds, self.chunk, self.cfg = trials, seconds, chunk, cfg
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng([seed, 1])  # faults: the same schedule whatever the packet sizes
+        self.chunk_rng = np.random.default_rng([seed, 2])
         self.rate = 200.0
         n = int(round(seconds * self.rate))
         minutes = seconds / 60.0
@@ -87,6 +88,7 @@ class SoakStream:
         allx = np.concatenate([s.imu for s in self.trials]).astype(np.float64)  # (total, 24)
         f = {k: set(v.tolist()) for k, v in self.faults.items()}
         gap_until = -1
+        last_t = None  # timestamp of the last sample delivered
         drop = None  # (end index, channel slice)
         sat = None  # (end index, channel)
         i = 0
@@ -96,7 +98,7 @@ class SoakStream:
                 base = (rep * total + cum[k]) / rate  # stream time of the trial's first sample
                 self.truth.append(s.heel_strikes - s.t[0] + base)
         while i < self.n:
-            m = int(rng.integers(1, 2 * self.chunk + 1))
+            m = int(self.chunk_rng.integers(1, 2 * self.chunk + 1))
             idx = np.arange(i, min(i + m, self.n))
             i += m
             x = allx[idx % total]  # (m, 24) copy
@@ -126,9 +128,11 @@ class SoakStream:
                     x[j, sat[1]] = cfg.gyro_limit
                     if g >= sat[0]:
                         sat = None
-                if g in f["non_monotonic"] and j > 0:
-                    t[j] = t[j - 1]
+                if g in f["non_monotonic"] and last_t is not None:
+                    t[j] = last_t  # the previous sample's timestamp repeated
                     self.fault_windows.append((g / rate, g / rate))
+                if keep[j]:
+                    last_t = float(t[j])
             yield t[keep], x[keep]
 
 
@@ -209,7 +213,9 @@ def run_soak(model: Path, *, hours: float = 1.0, chunk: int = 10, per_sample: bo
     n_cycles = 0
     heel = []
     event_counts: dict[str, int] = {}
-    push_s = []
+    # push durations in a preallocated array: a Python list of floats would itself grow the RSS
+    push_s = np.full(src.n, np.nan)  # written now, so its pages are resident before the baseline
+    n_push = 0
     rss = []
     next_mark, warm = 60.0, None
     n_per_sample = 0
@@ -220,7 +226,8 @@ def run_soak(model: Path, *, hours: float = 1.0, chunk: int = 10, per_sample: bo
     for t, x in src.packets():
         t0 = time.perf_counter()
         r = se.push(t, x)
-        push_s.append(time.perf_counter() - t0)
+        push_s[n_push] = time.perf_counter() - t0
+        n_push += 1
         n_cycles += len(r.cycles)
         heel.extend(r.heel_strikes)
         for e in r.events:
@@ -240,12 +247,13 @@ def run_soak(model: Path, *, hours: float = 1.0, chunk: int = 10, per_sample: bo
     wall = time.perf_counter() - wall0
     gc.collect()
     rss.append(_rss_mb(proc))
+    push_s = push_s[:n_push]
     busy = float(np.sum(push_s))
-    lat = np.array(push_s) * 1e3
+    lat = push_s * 1e3
     score = _score(heel, src.truth, src.fault_windows, seconds)
     res = {
         "model": str(model), "variant": est.variant, "hidden": est.manifest.raw.get("hidden"),
-        "simulated_s": seconds, "samples_pushed": int(se.counts["samples"]), "pushes": len(push_s),
+        "simulated_s": seconds, "samples_pushed": int(se.counts["samples"]), "pushes": n_push,
         "chunk": f"1..{2 * chunk} samples (uniform)", "per_sample_mode": per_sample,
         "push_seconds": busy, "wall_seconds": wall, "realtime_factor": seconds / busy,
         "push_ms": {"p50": float(np.percentile(lat, 50)), "p99": float(np.percentile(lat, 99)),
