@@ -7,22 +7,30 @@ trough follows as the knee flexes under load (Aminian et al. 2002; Salarian et a
 detector is a causal state machine fed one sample at a time:
 
     SEEK   wait for s > threshold (a mid-swing candidate)
-    PEAK   track the maximum while s > 0; s <= 0 ends the swing (the zero crossing)
+    PEAK   track the maximum; s <= crossing_level x peak ends the swing (the "zero crossing")
     TROUGH track the minimum; it is confirmed when s rises ``rise`` above it, or
-           ``trough_window_s`` after the zero crossing (bounds the latency)
+           ``trough_window_s`` after the crossing (bounds the latency)
 
 A confirmed peak -> crossing -> trough sequence is a heel strike. Its time stamp (``timing``) is
-the zero crossing, linearly interpolated between samples, or the trough's minimum (parabolic
-vertex). Measured against the synthetic ground truth (quick dataset, all six activities) the
-zero crossing is the better estimate: median error about -13 ms, against about +60 ms for the
-minimum, which lags initial contact by the loading response. Recordings with a sharp heel-impact
-transient may favour ``"minimum"``: measure with labelled data (e.g. Camargo's gcRight).
+the crossing, linearly interpolated between samples, or the trough's minimum (parabolic vertex).
 
-Adaptive threshold: ``max(min_swing_peak, peak_fraction * median(last swing peaks))``, so the
-smaller positive bumps of stance never start a stride once a few strides were seen; a stale
-history (no stride for ``stale_s``) falls back to the absolute floor. Refractory period: a
-candidate sooner than ``refractory`` x the median recent stride after the last heel strike is
-ignored (stairs can show a second swing-like bump). Latency: a heel strike is confirmed when
+Timing, measured against the synthetic ground truth (median |error| over all heel strikes of all
+six activities; level chosen on the *training* subjects, checked on the held-out ones):
+
+    crossing of 0 (the exact zero crossing)   21-22 ms (train and held-out, quick and default)
+    crossing of -0.10 x peak (the default)    10-12 ms train, 10-11 ms held-out
+    trough minimum                            ~75 ms (lags contact by the loading response)
+
+The residual is mostly a per-activity bias (default level: level walk / treadmill about -8 ms,
+ramp ascent about -37 ms, stair descent about +42 ms): the synthetic gait templates place contact
+at slightly different points of the shank's deceleration. Real recordings with a heel-impact
+transient may favour other settings: measure with labelled data (e.g. Camargo's gcRight) and
+pass a DetectorConfig.
+
+Adaptive threshold: ``max(min_swing_peak, peak_fraction * max(last swing peaks))``, so the
+smaller positive bumps of stance (up to ~40 % of the swing peak on stairs) never start a stride
+once one stride was seen; a stale history (no stride for ``stale_s``) falls back to the absolute
+floor. Refractory period and peak competition: see ``HeelStrikeDetector._accept``. Latency: a heel strike is confirmed when
 the trough is (typically 60-120 ms after it).
 """
 
@@ -38,8 +46,8 @@ SEEK, PEAK, TROUGH = 0, 1, 2
 @dataclass(frozen=True)
 class DetectorConfig:
     min_swing_peak: float = 1.0  # rad/s: floor of the threshold; walking mid-swing peaks are 3-6 rad/s
-    peak_fraction: float = 0.4  # threshold = this x median of recent swing peaks
-    history: int = 5  # swing peaks kept for the median
+    peak_fraction: float = 0.5  # threshold = this x the largest recent swing peak
+    history: int = 5  # swing peaks (and strides) remembered
     rise: float = 0.15  # rad/s above the running minimum that confirms it
     trough_window_s: float = 0.25  # give up waiting for the rise this long after the zero crossing
     stale_s: float = 4.0  # forget the peak and stride history after this long without a swing peak
@@ -47,12 +55,14 @@ class DetectorConfig:
     min_stride_s: float = 0.6  # ... and always one sooner than this (the shortest plausible stride)
     max_stride_s: float = 2.0  # strides longer than this do not enter the stride history
     sign: float = 1.0  # +1 when forward swing reads positive on the sensor axis (pdckd's synthetic data)
-    timing: str = "zero_crossing"  # time stamp of a confirmed heel strike: "zero_crossing" or "minimum"
+    timing: str = "crossing"  # time stamp of a confirmed heel strike: "crossing" or "minimum"
+    crossing_level: float = -0.10  # the swing ends where s falls to this x its swing peak (0 = zero crossing)
 
     def __post_init__(self) -> None:
         if not (self.min_swing_peak > 0 and 0 < self.peak_fraction < 1 and self.history >= 1 and self.rise > 0
                 and self.trough_window_s > 0 and self.stale_s > 0 and self.sign in (1.0, -1.0)
-                and self.timing in ("zero_crossing", "minimum") and 0 <= self.refractory < 1
+                and self.timing in ("crossing", "minimum") and 0 <= self.refractory < 1
+                and -0.5 <= self.crossing_level <= 0.5
                 and 0 <= self.min_stride_s < self.max_stride_s):
             raise ValueError(f"invalid DetectorConfig {self}")
 
@@ -84,6 +94,7 @@ class HeelStrikeDetector:
         self._prev = None  # previous sample (t, s)
         self._last_hs = None  # last heel strike reported since the reset
         self._last_pk = 0.0  # its swing peak
+        self._last_added = False  # whether accepting it added a stride to the history
         self.replaced = False  # the last heel strike returned by update() replaces the one before it
 
     @property
@@ -92,7 +103,7 @@ class HeelStrikeDetector:
 
     def _update_threshold(self) -> None:  # cached: it changes once per stride, is read every sample
         self._thr = self.cfg.min_swing_peak if not self._peaks else \
-            max(self.cfg.min_swing_peak, self.cfg.peak_fraction * statistics.median(self._peaks))
+            max(self.cfg.min_swing_peak, self.cfg.peak_fraction * max(self._peaks))
 
     @property
     def state(self) -> int:
@@ -129,10 +140,10 @@ class HeelStrikeDetector:
         if st == PEAK:
             if s > self._pk:
                 self._pk, self._pk_t = s, t
-            elif s <= 0.0:
-                # zero crossing, linearly interpolated between the last positive sample and this one
-                if prev is not None and prev[1] > 0.0:
-                    self._zc_t = prev[0] + (t - prev[0]) * prev[1] / (prev[1] - s)
+            elif s <= (lv := self.cfg.crossing_level * self._pk):
+                # end of swing: the crossing of the level, linearly interpolated between samples
+                if prev is not None and prev[1] > lv:
+                    self._zc_t = prev[0] + (t - prev[0]) * (prev[1] - lv) / (prev[1] - s)
                 else:
                     self._zc_t = t
                 self._state, self._cross_t = TROUGH, t
@@ -147,28 +158,37 @@ class HeelStrikeDetector:
             self._after = (t, s)
         if s >= self._min + self.cfg.rise or t - self._cross_t > self.cfg.trough_window_s:
             self._state = SEEK
-            hs = self._zc_t if self.cfg.timing == "zero_crossing" else self._refined()
+            hs = self._zc_t if self.cfg.timing == "crossing" else self._refined()
             return self._accept(hs)
         return None
 
     def _accept(self, hs: float) -> float | None:
-        """Refractory period: two heel strikes of the same foot cannot be closer than a plausible
-        stride (``min_stride_s``, and ``refractory`` x the median recent stride). A candidate inside
-        it is a second swing-like bump (e.g. on stairs): ignored if its swing peak is smaller than
-        the last heel strike's, else it *replaces* that one (``replaced`` is set), so a first
-        detection on the wrong bump does not lock the detector onto the wrong phase."""
+        """Keep one heel strike per stride. Two heel strikes of the same foot cannot be closer than
+        a plausible stride (``min_stride_s``, and ``refractory`` x the median recent stride), and
+        every stride's swing peak is the largest positive peak of the stride. So a candidate that
+        comes too soon, or whose predecessor's swing peak is below this one's threshold, competes
+        with that predecessor: the smaller swing peak loses. If the predecessor loses, this one
+        *replaces* it (``replaced`` is set; its stride and peak leave the history), so a first
+        detection on a stance bump does not lock the detector onto the wrong phase."""
         self.replaced = False
+        added = False
         last = self._last_hs
         if last is not None:
             gap = hs - last
-            if gap < self._min_gap:
+            if gap < self._min_gap or self._last_pk < self.cfg.peak_fraction * self._pk:
                 if self._pk <= self._last_pk:
                     return None
                 self.replaced = True
+                if self._last_added:
+                    self._strides.pop()
+                if self._peaks:
+                    self._peaks.pop()
             elif gap <= self.cfg.max_stride_s:
                 self._strides.append(gap)
-                self._min_gap = max(self.cfg.min_stride_s, self.cfg.refractory * statistics.median(self._strides))
-        self._last_hs, self._last_pk = hs, self._pk
+                added = True
+            self._min_gap = max(self.cfg.min_stride_s, self.cfg.refractory * statistics.median(self._strides)) \
+                if self._strides else self.cfg.min_stride_s
+        self._last_hs, self._last_pk, self._last_added = hs, self._pk, added
         # only the swing peaks of accepted strides set the threshold
         self._peaks.append(self._pk)
         self._last_peak_t = self._pk_t

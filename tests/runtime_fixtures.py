@@ -120,8 +120,10 @@ def toy_stream(seconds: float = 20.0, cycle_s: float = 1.1, seed: int = 0, rate:
     x[:, [i for i, c in enumerate(CHANNELS) if c.endswith("_acc_y")]] += GRAVITY
     x[:, CHANNELS.index("shank_gyro_z")] += g
     x[:, CHANNELS.index("thigh_gyro_z")] += 0.6 * g
-    # reference heel strikes: the noiseless signal's downward zero crossings (what the detector
-    # time-stamps), linearly interpolated
-    i = np.flatnonzero((g[:-1] > 0) & (g[1:] <= 0))
-    hs = t[i] + (t[i + 1] - t[i]) * g[i] / (g[i] - g[i + 1])
+    # reference heel strikes: where the noiseless signal falls through -0.1 x its swing peak after
+    # mid-swing (what the detector time-stamps by default), linearly interpolated
+    lv = -0.1 * 4.0
+    i = np.flatnonzero((g[:-1] > lv) & (g[1:] <= lv))
+    i = i[(ph[i] > 0.9) | (ph[i] < 0.1)]
+    hs = t[i] + (t[i + 1] - t[i]) * (g[i] - lv) / (g[i] - g[i + 1])
     return t, x.astype(np.float32), hs

@@ -121,10 +121,18 @@ def _strides(cycle_s=1.1, n=8, extra_bump=0.0, stance_bump=0.8):
     return t, g, zc
 
 
-def test_zero_crossing_timing_is_interpolated_between_samples():
-    t, g, zc = _strides()
-    swing_zc = zc[np.isin(np.round((zc % 1.1) / 1.1, 1), [0.0, 1.0])]  # the crossings after mid-swing
-    hs = np.array(_feed(HeelStrikeDetector(), t, g))
+@pytest.mark.parametrize("level", [0.0, -0.1])
+def test_crossing_timing_is_interpolated_between_samples(level):
+    t, g, _ = _strides()
+    # reference: the noiseless signal's downward crossings of level x swing peak (4.0), found on a
+    # 50x finer time grid
+    tf = np.arange(t[0], t[-1], 1e-4)
+    gf = np.interp(tf, t, g)
+    lv = level * gf.max()
+    i = np.flatnonzero((gf[:-1] > lv) & (gf[1:] <= lv))
+    swing = i[np.isin(np.round((tf[i] % 1.1) / 1.1, 1), [0.0, 1.0])]  # the crossings after mid-swing
+    swing_zc = tf[swing]
+    hs = np.array(_feed(HeelStrikeDetector(DetectorConfig(crossing_level=level)), t, g))
     assert hs.size >= swing_zc.size - 1  # the last crossing's trough is cut off by the end of the signal
     # linear interpolation of a smooth signal sampled at 5 ms: sub-millisecond
     np.testing.assert_allclose(hs, swing_zc[:hs.size], rtol=0, atol=5e-4)
@@ -156,7 +164,7 @@ def test_stance_bump_and_second_swing_bump_do_not_make_heel_strikes(start):
     # (55 % of the swing peak, above the threshold) falls in the refractory period; the 1.2 rad/s
     # stance bump stays below the adaptive threshold
     np.testing.assert_allclose(np.diff(hs), 1.1, rtol=0, atol=0.002)
-    np.testing.assert_allclose(hs % 1.1, 1.1 * 0.965, atol=0.05)
+    np.testing.assert_allclose(hs % 1.1, 1.1 * 0.97, atol=0.05)
     assert hs.size >= 6
 
 
@@ -164,7 +172,7 @@ def test_threshold_adapts_and_a_stale_history_is_forgotten():
     det = HeelStrikeDetector(DetectorConfig(stale_s=3.0))
     t, g, _ = _strides(n=5)
     _feed(det, t, g)
-    assert det.threshold == pytest.approx(0.4 * 4.0, rel=0.05)
+    assert det.threshold == pytest.approx(0.5 * 4.0, rel=0.05)  # half the largest recent swing peak
     quiet = np.arange(t[-1] + 0.005, t[-1] + 5.0, 0.005)
     _feed(det, quiet, np.zeros(quiet.size))
     assert det.threshold == DetectorConfig().min_swing_peak
