@@ -66,7 +66,17 @@ def run_reference(model: onnx.ModelProto, x: np.ndarray) -> np.ndarray:
 
 @torch.no_grad()
 def run_torch(module: torch.nn.Module, x: np.ndarray, batch: int = 256) -> np.ndarray:
-    return np.concatenate([module(torch.from_numpy(x[i:i + batch])).numpy() for i in range(0, len(x), batch)], axis=0)
+    """(N, T, C) -> (N, T, J) in PyTorch, on one intra-op thread.
+
+    Measured on the shared 2-core machine: nn.GRU over 100 cycles took 5.0 s with torch's default two
+    threads while other processes ran, 0.1 s with one (OpenMP threads spin-wait on each other).
+    """
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return np.concatenate([module(torch.from_numpy(x[i:i + batch])).numpy() for i in range(0, len(x), batch)], axis=0)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def max_abs_per_joint(a: np.ndarray, b: np.ndarray) -> list[float]:

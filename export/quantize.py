@@ -38,10 +38,13 @@ FORM_FOR_MODE = {"dynamic": "scan", "static": "unrolled"}
 
 
 class _DropPreprocessHint(logging.Filter):
-    """onnxruntime logs a generic 'consider pre-processing' hint on the root logger for every call."""
+    """onnxruntime's quantiser logs on the root logger: a generic 'consider pre-processing' hint on every
+    call, and one line per tensor it leaves unquantised on purpose (graph inputs, Scan state)."""
+
+    NOISE = ("pre-processing before quantization", "Quantization parameters for tensor")
 
     def filter(self, record: logging.LogRecord) -> bool:
-        return "pre-processing before quantization" not in record.getMessage()
+        return not any(n in record.getMessage() for n in self.NOISE)
 
 
 @contextlib.contextmanager
