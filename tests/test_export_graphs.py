@@ -17,6 +17,15 @@ from pdckd.student import Student, StudentConfig
 ANCHOR = 256
 
 
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Tiny GRUs on a shared 2-core machine: a second torch thread only spin-waits (measured 50x slower)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def _folded(hidden=16, layers=1, seed=0):
     torch.manual_seed(seed)
     s = Student(StudentConfig(hidden=hidden, layers=layers, anchor_dim=ANCHOR)).eval()
