@@ -25,6 +25,8 @@ log = logging.getLogger(__name__)
 
 #: where an editable install / a clone keeps the shipped model (repo-root models/)
 SHIPPED_MODELS = Path(__file__).resolve().parent.parent / "models"
+#: the product setting (a 2-core gateway); the gate runs at gate.GATE_THREADS instead
+DEFAULT_THREADS = 2
 
 
 class BenchInputError(ValueError):
@@ -39,7 +41,9 @@ def add_bench_args(p: argparse.ArgumentParser) -> None:
                         "checkpoint, if it exists and its sha256 matches)")
     p.add_argument("--teacher", type=Path, default=None,
                    help="teacher.pt (default: teacher.pt beside the student checkpoint, if present)")
-    p.add_argument("--threads", type=int, default=2, help="intra-op threads for every engine (default 2)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="intra-op threads for every engine (default 2; with --check: the baseline's, 1 for the "
+                        "committed one; pdckd-bench noise: 1)")
     p.add_argument("--quick", action="store_true", help="CI mode: 200 timed runs per backend instead of 1000")
     p.add_argument("--runs", type=int, default=None, help="timed batch-1 runs per backend (overrides the mode)")
     p.add_argument("--no-teacher-onnx", action="store_true", help="do not export and time the teacher in onnxruntime")
@@ -203,6 +207,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.check is not None:
             bpath = gate.default_baseline_path() if args.check == "default" else Path(args.check)
             baseline = gate.load_baseline(bpath)  # fail before minutes of timing, not after
+            if args.threads is None:
+                args.threads = (baseline.get("source") or {}).get("settings", {}).get("threads")
+        if args.threads is None:
+            args.threads = DEFAULT_THREADS
+        if args.threads < 1:
+            raise BenchInputError(f"--threads {args.threads}: must be >= 1")
         if args.from_json is not None:
             doc, samples = load_result(args.from_json), {}
             doc["gate"] = None

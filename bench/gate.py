@@ -44,6 +44,14 @@ from pathlib import Path
 BASELINE_SCHEMA = "pdckd-bench-baseline"
 BASELINE_VERSION = 1
 
+#: Thread count of gate runs. With 2 intra-op threads every onnxruntime call hands work to a worker
+#: thread and waits for it; on a shared runner that worker is often not scheduled at once, and this
+#: wait, not our model, dominated the noise: measured with pdckd-bench noise (7 fresh quick runs each,
+#: load average 5-8 on the 2 cores), the worst single-run deviation of the min ratios was 1.21 / 1.41 /
+#: 1.55 / 1.28 (fp32 / int8 / step / runtime) at 2 threads and 1.03 / 1.31 / 1.05 / 1.04 at 1 thread.
+#: A regression in our artifacts shows at 1 thread as well; the product figures stay at 2 threads.
+GATE_THREADS = 1
+
 #: the gated ratios (numerator, denominator); stats are batch-1 per-call figures
 GATE_METRICS: tuple[tuple[str, str], ...] = (
     ("student.ort_fp32.min", "reference.ort_gru.min"),
@@ -112,9 +120,13 @@ def default_baseline_path() -> Path:
 
 
 def make_baseline(ratios: dict[str, float], threshold: float, *, model: dict, source: dict,
-                  basis: str, noise: dict | None = None) -> dict:
+                  basis: str, noise: dict | None = None, thresholds: dict[str, float] | None = None) -> dict:
+    """``threshold`` applies to every metric without its own entry in ``thresholds``."""
     if not (isinstance(threshold, (int, float)) and threshold > 1.0 and math.isfinite(threshold)):
         raise GateError(f"threshold must be a finite number > 1 (a ratio), got {threshold!r}")
+    for k, t in (thresholds or {}).items():
+        if not (isinstance(t, (int, float)) and t > 1.0 and math.isfinite(t)):
+            raise GateError(f"threshold of {k} must be a finite number > 1, got {t!r}")
     bad = {k: v for k, v in ratios.items() if v is None or not math.isfinite(v) or v <= 0}
     if bad:
         raise GateError(f"cannot write a baseline with unmeasured metrics: {sorted(bad)}")
@@ -125,7 +137,8 @@ def make_baseline(ratios: dict[str, float], threshold: float, *, model: dict, so
         "model": {"hidden": model.get("hidden"), "layers": model.get("layers")},
         "threshold": float(threshold),
         "threshold_basis": basis,
-        "metrics": {k: {"ratio": float(v)} for k, v in ratios.items()},
+        "metrics": {k: {"ratio": float(v), **({"threshold": float(thresholds[k])} if thresholds and k in thresholds
+                                                else {})} for k, v in ratios.items()},
         "noise": noise,
         "source": source,
     }
@@ -216,6 +229,11 @@ def check(doc: dict, baseline: dict, baseline_path: str = "baseline") -> list[Me
             raise GateError(f"{baseline_path}: baseline was made for a student with {k}={bm[k]}, this model has "
                             f"{k}={dm[k]}; ratios of different models are not comparable: re-baseline with "
                             "--write-baseline")
+    bt = (baseline.get("source") or {}).get("settings", {}).get("threads")
+    dt = doc.get("settings", {}).get("threads")
+    if bt is not None and dt is not None and bt != dt:
+        raise GateError(f"{baseline_path}: baseline was measured with --threads {bt}, this run used --threads {dt}; "
+                        f"ratios change with the thread count: run the gate with --threads {bt}")
     out = []
     for metric, entry in baseline["metrics"].items():
         base = float(entry["ratio"])

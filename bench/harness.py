@@ -192,6 +192,7 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
         bcalls[n] = lambda r=r, f=feed: r(f)
     bplan = {}
     for n, fn in bcalls.items():
+        fn()  # a new shape: OpenVINO compiles for it on this call, and it must not count as its cost
         est_ns = np.median([timing.time_once_ns(fn) for _ in range(2)])
         bplan[n] = int(min(settings.batch_runs, max(3, settings.slow_budget_s * 1e9 / 4 / max(est_ns, 1.0))))
     say(f"batch-{settings.batch} throughput: {sum(bplan.values())} timed calls, interleaved")

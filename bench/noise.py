@@ -5,10 +5,10 @@
 Each repeat is a fresh ``pdckd-bench --quick`` process (new sessions, new allocations, possibly
 other load), exactly what two CI runs are. For every gate metric it reports the ratios of all
 repeats, their median and the worst deviation of one run from that median,
-``dev = max(r / median, median / r)``. The gate compares ONE future run against a baseline, so the
-threshold must cover a single run's deviation with margin:
+``dev = max(r / median, median / r)``. The gate compares ONE future run against a baseline, so
+each metric's threshold must cover a single run's deviation of that metric with margin:
 
-    threshold = max(THRESHOLD_FLOOR, 1 + SAFETY * (worst_dev - 1))      worst over gated metrics
+    threshold[metric] = max(THRESHOLD_FLOOR, 1 + SAFETY * (worst_dev[metric] - 1))
 
 (SAFETY = 2: twice the worst deviation seen in the repeats; the floor keeps a quiet sample of
 repeats from producing a gate that trips on the first noisy CI machine.) ``--write-baseline`` writes
@@ -59,29 +59,30 @@ def summarize(docs: list[dict], metrics=gate.GATE_METRICS) -> dict:
     return out
 
 
-def threshold_from(summary: dict) -> tuple[float, str]:
+def thresholds_from(summary: dict) -> tuple[dict[str, float], str]:
+    """Per gated metric: max(THRESHOLD_FLOOR, 1 + SAFETY x (its worst single-run deviation - 1))."""
     gated = {k: v for k, v in summary.items() if v["gated"] and v["worst_dev"] is not None}
     if not gated:
         raise gate.GateError("no gated metric was measured in any repeat: nothing to derive a threshold from")
-    worst_k = max(gated, key=lambda k: gated[k]["worst_dev"])
-    worst = gated[worst_k]["worst_dev"]
-    th = max(THRESHOLD_FLOOR, 1.0 + SAFETY * (worst - 1.0))
-    basis = (f"max({THRESHOLD_FLOOR}, 1 + {SAFETY:g} x (worst single-run deviation from the median - 1)); worst "
-             f"deviation {worst:.3f} ({worst_k}) over {len(next(iter(gated.values()))['values'])} fresh quick runs "
-             "(pdckd-bench noise)")
-    return round(th, 2), basis
+    th = {k: round(max(THRESHOLD_FLOOR, 1.0 + SAFETY * (v["worst_dev"] - 1.0)), 2) for k, v in gated.items()}
+    n = len(next(iter(gated.values()))["values"])
+    devs = ", ".join(f"{k.split('/')[0].rsplit('.', 1)[0]} {v['worst_dev']:.3f}" for k, v in gated.items())
+    basis = (f"per metric: max({THRESHOLD_FLOOR}, 1 + {SAFETY:g} x (worst single-run deviation from the median "
+             f"of {n} fresh quick runs - 1)); worst deviations: {devs} (pdckd-bench noise)")
+    return th, basis
 
 
-def render(summary: dict, threshold: float, basis: str) -> str:
-    rows = ["| metric | runs | median | min | max | spread max/min | worst dev | gated |", "|---|---|---:|---:|---:|---:|---:|---|"]
+def render(summary: dict, thresholds: dict[str, float], basis: str) -> str:
+    rows = ["| metric | runs | median | min | max | spread max/min | worst dev | gate threshold |",
+            "|---|---|---:|---:|---:|---:|---:|---:|"]
     for k, v in summary.items():
         if v["median"] is None:
-            rows.append(f"| {k} | not measured | | | | | | {v['gated']} |")
+            rows.append(f"| {k} | not measured | | | | | | |")
             continue
         vals = ", ".join("–" if x is None else f"{x:.3f}" for x in v["values"])
         rows.append(f"| {k} | {vals} | {v['median']:.3f} | {v['min']:.3f} | {v['max']:.3f} | {v['spread']:.3f} | "
-                    f"{v['worst_dev']:.3f} | {'yes' if v['gated'] else ''} |")
-    return "\n".join(rows) + f"\n\nthreshold {threshold:.2f}: {basis}\n"
+                    f"{v['worst_dev']:.3f} | {thresholds[k] if k in thresholds else ''} |")
+    return "\n".join(rows) + f"\n\nthresholds: {basis}\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -97,6 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if a.repeat < 2:
         p.error("--repeat must be >= 2 to measure a spread")
+    if a.threads is None:
+        a.threads = gate.GATE_THREADS
     fwd = ["--quick", "--quiet", "--threads", str(a.threads)]
     for flag, v in (("--model", a.model), ("--checkpoint", a.checkpoint), ("--teacher", a.teacher), ("--runs", a.runs)):
         if v is not None:
@@ -116,13 +119,13 @@ def main(argv: list[str] | None = None) -> int:
             docs.append(json.loads(out.read_text()))
     summary = summarize(docs)
     try:
-        th, basis = threshold_from(summary)
+        ths, basis = thresholds_from(summary)
     except gate.GateError as e:
         print(f"pdckd-bench noise: error: {e}", file=sys.stderr)
         return 2
-    print(render(summary, th, basis))
+    print(render(summary, ths, basis))
     loads = [(d["machine"]["load_average_start"], d["machine"]["load_average_end"]) for d in docs]
-    record = {"repeats": a.repeat, "threshold": th, "basis": basis, "metrics": summary, "load_averages": loads,
+    record = {"repeats": a.repeat, "thresholds": ths, "basis": basis, "threads": a.threads, "metrics": summary, "load_averages": loads,
               "cpu_model": docs[0]["machine"]["cpu_model"]}
     print(f"load average (start -> end) per run: {loads}")
     if a.json:
@@ -133,8 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.write_baseline:
         medians = {k: v["median"] for k, v in summary.items() if v["gated"]}
         try:
-            b = gate.make_baseline(medians, th, model=docs[0]["model"], source=gate.source_record(docs[0], runs=a.repeat),
-                                   basis=basis, noise=record)
+            b = gate.make_baseline(medians, max(ths.values()), model=docs[0]["model"],
+                                   source=gate.source_record(docs[0], runs=a.repeat), basis=basis, noise=record,
+                                   thresholds=ths)
         except gate.GateError as e:
             print(f"pdckd-bench noise: error: {e}", file=sys.stderr)
             return 2

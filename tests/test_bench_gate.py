@@ -94,6 +94,17 @@ def test_baseline_for_another_model_is_refused():
         gate.check(make_doc(hidden=64), baseline_of(make_doc()))
 
 
+def test_baseline_for_another_thread_count_is_refused():
+    doc = make_doc()
+    doc["settings"] = {"threads": 2}
+    base = baseline_of(make_doc())  # made with threads 2 (make_doc's settings)
+    one = make_doc()
+    one["settings"] = {"threads": 1}
+    with pytest.raises(gate.GateError, match="--threads 2.*--threads 1"):
+        gate.check(one, base)
+    assert all(c.passed for c in gate.check(doc, base))
+
+
 def test_gate_record_passed_is_and_of_metrics():
     b = baseline_of(make_doc())
     rec = gate.gate_record(gate.check(make_doc(scale={"student.ort_fp32": 2}), b), "b.json", b)
@@ -146,6 +157,9 @@ def test_committed_baseline_is_valid_and_gates_every_metric():
     assert set(b["metrics"]) == {gate.metric_name(n, d) for n, d in gate.GATE_METRICS}
     assert b["model"]["hidden"] == 128 and b["threshold"] > 1.0 and b["threshold_basis"]
     assert b["noise"]["repeats"] >= 5  # the threshold was derived from measured run-to-run noise
+    assert b["source"]["settings"]["threads"] == gate.GATE_THREADS and b["source"]["mode"] == "quick"
+    for k, m in b["metrics"].items():  # each metric's threshold covers its own measured worst deviation
+        assert m["threshold"] >= b["noise"]["metrics"][k]["worst_dev"]
 
 
 # ---------------------------------------------------------------- noise
@@ -159,17 +173,24 @@ def test_noise_summary_and_threshold():
     assert m["worst_dev"] == pytest.approx(1.1, rel=1e-12, abs=0)  # 1.1 / median 1.0
     assert m["spread"] == pytest.approx(1.1 / 0.95, rel=1e-12, abs=0)
     assert not summ["student.ort_fp32.p50/reference.ort_gru.p50"]["gated"]
-    th, basis = noise.threshold_from(summ)
-    assert th == noise.THRESHOLD_FLOOR  # 1 + 2 x 0.1 = 1.2 is below the floor
-    assert "student.ort_fp32.min/reference.ort_gru.min" in basis
-    th_big, _ = noise.threshold_from(noise.summarize([make_doc(scale={"student.ort_int8": s}) for s in (1, 1.3, 1)]))
-    assert th_big == pytest.approx(1.6, abs=0.005)  # 1 + 2 x 0.3
+    th, basis = noise.thresholds_from(summ)
+    assert set(th) == {gate.metric_name(n, d) for n, d in gate.GATE_METRICS}
+    assert th["student.ort_fp32.min/reference.ort_gru.min"] == noise.THRESHOLD_FLOOR  # 1 + 2 x 0.1 = 1.2 < floor
+    assert "student.ort_fp32 1.100" in basis
+    th2, _ = noise.thresholds_from(noise.summarize([make_doc(scale={"student.ort_int8": s}) for s in (1, 1.3, 1)]))
+    assert th2["student.ort_int8.min/reference.ort_gru.min"] == pytest.approx(1.6, abs=0.005)  # 1 + 2 x 0.3
+    assert th2["student.ort_step.min/reference.ort_gru_step.min"] == noise.THRESHOLD_FLOOR  # noiseless metric
+    # a baseline carries the per-metric thresholds and the gate applies them
+    b = gate.make_baseline(gate.measured_ratios(make_doc()), 1.6, model={"hidden": 128}, source={}, basis="t",
+                           thresholds=th2)
+    c = gate.check(make_doc(scale={"student.ort_int8": 1.5, "student.ort_step": 1.3}), b)
+    assert [x.passed for x in c] == [True, True, False, True]
 
 
 def test_noise_needs_a_measured_metric():
     docs = [make_doc(skip=tuple(BASE_US)), make_doc(skip=tuple(BASE_US))]
     with pytest.raises(gate.GateError, match="no gated metric"):
-        noise.threshold_from(noise.summarize(docs))
+        noise.thresholds_from(noise.summarize(docs))
 
 
 # ---------------------------------------------------------------- targets
