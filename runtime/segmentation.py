@@ -50,10 +50,11 @@ class DetectorConfig:
     history: int = 5  # swing peaks (and strides) remembered
     rise: float = 0.15  # rad/s above the running minimum that confirms it
     trough_window_s: float = 0.25  # give up waiting for the rise this long after the zero crossing
-    stale_s: float = 4.0  # forget the peak and stride history after this long without a swing peak
+    stale_s: float = 2.0  # no swing peak for this long (the longest plausible stride): the subject stopped, history forgotten
     refractory: float = 0.6  # a heel strike sooner than this x median recent stride after the last is ignored
     min_stride_s: float = 0.6  # ... and always one sooner than this (the shortest plausible stride)
     max_stride_s: float = 2.0  # strides longer than this do not enter the stride history
+    compete_s: float = 0.9  # within this, a heel strike whose swing peak is < peak_fraction x the next's loses
     sign: float = 1.0  # +1 when forward swing reads positive on the sensor axis (pdckd's synthetic data)
     timing: str = "crossing"  # time stamp of a confirmed heel strike: "crossing" or "minimum"
     crossing_level: float = -0.10  # the swing ends where s falls to this x its swing peak (0 = zero crossing)
@@ -62,7 +63,7 @@ class DetectorConfig:
         if not (self.min_swing_peak > 0 and 0 < self.peak_fraction < 1 and self.history >= 1 and self.rise > 0
                 and self.trough_window_s > 0 and self.stale_s > 0 and self.sign in (1.0, -1.0)
                 and self.timing in ("crossing", "minimum") and 0 <= self.refractory < 1
-                and -0.5 <= self.crossing_level <= 0.5
+                and -0.5 <= self.crossing_level <= 0.5 and self.compete_s >= 0
                 and 0 <= self.min_stride_s < self.max_stride_s):
             raise ValueError(f"invalid DetectorConfig {self}")
 
@@ -166,16 +167,18 @@ class HeelStrikeDetector:
         """Keep one heel strike per stride. Two heel strikes of the same foot cannot be closer than
         a plausible stride (``min_stride_s``, and ``refractory`` x the median recent stride), and
         every stride's swing peak is the largest positive peak of the stride. So a candidate that
-        comes too soon, or whose predecessor's swing peak is below this one's threshold, competes
-        with that predecessor: the smaller swing peak loses. If the predecessor loses, this one
-        *replaces* it (``replaced`` is set; its stride and peak leave the history), so a first
-        detection on a stance bump does not lock the detector onto the wrong phase."""
+        comes too soon, or within ``compete_s`` of a predecessor whose swing peak is below this
+        one's threshold (a stance bump half a stride earlier), competes with that predecessor: the
+        smaller swing peak loses. If the predecessor loses, this one *replaces* it (``replaced`` is
+        set; its stride and peak leave the history), so a first detection on a stance bump does
+        not lock the detector onto the wrong phase. Strides of growing swing peaks (gait
+        initiation) are longer than ``compete_s`` and are all kept."""
         self.replaced = False
         added = False
         last = self._last_hs
         if last is not None:
             gap = hs - last
-            if gap < self._min_gap or self._last_pk < self.cfg.peak_fraction * self._pk:
+            if gap < self._min_gap or (gap < self.cfg.compete_s and self._last_pk < self.cfg.peak_fraction * self._pk):
                 if self._pk <= self._last_pk:
                     return None
                 self.replaced = True
