@@ -79,6 +79,9 @@ def read_checkpoint(path: str | os.PathLike, *, expect_format: str = FORMAT) -> 
         raise CheckpointError(f"{path}: checkpoint not found")
     if path.stat().st_size == 0:
         raise CheckpointError(f"{path}: checkpoint is empty (0 bytes)")
+    if not zipfile.is_zipfile(path):
+        # torch falls back to legacy unpickling for non-zip files; name the real problem instead
+        raise CheckpointError(f"{path}: not a torch checkpoint (not a zip archive: truncated or corrupt?)")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:

@@ -224,7 +224,7 @@ def _bad_checkpoints(d: pathlib.Path, good: pathlib.Path) -> dict:
     torch.save(dict(ck, seq_len=100), d / "seqlen.pt")
     return {"missing.pt": "not found", "empty.pt": "empty", "truncated.pt": "truncated or corrupt",
             # random bytes are not a zip, so torch tries a legacy pickle and weights_only refuses it
-            "corrupt.pt": "refused to load", "pickle.pt": "unsafe pickle", "wrongkeys.pt": "missing keys",
+            "corrupt.pt": "not a torch checkpoint", "pickle.pt": "unsafe pickle", "wrongkeys.pt": "missing keys",
             "wrongstate.pt": "state_dict does not match", "future.pt": "unsupported format_version",
             "nan.pt": "non-finite", "seqlen.pt": "seq_len 100"}
 
