@@ -1,18 +1,31 @@
-"""onnxruntime session settings, chosen by measurement, and the measurement itself.
+"""onnxruntime session settings, chosen by measurement (``python -m pdckd.runtime.tune DIR``).
 
-A gateway runs the estimator next to other work (BLE stack, app logic) on a small CPU, and calls
-it at batch 1 once per gait cycle (~1 s) or once per sample (5 ms). The defaults below were
-chosen by timing batch-1 ``predict`` for each setting (``python -m pdckd.runtime.tune DIR``
-re-runs the measurement on the target; the figures measured here are in the runtime README
-section):
+A gateway runs the estimator next to other work (radio stack, app logic) on a small CPU and calls
+it at batch 1: once per gait cycle (~1 s), or once per phase step (~11 ms) in per-sample mode.
+Measured on the 2-core development machine (shared, load average 3-5; interleaved rounds, median
+of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from the default):
 
-* ``intra_op_num_threads``: the caller's ``threads`` (default 2). The GRU op parallelises only its
-  per-step gate matmuls, so a second thread changes batch-1 latency little; it helps batches.
+    setting (batch 1, whole cycle)   median ms   CPU ms/call
+    default                          0.38        0.38
+    intra_op_threads=1               0.36        0.36
+    allow_spinning=1                 0.66        0.70
+    graph_optimization=basic         0.42        0.44
+    graph_optimization=disable       0.42        0.38
+    execution_mode=parallel          0.88        0.89
+
+    batch 16: default (2 threads) 16.8 ms, 1 thread 4.5 ms (contended); on an idle machine
+    (load ~1) 2 threads were ~20 % faster than 1 at batch 32. Step model: ~0.02 ms for every
+    setting except parallel (0.04 ms).
+
+* ``intra_op_num_threads``: the caller's ``threads``. A second thread never helped at batch 1
+  (the GRU parallelises only its small per-step gate matmuls) and hurts badly when the CPU is
+  shared; it helps large batches on an idle CPU only. The streaming runtime uses 1.
 * ``inter_op_num_threads = 1`` with ``ORT_SEQUENTIAL``: the graph is a chain (normalise -> GRU ->
-  head); there is nothing to run in parallel, and a parallel executor only adds a thread pool.
-* ``session.intra_op.allow_spinning = 0``: spinning workers burn a core between calls (a gateway
-  calls ~1/s). Turning it off costs little per call (measured) and frees the CPU.
-* ``ORT_ENABLE_ALL`` graph optimisation: fuses the normalisation into constants; no accuracy cost.
+  head); the parallel executor only added a thread pool (2x slower).
+* ``session.intra_op.allow_spinning = 0``: spinning doubled the CPU time per call and did not
+  lower the latency; a gateway calls ~1/s, so spinning workers would only burn a core.
+* ``ORT_ENABLE_ALL`` graph optimisation: no measurable difference on this small graph (within
+  noise), no accuracy cost; kept for larger models.
 """
 
 from __future__ import annotations
