@@ -5,11 +5,12 @@ from .estimator import TorqueEstimator
 from .manifest import Manifest, read_manifest
 from .segmentation import DetectorConfig, HeelStrikeDetector
 from .session import SessionSettings
-from .step import StepModel
-from .streaming import Cycle, PushResult, SampleEstimates, StreamConfig, StreamEvent, StreamingEstimator
+from .step import StepModel, StepStream
+from .streaming import (EVENT_KINDS, Cycle, PushResult, SampleEstimates, StreamConfig, StreamEvent,
+                        StreamingEstimator)
 
 __all__ = [
     "PdckdRuntimeError", "ModelLoadError", "InvalidInputError", "ModelOutputError",
-    "TorqueEstimator", "StepModel", "StreamingEstimator", "StreamConfig", "DetectorConfig", "HeelStrikeDetector",
-    "Cycle", "StreamEvent", "PushResult", "SampleEstimates", "SessionSettings", "Manifest", "read_manifest",
+    "TorqueEstimator", "StepModel", "StepStream", "StreamingEstimator", "StreamConfig", "DetectorConfig", "HeelStrikeDetector",
+    "Cycle", "StreamEvent", "EVENT_KINDS", "PushResult", "SampleEstimates", "SessionSettings", "Manifest", "read_manifest",
 ]
