@@ -1,6 +1,7 @@
 """Soak benchmark of the streaming runtime: one simulated hour at 200 Hz with injected faults.
 
     python -m pdckd.bench.soak [--model DIR] [--hours 1.0] [--chunk 10] [--per-sample] [--json PATH]
+    python -m pdckd.bench.soak --segmentation [--size quick|default]   # clean streams, per activity
 
 The stream is pdckd's synthetic gait (``pdckd.data.cache.load_default``), trials laid end to end
 (walk, stop, stand, walk again ...) and looped to the requested length, with faults injected at
@@ -271,6 +272,51 @@ def run_soak(model: Path, *, hours: float = 1.0, chunk: int = 10, per_sample: bo
     return res
 
 
+def evaluate_segmentation(model: Path, *, size: str = "quick", seed: int = 0, chunk: int = 10,
+                          tol: float = 0.1) -> dict:
+    """Heel-strike precision / recall / timing on the clean synthetic streams (no faults), overall
+    and per activity; detections matched one-to-one within ``tol`` inside each stream's labelled
+    span (its steady strides)."""
+    from pdckd.data.cache import load_default
+    from pdckd.schema import ACTIVITIES
+
+    est = TorqueEstimator(model, threads=1)
+    streams = load_default(size=size, seed=seed, progress=False).streams
+    tot = {"tp": 0, "det": 0, "gt": 0}
+    errs: list[float] = []
+    by: dict[str, list[float]] = {}
+    for s in streams:
+        se = StreamingEstimator(est)
+        hs: list[float] = []
+        for i in range(0, s.t.size, chunk):
+            hs += se.push(s.t[i:i + chunk], s.imu[i:i + chunk]).heel_strikes
+        gt, d = s.heel_strikes, np.array(hs)
+        d = d[(d >= gt[0] - tol) & (d <= gt[-1] + tol)]
+        used = np.zeros(d.size, bool)
+        e = []
+        for h in gt:
+            free = np.flatnonzero(~used & (np.abs(d - h) <= tol))
+            if free.size:
+                j = free[np.argmin(np.abs(d[free] - h))]
+                used[j] = True
+                e.append(float(d[j] - h))
+        tot["tp"] += len(e)
+        tot["det"] += d.size
+        tot["gt"] += gt.size
+        errs += e
+        by.setdefault(ACTIVITIES[s.activity], []).extend(e)
+
+    def summary(v):
+        v = np.array(v)
+        return {"n": int(v.size), "median_error_ms": float(np.median(v) * 1e3),
+                "median_abs_error_ms": float(np.median(np.abs(v)) * 1e3),
+                "p95_abs_error_ms": float(np.percentile(np.abs(v), 95) * 1e3)}
+
+    return {"size": size, "streams": len(streams), "tolerance_s": tol,
+            "precision": tot["tp"] / max(1, tot["det"]), "recall": tot["tp"] / max(1, tot["gt"]),
+            **summary(errs), "by_activity": {k: summary(v) for k, v in by.items()}}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pdckd.bench.soak", description=__doc__.split("\n\n")[0])
     ap.add_argument("--model", type=Path, default=None, help=f"exported model directory (default: {SHIPPED_MODELS}, "
@@ -282,12 +328,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None, help="also write the result here")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--segmentation", action="store_true",
+                    help="instead: heel-strike precision/recall/timing on the clean synthetic streams of --size")
     a = ap.parse_args(argv)
     if not (a.hours > 0 and a.chunk >= 1):
         ap.error("--hours must be > 0 and --chunk >= 1")
     logging.basicConfig(level=logging.WARNING)
     with tempfile.TemporaryDirectory(prefix="pdckd-soak-") as tmp:
         model = a.model or default_model(Path(tmp))
+        if a.segmentation:
+            res = evaluate_segmentation(model, size=a.size, seed=a.seed, chunk=a.chunk)
+            print(json.dumps(res, indent=2))
+            return 0
         res = run_soak(model, hours=a.hours, chunk=a.chunk, per_sample=a.per_sample, size=a.size, seed=a.seed,
                        progress=not a.no_progress)
     text = json.dumps(res, indent=2)
