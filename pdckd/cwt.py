@@ -49,6 +49,7 @@ Both are batched and differentiable (matmul and torch.fft have autograd).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -186,6 +187,23 @@ def matmul_flops(cfg: CWTConfig, t: int, channels: int) -> int:
     return 2 * channels * t * 2 * cfg.n_scales * t
 
 
+def _fft_apply(x: torch.Tensor, bank: torch.Tensor, padding: str) -> torch.Tensor:
+    """(B, T, C) real, (S, L) spectra -> (B, C, S, T) complex coefficients."""
+    t = int(x.shape[1])
+    spec = torch.fft.fft(extend(x.transpose(1, 2), padding))  # (B, C, L)
+    return torch.fft.ifft(spec[:, :, None, :] * bank)[..., :t]  # (B, C, S, T)
+
+
+@functools.lru_cache(maxsize=16)
+def _float64_tables(cfg: CWTConfig, t: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(S, L) complex128 spectra and the (T, 2*S*T) float64 operator: the FFT path applied to
+    the t unit impulses. Cached per process (configs are frozen, so hashable); callers copy."""
+    spectra = torch.from_numpy(filter_bank(cfg, t))
+    w = _fft_apply(torch.eye(t, dtype=torch.float64)[:, :, None], spectra, cfg.padding)[:, 0]  # (T_in, S, T)
+    operator = torch.stack([w.real, w.imag], dim=1).reshape(t, -1)  # (T_in, 2*S*T)
+    return spectra, operator
+
+
 class CWT(nn.Module):
     """(B, T, C) real signals -> (B, C, S, T) scalogram (``cfg.output``); differentiable in x."""
 
@@ -201,23 +219,18 @@ class CWT(nn.Module):
 
     def _cached(self, kind: str, t: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
         """Filter spectra (S, L) or dense operator (T, 2*S*T) for length t: derived from the
-        config, built in float64 once per (t, device, dtype), never saved in a state_dict."""
+        config (never saved in a state_dict), built in float64 once per process and config
+        (``_float64_tables``), then cast once per (t, device, dtype) for this module."""
         key = (kind, t, device, dtype)
         if key not in self._bank:
-            if kind == "spectra":
-                value = torch.from_numpy(filter_bank(self.cfg, t))
-            else:  # the FFT path applied to the t unit impulses, in float64
-                w = self._fft(torch.eye(t, dtype=torch.float64)[:, :, None])[:, 0]  # (T_in, S, T) complex
-                value = torch.stack([w.real, w.imag], dim=1).reshape(t, -1)  # (T_in, 2*S*T)
-            self._bank[key] = value.to(device=device, dtype=dtype)
+            spectra, operator = _float64_tables(self.cfg, t)
+            self._bank[key] = (spectra if kind == "spectra" else operator).to(device=device, dtype=dtype, copy=True)
         return self._bank[key]
 
     def _fft(self, x: torch.Tensor) -> torch.Tensor:
         t = int(x.shape[1])
         cdtype = torch.complex128 if x.dtype == torch.float64 else torch.complex64
-        spec = torch.fft.fft(extend(x.transpose(1, 2), self.cfg.padding))  # (B, C, L)
-        bank = self._cached("spectra", t, x.device, cdtype)  # (S, L)
-        return torch.fft.ifft(spec[:, :, None, :] * bank)[..., :t]  # (B, C, S, T)
+        return _fft_apply(x, self._cached("spectra", t, x.device, cdtype), self.cfg.padding)
 
     def _parts(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Real and imaginary coefficients, each (B, C, S, T)."""

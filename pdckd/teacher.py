@@ -216,14 +216,21 @@ def _cwt(n_scales: int, **kw) -> CWTConfig:
     return CWTConfig(n_scales=n_scales, **kw)
 
 
-#: Presets. ``paper`` matches Table 2 of the paper (32.24 M parameters; its 3257 M "FLOPs" are
-#: multiply-accumulates, see pdckd/flops.py); ``default`` trains on 2 CPU cores in minutes;
-#: ``quick`` in seconds (tests). Sizes measured with pdckd.flops (numbers in the module docs there).
+#: Presets (sizes: ``python -m pdckd.flops``).
+#: ``paper``: Table 2 of the paper — 31.48 M parameters (paper 32.24 M) and 3335 M MACs without the
+#: CWT (paper 3257 M "FLOPs", which are MACs: see pdckd/flops.py); 115 scales.
+#: ``default``: 0.08 M parameters, 44.8 MFLOPs per cycle (15.7 of them the CWT matmul); ~0.20 CPU-s
+#: per training step of 64 cycles (1 thread), so 40 epochs of the default synthetic set (2160
+#: training cycles, 34 steps per epoch) take ~4.5 CPU-minutes.
+#: Chosen over a 24-scale, 2-block variant that cost 0.34 CPU-s per step and was no more accurate
+#: (synthetic val R² hip/knee/ankle after 30 epochs: 0.80/0.86/0.96 vs 0.77/0.86/0.96; a GRU-128
+#: student on labels alone: 0.74/0.79/0.91).
+#: ``quick``: seconds, for tests.
 TEACHER_PRESETS: dict[str, TeacherConfig] = {
     "quick": TeacherConfig(cwt=_cwt(8), stem_width=8, stem_stride=2, widths=(8,), d_model=32, n_heads=2,
                            n_layers=1, ffn_mult=2, dropout=0.0),
-    "default": TeacherConfig(cwt=_cwt(24), stem_width=16, stem_stride=2, widths=(16, 32), d_model=64,
-                             n_heads=4, n_layers=2, ffn_mult=2, dropout=0.1),
+    "default": TeacherConfig(cwt=_cwt(16), stem_width=16, stem_stride=2, widths=(16, 32), d_model=64,
+                             n_heads=4, n_layers=1, ffn_mult=2, dropout=0.1),
     "paper": TeacherConfig(cwt=_cwt(115), stem_width=16, stem_stride=2, widths=(16, 32, 64), blocks_per_stage=1,
                            d_model=800, n_heads=8, n_layers=4, ffn_mult=4, dropout=0.1),
 }
