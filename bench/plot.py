@@ -67,16 +67,22 @@ def pareto_png(rows: list[dict], path: str | os.PathLike, title: str = "") -> Pa
     ok = [r for r in rows if r.get("p50_us") is not None and r.get("r2_mean") is not None]
     xs = [r["p50_us"] for r in ok]
     ys = [r["r2_mean"] for r in ok]
-    a.plot(xs, ys, "o-")
+    a.plot(xs, ys, "o-", label="p50")
+    a.plot([r["min_us"] for r in ok], ys, "x--", alpha=0.6, label="min (least contaminated by other load)")
+    a.legend(fontsize=7)
     for r in ok:
         a.annotate(f"H={r['hidden']}", (r["p50_us"], r["r2_mean"]), xytext=(5, -10), textcoords="offset points")
-    a.set_xlabel("onnxruntime fp32 p50 per cycle, µs (batch 1)")
+    a.set_xlabel("onnxruntime fp32 latency per cycle, µs (batch 1)")
+    a.set_xscale("log")
     a.set_ylabel("test R² (mean of joints)")
     a.grid(alpha=0.3)
     joints = ok[0]["joints"] if ok else []
     for j, name in enumerate(joints):
         b.plot([r["params"] for r in ok], [r["r2"][j] for r in ok], "o-", label=name)
     b.set_xscale("log")
+    from matplotlib.ticker import NullFormatter
+
+    b.xaxis.set_minor_formatter(NullFormatter())  # minor labels on a short log axis overlap
     b.set_xlabel("student parameters (log)")
     b.set_ylabel("test R²")
     b.legend()
