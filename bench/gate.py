@@ -21,13 +21,15 @@ stored in the baseline with the figures it was derived from. Only slow-downs fai
 ``baseline / threshold`` is reported as an improvement (re-baseline to lock it in).
 A metric whose backend did not run fails too: a broken int8 export must not pass by being absent.
 
-Why ``min`` (the fastest of the ~150 interleaved calls) and not p50: other processes only ever
+Why ``min`` (the fastest of the 200 interleaved calls) and not p50: other processes only ever
 *add* time to a call, so the minimum is the least contaminated estimate of a workload's cost
-(the reasoning behind ``timeit``'s advice to take the min). Measured here with ``pdckd-bench noise``
-(5 fresh quick runs each, 2 shared cores at load average 2.5-8), the worst deviation of one run's
-ratio from the median was 1.03-1.06 for min, 1.02-1.09 for p10, 1.12-1.34 for p50 and up to 3.9
-for p90. The gate's threshold (1.25, see noise.py and baseline.json) therefore sits ~4x above the
-noise of the min ratios while still catching a 25 % slow-down of our artifact.
+(the reasoning behind ``timeit``'s advice to take the min). Measured with ``pdckd-bench noise``
+(fresh quick runs, 2 cores shared with other jobs at load average 2.5-8), the worst deviation of
+one run's ratio from the median was, for fp32 / int8 / step / runtime: min 1.03-1.07 / 1.05-1.39 /
+1.05-1.08 / 1.02-1.22, p50 1.05-1.13 / 1.09-1.30 / 1.18-1.34 / 1.06-1.18, p90 up to 6.8.
+Thresholds are per metric (noise.py): the committed baseline has 1.25 for fp32 and step, 1.78
+for int8 (the MatMul/Scan graph of many small ops suffered most from co-running jobs) and 1.43 for
+the runtime wrapper, each from its own measured worst deviation.
 """
 
 from __future__ import annotations
@@ -62,8 +64,8 @@ GATE_METRICS: tuple[tuple[str, str], ...] = (
 #: used by --write-baseline when no --threshold is given; derived in noise.py's measurement
 #: (pdckd-bench noise), see DEFAULT_THRESHOLD_BASIS and the committed baseline's "noise" record.
 DEFAULT_THRESHOLD = 1.25
-DEFAULT_THRESHOLD_BASIS = ("gate.DEFAULT_THRESHOLD: max(1.25, 1 + 2 x worst single-run deviation) from pdckd-bench "
-                           "noise on 2 shared cores, worst min-ratio deviation 1.058 -> floor 1.25 applies")
+DEFAULT_THRESHOLD_BASIS = ("gate.DEFAULT_THRESHOLD, the floor of noise.py's rule; a single run measures no noise: "
+                           "prefer pdckd-bench noise --write-baseline, which derives a threshold per metric")
 _STATS = {"p10": "p10_us", "p50": "p50_us", "p90": "p90_us", "p99": "p99_us", "min": "min_us", "mean": "mean_us"}
 
 
