@@ -24,9 +24,10 @@ A metric whose backend did not run fails too: a broken int8 export must not pass
 Why ``min`` (the fastest of the 200 interleaved calls) and not p50: other processes only ever
 *add* time to a call, so the minimum is the least contaminated estimate of a workload's cost
 (the reasoning behind ``timeit``'s advice to take the min). Measured with ``pdckd-bench noise``
-(fresh quick runs, 2 cores shared with other jobs at load average 2.5-8), the worst deviation of
-one run's ratio from the median was, for fp32 / int8 / step / runtime: min 1.03-1.07 / 1.05-1.39 /
-1.05-1.08 / 1.02-1.22, p50 1.05-1.13 / 1.09-1.30 / 1.18-1.34 / 1.06-1.18, p90 up to 6.8.
+at 1 thread (two sets of 7 fresh quick runs, 2 cores shared with other jobs at load average 5-8),
+the worst deviation of one run's ratio from the median, for fp32 / int8 / step / runtime, was:
+min 1.03-1.07 / 1.31-1.39 / 1.05-1.08 / 1.04-1.22; p50 1.05-1.13 / 1.20-1.30 / 1.18-1.32 /
+1.08-1.13; p90 up to 6.8.
 Thresholds are per metric (noise.py): the committed baseline has 1.25 for fp32 and step, 1.78
 for int8 (the MatMul/Scan graph of many small ops suffered most from co-running jobs) and 1.43 for
 the runtime wrapper, each from its own measured worst deviation.
