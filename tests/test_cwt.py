@@ -63,7 +63,7 @@ def test_pywt_error_is_pywt_discretisation():
     ours = CWT(cfg).transform(torch.tensor(sig[None]))[0].numpy()
     err = {p: np.abs(ours - _pywt(sig, cfg, "zero", p)).max(axis=(0, 2)) for p in (16, 20)}
     # First-order convergence of pywt's grid error: 16x finer grid -> ~16x smaller; require >= 6x
-    # at every scale (measured 10-16x), so the remaining gap cannot be an error of ours.
+    # at every scale (measured 9-16x), so the remaining gap cannot be an error of ours.
     assert np.all(err[20] * 6 < err[16]), (err[16], err[20])
 
 
