@@ -11,6 +11,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field, replace
 
+from .augment import AugmentConfig
 from .losses import LossWeights
 from .student import StudentConfig
 
@@ -34,6 +35,7 @@ class TrainConfig:
     clip_norm: float = 1.0
     subspace_k: int = 32  # rank of the teacher principal subspace P_T = U_k U_k^T
     weights: LossWeights = field(default_factory=LossWeights)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)  # sensor re-mount augmentation (augment.py)
     variant: str = "M3"
     physics: str = "robust"
     baseline: str | None = None
@@ -53,7 +55,8 @@ class TrainConfig:
     def teacher_key(self) -> str:
         """Hash of what determines the teacher: a teacher trained under another key is not reused."""
         blob = json.dumps({"t": self.teacher_preset, "e": self.teacher_epochs, "b": self.batch_size,
-                           "lr": self.lr, "wd": self.weight_decay, "seed": self.seed}, sort_keys=True)
+                           "lr": self.lr, "wd": self.weight_decay, "seed": self.seed,
+                           "aug": asdict(self.augment)}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def run_key(self) -> str:
@@ -64,13 +67,15 @@ class TrainConfig:
 #: Student" baseline (Table 6, ~0.62 M), trained on labels only like "Student (no KD)".
 LARGER_STUDENT = StudentConfig(hidden=244, layers=2)
 
+# ``default`` is sized for the 20-minute budget on 2 CPU cores: a shorter schedule than the
+# paper's 200 epochs, so a higher peak lr (2e-3) and a proportionally shorter warm-up.
 PRESETS: dict[str, TrainConfig] = {
     "quick": TrainConfig(preset="quick", data_size="quick", teacher_preset="quick",
                          student=StudentConfig(hidden=32), teacher_epochs=3, student_epochs=4,
-                         batch_size=32, warmup_epochs=1, subspace_k=8),
+                         batch_size=32, lr=2e-3, warmup_epochs=1, subspace_k=8),
     "default": TrainConfig(preset="default", data_size="default", teacher_preset="default",
-                           student=StudentConfig(hidden=128), teacher_epochs=40, student_epochs=120,
-                           batch_size=64, warmup_epochs=10),
+                           student=StudentConfig(hidden=128), teacher_epochs=25, student_epochs=40,
+                           batch_size=64, lr=2e-3, warmup_epochs=4),
     "paper": TrainConfig(preset="paper", data_size="default", teacher_preset="paper",
                          student=StudentConfig(hidden=128), teacher_epochs=100, student_epochs=200,
                          batch_size=64, warmup_epochs=10),

@@ -32,6 +32,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from . import losses as L
+from .augment import augment_imu
 from .checkpoint import atomic_torch_save, read_checkpoint, save_student
 from .config import TrainConfig
 from .data.dataset import GaitCycles
@@ -107,7 +108,7 @@ def predict(model: nn.Module, x: torch.Tensor, batch: int = 256) -> torch.Tensor
 
 
 def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cfg: TrainConfig,
-         step_fn: Callable[[torch.Tensor], dict[str, torch.Tensor]],
+         step_fn: Callable[[torch.Tensor, torch.Generator], dict[str, torch.Tensor]],
          eval_fn: Callable[[], dict], state_path: Path, progress: bool) -> list[dict]:
     """Generic resumable AdamW loop. Keeps (and finally loads) the weights of the best val epoch."""
     params = [p for m in modules.values() for p in m.parameters() if p.requires_grad]
@@ -143,7 +144,7 @@ def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cf
         t0 = time.perf_counter()
         for i in range(0, n_train, cfg.batch_size):
             idx = perm[i:i + cfg.batch_size]
-            terms = step_fn(idx)
+            terms = step_fn(idx, g)
             L.check_finite(terms)
             loss = L.total_loss(terms, cfg.weights)
             opt.zero_grad(set_to_none=True)
@@ -170,6 +171,10 @@ def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cf
         for k, m in modules.items():
             m.load_state_dict(best["state"][k])
     return history
+
+
+def _augmented(x: torch.Tensor, cfg: TrainConfig, g: torch.Generator) -> torch.Tensor:
+    return augment_imu(x, cfg.augment, g) if cfg.augment.enabled else x
 
 
 def _val_record(model: nn.Module, x: torch.Tensor, y: torch.Tensor, d: torch.Tensor) -> dict:
@@ -206,7 +211,7 @@ def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = 
     xv, yv, dv = torch.from_numpy(va.x), torch.from_numpy(va.y), torch.from_numpy(va.duration)
     t0 = time.perf_counter()
     hist = _fit("teacher", {"teacher": teacher}, cfg.teacher_epochs, len(tr), cfg,
-                lambda idx: {"data": L.data_loss(teacher(xt[idx]), yt[idx])},
+                lambda idx, g: {"data": L.data_loss(teacher(_augmented(xt[idx], cfg, g)), yt[idx])},
                 lambda: _val_record(teacher, xv, yv, dv), out / "teacher_state.pt", progress)
     secs = time.perf_counter() - t0
     atomic_torch_save({"format": TEACHER_FORMAT, "format_version": 1, "config": asdict(teacher.cfg),
@@ -252,8 +257,9 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
     if cfg.baseline == "fitnets":
         modules["regressor"] = L.FitNetsRegressor(cfg.student.hidden, z_teacher.shape[-1])
 
-    def step(idx: torch.Tensor) -> dict[str, torch.Tensor]:
-        o = student.forward_all(xt[idx])
+    def step(idx: torch.Tensor, g: torch.Generator) -> dict[str, torch.Tensor]:
+        xb = _augmented(xt[idx], cfg, g)
+        o = student.forward_all(xb)
         terms = {"data": L.data_loss(o["y"], yt[idx])}
         if use_kd:
             terms["kd"] = L.kd_loss(o["y"], y_teacher[idx])
@@ -262,7 +268,7 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
             terms["fisher"] = L.fisher_gram_loss(G_S, G_T, fisher)
             terms["subspace"] = L.subspace_loss(G_S, G_T, P_T)
         if use_phy:
-            terms["phy"] = physics.physics_loss(o["y"], physics(xt[idx], dt[idx]))
+            terms["phy"] = physics.physics_loss(o["y"], physics(xb, dt[idx]))
         if cfg.baseline == "fitnets":
             terms["hint"] = L.fitnets_loss(modules["regressor"], o["h"], z_teacher[idx])
         return terms
