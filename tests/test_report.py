@@ -1,0 +1,156 @@
+"""pdckd-report end to end on the quick preset (1 epoch each, 2 seeds): every table and figure, the
+JSON of raw numbers, a crashing run reported while the others finish, reruns served from the cache;
+plus the scheduler's handling of dying workers and the statistics behind the verdicts."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from pdckd import report_runs as rr
+from pdckd import report_tables as rt
+from pdckd.report import main
+
+ARGS = ["--preset", "quick", "--seeds", "2", "--student-epochs", "1", "--teacher-epochs", "1",
+        "--workers", "2", "--bench", "off", "--no-progress"]
+BROKEN = "M1/seed1"
+
+
+def _strict_json(path: Path):
+    def refuse(c):
+        raise ValueError(f"non-standard JSON constant {c}")
+
+    return json.loads(path.read_text(), parse_constant=refuse)
+
+
+@pytest.fixture(scope="module")
+def first(tmp_path_factory):
+    """One report whose M1/seed1 run crashes in its worker (an unreadable resume state in its dir)."""
+    out = tmp_path_factory.mktemp("report")
+    spec = next(sp for sp in rr.protocol("quick", [0, 1], student_epochs=1, teacher_epochs=1) if sp.name == BROKEN)
+    bad = rr.run_dir(out, spec) / "student_state.pt"
+    bad.parent.mkdir(parents=True)
+    bad.write_bytes(b"this is not a torch checkpoint")
+    rc = main([*ARGS, "--out", str(out)])
+    return out, rc, bad
+
+
+def test_report_has_every_table_and_figure(first):
+    out, rc, _ = first
+    md = (out / "report.md").read_text()
+    for header in ("## Table 1", "## Table 2", "## Table 3", "## Table 4", "## Table 6", "## Table A3",
+                   "## Table A4", "### Fig. 7", "### Fig. 8", "### Fig. 10", "### Predicted vs true torque curves",
+                   "## What our data supports", "## Runs"):
+        assert header in md, header
+    assert md.count("different data: compare patterns, not digits") >= 9  # top, every table, the figures
+    for png in ("fig7_pce_epochs.png", "fig8_inertia.png", "fig10_seed_spread.png", "torque_curves.png",
+                "tableA4_noise.png"):
+        assert (out / "figures" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+        assert f"figures/{png}" in md
+    assert "Not drawn" not in md and "**Not built**" not in md
+
+
+def test_crashed_run_is_reported_and_the_others_finish(first):
+    out, rc, _ = first
+    assert rc == 1  # report written, some run failed
+    R = _strict_json(out / "report.json")
+    runs = R["runs"]
+    assert len(runs) == 14
+    assert runs[BROKEN]["status"] == "failed"
+    assert "CheckpointError" in runs[BROKEN]["error"] and "cannot resume" in runs[BROKEN]["error"]
+    assert all(r["status"] == "ok" for n, r in runs.items() if n != BROKEN)
+    md = (out / "report.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith(f"| {BROKEN} |"))
+    assert "**FAILED**" in row and "CheckpointError" in row
+    # the failed run is left out of its group's statistics, not filled in
+    assert R["tables"]["table3"]["groups"]["M1"]["n_seeds"] == 1
+    assert R["tables"]["table3"]["groups"]["M0"]["n_seeds"] == 2
+
+
+def test_json_holds_the_numbers(first):
+    out, _, _ = first
+    R = _strict_json(out / "report.json")
+    for name, r in R["runs"].items():
+        if r["status"] != "ok":
+            continue
+        for model in ("student", "teacher"):
+            for k in ("r2", "rmse", "nrmse", "pcc", "pce", "peak_error_mean"):
+                v = r["test"][model][k]
+                assert len(v) == 3 and all(np.isfinite(v)), (name, model, k)
+        assert r["extras"]["noise"]["sigmas"] == [0.0, 0.1, 0.2, 0.5, 1.0]
+        assert len(r["history"]) == 1 and len(r["history"][0]["val"]["pce"]) == 3
+        assert r["resources"]["peak_rss_mb"] > r["resources"]["start_rss_mb"] > 0
+        assert r["timing"]["train_seconds"] > 0
+    # a run's own metrics are what the tables aggregate: recompute one cell independently
+    hip_r2 = [R["runs"][f"M0/seed{s}"]["test"]["student"]["r2"][0] for s in (0, 1)]
+    cell = R["tables"]["table3"]["groups"]["M0"]["joints"]["hip"]["r2"]
+    # exact same floats in, mean/sd of two numbers out: only float rounding differs
+    np.testing.assert_allclose([cell["mean"], cell["sd"]], [np.mean(hip_r2), np.std(hip_r2, ddof=1)], rtol=1e-12, atol=1e-15)
+    assert R["tables"]["table1"]["rows"][0]["r2"]["teacher"]["n"] == 2
+    c = R["costs"]
+    assert c["status"] == "ok" and c["cost"]["teacher"]["params"] > c["cost"]["student"]["params"] > 0
+    assert c["cost"]["student"]["params"] == c["cost"]["student"]["params_analytic"]
+    assert len(R["tables"]["tableA4"]["rows"]) == 5
+    assert R["params"]["larger"] > 10 * R["params"]["M0"]  # 0.62 M vs the quick student
+    assert {"Table 1", "Table 3", "Table 4", "Table 6", "Table A4", "Fig. 7", "Fig. 10"} <= {c["table"] for c in R["claims"]}
+    assert all(isinstance(c["verdict"], str) and c["verdict"] for c in R["claims"])
+    m = R["teachers"]["0"]
+    assert m["status"] == "ok" and set(m["per_activity"]) <= set(rt.ACTIVITY_LABEL)
+
+
+def test_rerun_reuses_cached_runs_and_retries_the_failed_one(first):
+    out, _, bad = first
+    before = {p: p.stat().st_mtime_ns for p in (out / "runs").glob("*/metrics.json")}
+    teachers = {p: p.stat().st_mtime_ns for p in (out / "teachers").glob("*/teacher.pt")}
+    assert len(before) == 13 and len(teachers) == 2
+    bad.unlink()  # the cause of the crash is gone: the next invocation retries that run only
+    t0 = time.perf_counter()
+    rc = main([*ARGS, "--out", str(out)])
+    assert rc == 0
+    R = _strict_json(out / "report.json")
+    assert R["jobs_run_now"] == [BROKEN]
+    assert all(r["status"] == "ok" for r in R["runs"].values())
+    assert all(r["cached"] for n, r in R["runs"].items() if n != BROKEN) and not R["runs"][BROKEN]["cached"]
+    assert {p: p.stat().st_mtime_ns for p in before} == before  # nothing retrained
+    assert {p: p.stat().st_mtime_ns for p in teachers} == teachers
+    assert R["tables"]["table3"]["groups"]["M1"]["n_seeds"] == 2
+    assert time.perf_counter() - t0 < 60
+
+
+def test_workers_that_die_or_raise_are_reported(tmp_path):
+    """A worker killed by a signal, one that exits without an outcome, one that raises: all three
+    recorded as failed with the reason; the pool goes on to the end."""
+    jobs = [rr.Job("exit3", "x", tmp_path / "a", (), target=os._exit, target_args=(3,)),
+            rr.Job("abort", "x", tmp_path / "b", (), target=os.abort),
+            rr.Job("raise", "run", tmp_path / "c", ("too", "few"))]  # child_main: TypeError in the job body
+    res = rr.execute(jobs, workers=2, threads=1)
+    assert {n: o.status for n, o in res.items()} == {"exit3": "failed", "abort": "failed", "raise": "failed"}
+    assert "exited with code 3" in res["exit3"].error
+    assert "SIGABRT" in res["abort"].error
+    assert res["raise"].error.startswith("TypeError") and "Traceback" in res["raise"].record["traceback"]
+
+
+def test_paired_difference_matches_scipy_and_verdicts_follow_it():
+    a = {0: 0.91, 1: 0.93, 2: 0.95, 3: 0.90}
+    b = {0: 0.89, 1: 0.90, 2: 0.93, 3: 0.88, 9: 0.5}  # seed 9 has no partner: ignored
+    p = rt.paired(a, b)
+    ci = sps.ttest_rel([a[s] for s in range(4)], [b[s] for s in range(4)]).confidence_interval(0.95)
+    # the same t interval two ways; float64 rounding only
+    np.testing.assert_allclose([p["delta"] - p["ci95"], p["delta"] + p["ci95"]], [ci.low, ci.high], rtol=1e-10, atol=1e-12)
+    assert p["n"] == 4 and rt.resolved(p)
+    assert rt.verdict_better(p, +1) == "supported" and rt.verdict_better(p, -1) == "contradicted"
+    noisy = rt.paired({0: 1.0, 1: 2.0, 2: 0.5}, {0: 1.5, 1: 1.0, 2: 0.7})
+    assert rt.verdict_better(noisy, +1) == "not supported (within seed noise)"
+    assert rt.verdict_better(rt.paired({0: 1.0}, {0: 0.5}), +1).startswith("not testable")
+    assert rt.verdict_better(rt.paired({}, {}), +1).startswith("no data")
+    tiny = rt.paired({0: 1.0, 1: 1.0 + 1e-9}, {0: 1.0 - 1e-7, 1: 1.0 - 1e-7 + 1e-9})  # resolved but 1e-7: no effect
+    assert rt.resolved(tiny) and rt.verdict_better(tiny, +1).startswith("not supported (negligible")
+    eq = rt.paired({0: 0.951, 1: 0.952, 2: 0.950}, {0: 0.950, 1: 0.951, 2: 0.949})  # Δ = 0.001 exactly each seed
+    assert rt.verdict_marginal(eq, 0.005) == "supported" and rt.verdict_no_gain(eq, +1, 0.005) == "supported"
+    assert rt.verdict_marginal(noisy, 0.005).startswith("not supported (CI wider")
