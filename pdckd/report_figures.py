@@ -39,7 +39,7 @@ def _save(fig, path: Path) -> None:
 def fig7_pce_epochs(R: dict, path: Path) -> str:
     """Validation PCE per epoch and joint: M3 (solid) and M0 (dashed), mean and min–max over seeds."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(JOINTS), figsize=(12, 3.4), sharex=True)
+    fig, axes = plt.subplots(1, len(JOINTS), figsize=(12, 3.6), sharex=True, constrained_layout=True)
     for group, style in (("M3", "-"), ("M0", "--")):
         runs = [r for r in ok_runs(R, group).values() if r.get("history")]
         if not runs:
@@ -64,7 +64,8 @@ def fig7_pce_epochs(R: dict, path: Path) -> str:
     fig.suptitle("PCE during training (cf. paper Fig. 7); band = min–max over seeds")
     _save(fig, path)
     return ("Validation-set PCE per epoch for M3 (full PDC-KD) and M0 (labels only); the dotted line is the PCE of "
-            "the true torques, the floor set by the data (forces a rigid body of the distal segment cannot explain).")
+            "the true torques, the level the data set (forces that no rigid body of the distal segment explains, e.g. "
+            "ground reaction); a prediction below it is smoother than the truth, not better.")
 
 
 def fig8_inertia(R: dict, path: Path, group: str = "M3") -> str:
@@ -77,7 +78,7 @@ def fig8_inertia(R: dict, path: Path, group: str = "M3") -> str:
     A = np.stack(mats)  # (S, J, 3, 3)
     mean = A.mean(0)
     sd = A.std(0, ddof=1) if len(A) > 1 else None
-    fig, axes = plt.subplots(2, len(JOINTS), figsize=(11, 6.5))
+    fig, axes = plt.subplots(2, len(JOINTS), figsize=(14, 7.5), constrained_layout=True)
     for j, jn in enumerate(JOINTS):
         for row, (M, title, cmap) in enumerate(((mean[j], "mean", "RdBu_r"), (sd[j] if sd is not None else None, "sd", "viridis"))):
             ax = axes[row, j]
@@ -92,7 +93,7 @@ def fig8_inertia(R: dict, path: Path, group: str = "M3") -> str:
                 ax.text(b, a, f"{v:.3g}", ha="center", va="center", fontsize=8,
                         color="white" if (row == 1 and v < 0.5 * lim) else "black")
             ax.set_title(f"{jn}: {title} over {len(A)} seeds")
-            fig.colorbar(im, ax=ax, fraction=0.046)
+            fig.colorbar(im, ax=ax, fraction=0.046, pad=0.03)
     fig.suptitle(f"Learned equivalent inertia I_eff = L Lᵀ ({group}, sensor frame; cf. paper Fig. 8)")
     _save(fig, path)
     return (f"Learned equivalent inertia matrix of each joint's distal segment in its sensor frame ({group}): "
@@ -103,7 +104,7 @@ def fig10_seed_spread(R: dict, path: Path) -> str:
     """RMSE and Peak Error of M3 across seeds, per joint (paper Fig. 10)."""
     plt = _plt()
     runs = ok_runs(R, "M3")
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
     for ax, key, label in ((axes[0], "rmse", "RMSE (N·m/kg)"), (axes[1], "peak_error_mean", "Peak Error (N·m/kg)")):
         data = [list(by_seed(runs, student_metric(key, j)).values()) for j in range(len(JOINTS))]
         ax.boxplot(data, medianprops={"color": "red"})
@@ -127,7 +128,8 @@ def fig_torque_curves(R: dict, path: Path, test) -> str:
     seed = min(runs)
     cyc = runs[seed]["extras"]["curves"]["cycles"]
     tcur = {c["index"]: c["pred"] for c in (ok_teachers(R).get(seed, {}).get("curves") or {}).get("cycles", [])}
-    fig, axes = plt.subplots(len(cyc), len(JOINTS), figsize=(11, 1.9 * len(cyc) + 0.6), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(len(cyc), len(JOINTS), figsize=(11, 1.9 * len(cyc) + 0.6), sharex=True, squeeze=False,
+                             constrained_layout=True)
     pct = np.linspace(0, 100, test.y.shape[1])
     for r, c in enumerate(cyc):
         i = c["index"]
@@ -157,7 +159,7 @@ def fig_noise(R: dict, path: Path) -> str:
     if not runs:
         raise ValueError("no finished M3 run with the noise evaluation")
     sig = np.array(runs[0]["extras"]["noise"]["sigmas"])
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
     for j, jn in enumerate(JOINTS):
         for ax, key in ((axes[0], "rmse"), (axes[1], "pce")):
             A = np.array([[row[key][j] for row in r["extras"]["noise"]["rows"]] for r in runs])  # (S, σ)

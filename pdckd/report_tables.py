@@ -463,9 +463,16 @@ def table3(R: dict, C: Claims) -> tuple[dict, str]:
             m, p = gs[g]["joints"][jn], TABLE3[g][jn]
             rows.append([GROUP_LABEL[g] if jn == "hip" else "", jn, *(fs(m[k], METRIC_DIGITS[k]) for k in T3_METRICS),
                          *(fp(p[k], METRIC_DIGITS[k]) for k in T3_METRICS)])
+    floor = {jn: stat(by_seed(ok_runs(R, "M0") or ok_runs(R, "M3"), lambda r, j=j: r["test"]["student"]["pce_target"][j]).values())
+             for j, jn in enumerate(JOINTS)}
+    rows.append(["true torques (labels)", "", "", "", "", ", ".join(f"{jn} {f(floor[jn]['mean'])}" for jn in JOINTS),
+                 "", "", "", ""])
     md = [f"Test split, all activities pooled; mean ± sd over seeds (n per group: "
           + ", ".join(f"{g} {gs[g]['n_seeds']}" for g in T3_GROUPS) + "). Paper: Table 3 (level walk, 10 runs).",
-          md_table(["method", "joint", "R²", "RMSE", "NRMSE %", "PCE", "paper R²", "paper RMSE", "paper NRMSE %", "paper PCE"], rows)]
+          md_table(["method", "joint", "R²", "RMSE", "NRMSE %", "PCE", "paper R²", "paper RMSE", "paper NRMSE %", "paper PCE"], rows),
+          "PCE is the part of a prediction no rigid body of the distal segment explains (pdckd.metrics); the last row "
+          "is the same quantity for the true torques, the reference level the data set. A PCE below it means a prediction "
+          "smoother than the truth (e.g. an underfit one), not a better one: read PCE together with R²/RMSE."]
     effects, erows = {}, []
     for a, b in T3_COMPARISONS:
         for j, jn in enumerate(JOINTS):
@@ -495,7 +502,7 @@ def table3(R: dict, C: Claims) -> tuple[dict, str]:
         C.add("Table 3", "full PDC-KD (M3 vs M0) keeps accuracy (R² not worse)", verdict_not_worse(e["ours"]["r2"], +1, R2_MARGIN),
               joint=jn, metric="r2", ours=e["ours"]["r2"], paper={"delta": e["paper"]["r2"]},
               criterion=f"95 % CI of ΔR² above −{R2_MARGIN}")
-    return {"groups": gs, "effects": effects}, "\n\n".join(md)
+    return {"groups": gs, "effects": effects, "pce_of_labels": floor}, "\n\n".join(md)
 
 
 # ================================================================================= Table 4

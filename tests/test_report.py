@@ -154,3 +154,18 @@ def test_paired_difference_matches_scipy_and_verdicts_follow_it():
     eq = rt.paired({0: 0.951, 1: 0.952, 2: 0.950}, {0: 0.950, 1: 0.951, 2: 0.949})  # Δ = 0.001 exactly each seed
     assert rt.verdict_marginal(eq, 0.005) == "supported" and rt.verdict_no_gain(eq, +1, 0.005) == "supported"
     assert rt.verdict_marginal(noisy, 0.005).startswith("not supported (CI wider")
+
+
+@pytest.mark.slow
+def test_latency_rows_from_the_bench(first):
+    """Table 2 with pdckd.bench (export + a tiny interleaved run, ~15 s): only the cost job runs."""
+    out = first[0]
+    args = [a for a in ARGS if a not in ("--bench", "off")]
+    main([*args, "--bench", "tiny", "--out", str(out)])
+    R = _strict_json(out / "report.json")
+    assert R["jobs_run_now"] == ["costs"] or BROKEN in R["jobs_run_now"]
+    lat = R["costs"]["latency"]
+    for name in ("student.ort_fp32", "student.torch_eager", "teacher.torch_eager"):
+        assert lat[name]["status"] == "ok" and lat[name]["p50_us"] > 0, name
+    md = (out / "report.md").read_text()
+    assert "| student.ort_fp32 | cycle |" in md and "FPS" in md
