@@ -1,0 +1,100 @@
+"""``pdckd-run``: the whole chain on the embedded default data, ending in one summary table.
+
+    data (generate/cache + summary + plots) -> teacher (reused from models/ when it matches)
+    -> PDC-KD student -> pdckd-export (fold, ONNX, int8, parity) -> pdckd-bench -> summary.md
+
+Each stage is the same code path as its own CLI, called in-process, so this command proves the
+commands a user runs one by one work together.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from .schema import JOINTS
+
+
+def _stage(name: str, fn, argv: list[str]) -> float:
+    print(f"\n=== {name}: {' '.join(argv)}", flush=True)
+    t0 = time.perf_counter()
+    rc = fn(argv)
+    if rc != 0:
+        raise SystemExit(f"pdckd-run: stage {name!r} failed with exit code {rc}")
+    return time.perf_counter() - t0
+
+
+def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str, float]) -> str:
+    L = ["## pdckd main job summary", "", "### Accuracy on the synthetic test split (N·m/kg)", "",
+         "| joint | teacher R² | student R² | teacher RMSE | student RMSE | student PCE | student peak err |",
+         "|---|---|---|---|---|---|---|"]
+    t, s = metrics["test"]["teacher"], metrics["test"]["student"]
+    for j, name in enumerate(JOINTS):
+        L.append(f"| {name} | {t['r2'][j]:.3f} | {s['r2'][j]:.3f} | {t['rmse'][j]:.3f} | {s['rmse'][j]:.3f} | "
+                 f"{s['pce'][j]:.3f} | {s['peak_error_mean'][j]:.3f} |")
+    c = bench.get("costs", {})
+    if c.get("status") == "ok" or "student" in c:
+        st, te = c.get("student", {}), c.get("teacher", {})
+        L += ["", "### Size and compute (one 101-step cycle)", "", "| model | params | MFLOPs |", "|---|---|---|"]
+        for name, r in (("teacher", te), ("student", st)):
+            if r.get("status") == "ok":
+                L.append(f"| {name} | {r['params']:,} | {r['flops']['flop_counter'] / 1e6:.2f} |")
+        red = c.get("reduction_pct")
+        if red:
+            L.append(f"\nreduction vs teacher: params {red.get('params', float('nan')):.1f} %, "
+                     f"FLOPs {red.get('flops', float('nan')):.1f} %")
+    L += ["", f"### Latency, batch 1, {bench['settings'].get('threads')} thread(s) (µs)", "",
+          "| backend | status | p50 | p99 | min |", "|---|---|---|---|---|"]
+    for name, r in bench["latency"].items():
+        if name.startswith("reference."):
+            continue
+        b = r.get("batch1")
+        if r.get("status") == "ok" and b:
+            L.append(f"| {name} | ok | {b['p50']:.0f} | {b['p99']:.0f} | {b['min']:.0f} |")
+        else:
+            L.append(f"| {name} | {r.get('status')} ({r.get('reason', '')}) | | | |")
+    par = manifest.get("parity", {})
+    L += ["", "### Parity (from the export manifest)", "", "```", json.dumps(par, indent=1)[:2000], "```",
+          "", "### Stage wall times (s)", "", " · ".join(f"{k} {v:.0f}" for k, v in stage_s.items())]
+    return "\n".join(L) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="pdckd-run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("runs/main"))
+    p.add_argument("--preset", default="default", choices=("quick", "default", "paper"))
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--quick-bench", action="store_true", help="fewer timed runs (quick bench)")
+    args = p.parse_args(argv)
+
+    from . import cli_data, cli_train
+    from .bench import cli as bench_cli
+    from .config import make_config
+    from .export import cli as export_cli
+
+    out = args.out
+    cfg = make_config(args.preset)
+    stage_s: dict[str, float] = {}
+    stage_s["data"] = _stage("data", cli_data.main, ["--size", cfg.data_size, "--out", str(out / "data")])
+    stage_s["train"] = _stage("train", cli_train.main, ["--preset", args.preset, "--out", str(out / "train"),
+                                                        "--threads", str(args.threads)])
+    ckpt = out / "train" / "student.pt"
+    metrics = json.loads((out / "train" / "metrics.json").read_text())
+    teacher = Path(metrics["teacher"]["reused"] or (out / "train" / "teacher.pt"))
+    stage_s["export"] = _stage("export", export_cli.main, [str(ckpt), "--out", str(out / "export"), "--force"])
+    bench_argv = ["--model", str(out / "export"), "--checkpoint", str(ckpt), "--teacher", str(teacher),
+                  "--threads", str(args.threads), "--json", str(out / "bench.json"), "--png", str(out / "bench.png")]
+    stage_s["bench"] = _stage("bench", bench_cli.main, bench_argv + (["--quick"] if args.quick_bench else []))
+    text = summary_table(metrics, json.loads((out / "bench.json").read_text()),
+                         json.loads((out / "export" / "manifest.json").read_text()), stage_s)
+    (out / "summary.md").write_text(text)
+    print("\n" + text)
+    print(f"wrote {out / 'summary.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
