@@ -3,8 +3,9 @@
 Parameters and FLOPs are each counted two independent ways (design.md §6, ``pdckd.flops.model_cost``):
 ``p.numel()`` vs layer hyper-parameters, and ``torch.utils.flop_counter`` on a real forward pass vs
 a closed-form count from the layer sizes. FLOPs = 2 x multiply-accumulates of the matmuls/convs
-(pdckd.flops' convention; ``macs`` is the paper's Table 2 unit); the teacher's CWT front-end is
-reported apart (``cwt_flops_not_included``). Params must agree exactly and FLOPs to
+(pdckd.flops' convention; ``macs`` is the paper's Table 2 unit). The teacher's CWT front-end runs
+as a matmul and so is inside ``flops`` (``cwt_in_flops``); ``network_flops``/``network_macs``
+leave it out, like the paper, which treats the CWT as preprocessing. Params must agree exactly and FLOPs to
 ``AGREE_RTOL``; where they do not, the table says so instead of picking one. One cycle: batch 1,
 101 steps.
 
@@ -69,7 +70,8 @@ def _one(module, name: str, flops_mod) -> dict:
                     c.flops, c.flops_analytic)
     return {"status": "ok", "params": c.params, "params_analytic": c.params_analytic,
             "flops": {"flop_counter": c.flops, "analytic": c.flops_analytic, "rel_diff": rel, "agree": agree,
-                      "macs": c.macs, "cwt_flops_not_included": c.cwt_flops, "breakdown": c.breakdown}}
+                      "macs": c.macs, "cwt_flops": c.cwt_flops, "cwt_in_flops": c.cwt_in_flops,
+                      "network_flops": c.network_flops, "network_macs": c.network_macs, "breakdown": c.breakdown}}
 
 
 def model_costs(student, teacher, fp32_onnx: Path | None) -> dict:
