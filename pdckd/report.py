@@ -153,7 +153,8 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
 
     cached = {sp.name for sp in specs if rr.run_done(out, sp, fp)}
     t_jobs = [rr.Job(f"teacher/seed{s}", "teacher", rr.teacher_dir(out, c), (c, str(data_path), fp, str(rr.teacher_dir(out, c))),
-                     estimate_s=1.0) for s, c in teacher_cfg.items() if not rr.teacher_done(out, c, fp)]
+                     estimate_s=1.0, history=("teacher_history.json", c.teacher_epochs))
+              for s, c in teacher_cfg.items() if not rr.teacher_done(out, c, fp)]
     todo = [sp for sp in specs if not (sp.name in cached and rr.extras_done(out, sp))]
     bset = bench_settings(bench, preset, min(2, cores))
     n_cost = 1
@@ -179,7 +180,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
                 continue
             d, td = rr.run_dir(out, sp), rr.teacher_dir(out, sp.cfg)
             r_jobs.append(rr.Job(sp.name, "run", d, (sp.cfg, str(data_path), fp, str(d), str(td), {**desc, "fingerprint": fp}),
-                                 estimate_s=_weight(sp)))
+                                 estimate_s=_weight(sp), history=("student_history.json", sp.cfg.student_epochs)))
         bar.update(skipped)
         outcomes.update(rr.execute(r_jobs, workers, threads, bar=bar))
         costs = _costs(out, specs, teacher_cfg, fp, data_path, bset, threads=min(2, cores), bar=bar, outcomes=outcomes)

@@ -413,6 +413,15 @@ class Job:
     estimate_s: float = 0.0  # for ordering: the longest jobs start first
     target: Callable | None = None  # tests only: run this instead of child_main
     target_args: tuple = ()
+    history: tuple[str, int] | None = None  # (history file in dir, total epochs): progress of a long job
+
+    def epochs_done(self) -> int | None:
+        if self.history is None:
+            return None
+        try:
+            return len(read_json(self.dir / self.history[0]))
+        except (OSError, ValueError):  # not written yet, or being replaced right now
+            return 0
 
 
 @dataclass
@@ -488,7 +497,11 @@ def execute(jobs: list[Job], workers: int, threads: int, *, bar=None,
                 p = ctx.Process(target=target, args=targs, name=f"pdckd-report:{job.name}", daemon=True)
                 p.start()
                 running[p.sentinel] = (job, p)
-            for s in mp_wait(list(running), timeout=5.0):
+            ready = mp_wait(list(running), timeout=5.0)
+            if bar is not None and not ready:  # long jobs: show where each running one is
+                bar.set_postfix_str(", ".join(f"{j.name} {j.epochs_done()}/{j.history[1]} ep" if j.history else j.name
+                                              for j, _ in running.values()), refresh=True)
+            for s in ready:
                 job, p = running.pop(s)
                 p.join()
                 oc = _outcome(job, p.exitcode)
@@ -518,7 +531,12 @@ def _outcome(job: Job, code: int | None) -> Outcome:
             rec = {"status": "failed", "error": f"{st}: unreadable outcome file"}
         return Outcome(job.name, rec.get("status", "failed"), rec.get("error"), rec.get("wall_seconds"), rec)
     tail = _log_tail(job.dir)
-    return Outcome(job.name, "failed", _death_message(code), None, {"log_tail": tail, "exitcode": code})
+    msg = _death_message(code)
+    if not (job.dir / "log.txt").is_file() and job.target is None:
+        # child_main never ran: the process died while unpickling the job or importing the caller's
+        # __main__ (forkserver re-imports it: a script must guard its work with if __name__ == "__main__")
+        msg += " (it died before the job started: is the calling script's __main__ import-safe?)"
+    return Outcome(job.name, "failed", msg, None, {"log_tail": tail, "exitcode": code})
 
 
 # ----------------------------------------------------------------------------------- helpers

@@ -314,10 +314,12 @@ class Claims:
 
 
 def verdict_threshold(value: float | None, ok: bool | None, n: int, need_seeds: int = 1) -> str:
-    if value is None or ok is None or n == 0:
+    if n == 0:
         return "no data (runs missing or failed)"
     if n < need_seeds:
         return f"not testable (needs ≥ {need_seeds} seeds)"
+    if value is None or ok is None:
+        return "no data (the quantity is undefined for these runs)"
     return "supported" if ok else "not supported"
 
 
