@@ -38,6 +38,8 @@ def _save(fig, path: Path) -> None:
 
 def fig7_pce_epochs(R: dict, path: Path) -> str:
     """Validation PCE per epoch and joint: M3 (solid) and M0 (dashed), mean and min–max over seeds."""
+    if not any(r.get("history") for g in ("M3", "M0") for r in ok_runs(R, g).values()):
+        raise ValueError("no finished M3 or M0 run")
     plt = _plt()
     fig, axes = plt.subplots(1, len(JOINTS), figsize=(12, 3.6), sharex=True, constrained_layout=True)
     for group, style in (("M3", "-"), ("M0", "--")):
@@ -104,6 +106,8 @@ def fig10_seed_spread(R: dict, path: Path) -> str:
     """RMSE and Peak Error of M3 across seeds, per joint (paper Fig. 10)."""
     plt = _plt()
     runs = ok_runs(R, "M3")
+    if not runs:
+        raise ValueError("no finished M3 run")
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
     for ax, key, label in ((axes[0], "rmse", "RMSE (N·m/kg)"), (axes[1], "peak_error_mean", "Peak Error (N·m/kg)")):
         data = [list(by_seed(runs, student_metric(key, j)).values()) for j in range(len(JOINTS))]

@@ -346,7 +346,8 @@ def table1(R: dict, C: Claims) -> tuple[dict, str]:
             rows.append(e)
             pp = e["paper"] or {}
             pair = lambda k, d: "—" if k not in pp else f"{pp[k][0]:.{d}f} / {pp[k][1]:.{d}f}"
-            md_rows.append([ACTIVITY_LABEL.get(act, "all activities") if j == 0 else "", jn,
+            label = f"{ACTIVITY_LABEL.get(act, 'all activities')} (n={n_cyc})" if n_cyc is not None else ACTIVITY_LABEL.get(act, "all activities")
+            md_rows.append([label if j == 0 else "", jn,
                             fs(e["r2"]["teacher"], 3), fs(e["r2"]["student"], 3), fd(e["r2"]["student_minus_teacher"], 3),
                             fs(e["rmse"]["teacher"]), fs(e["rmse"]["student"]),
                             fs(e["nrmse"]["teacher"], 2), fs(e["nrmse"]["student"], 2),

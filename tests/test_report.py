@@ -169,3 +169,21 @@ def test_latency_rows_from_the_bench(first):
         assert lat[name]["status"] == "ok" and lat[name]["p50_us"] > 0, name
     md = (out / "report.md").read_text()
     assert "| student.ort_fp32 | cycle |" in md and "FPS" in md
+
+
+def test_a_failed_teacher_blocks_its_seed_and_the_report_still_renders(tmp_path):
+    """Nothing trains (the only teacher cannot resume): every table and figure says why it is empty."""
+    cfg = rr.protocol("quick", [0], student_epochs=1, teacher_epochs=1)[0].cfg
+    bad = rr.teacher_dir(tmp_path, cfg) / "teacher_state.pt"
+    bad.parent.mkdir(parents=True)
+    bad.write_bytes(b"garbage")
+    assert main([*ARGS, "--seeds", "1", "--out", str(tmp_path)]) == 1  # the later --seeds wins
+    R = _strict_json(tmp_path / "report.json")
+    assert R["teachers"]["0"]["status"] == "failed" and "CheckpointError" in R["teachers"]["0"]["error"]
+    assert all(r["status"] == "failed" and "teacher of seed 0 failed" in r["error"] for r in R["runs"].values())
+    assert R["costs"]["status"] == "failed"
+    md = (tmp_path / "report.md").read_text()
+    assert "## Table 3" in md and "Not measured" in md
+    assert md.count("Not drawn: ValueError: no finished") == 6  # every figure, with the reason
+    assert not list((tmp_path / "runs").glob("*/metrics.json"))
+    assert {c["verdict"].split(" (")[0] for c in R["claims"]} <= {"no data", "not testable"}
