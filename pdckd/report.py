@@ -435,7 +435,8 @@ def _write_text(path: Path, text: str) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pdckd-report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--preset", default="quick", choices=("quick", "default", "paper"))
+    p.add_argument("--preset", required=True, choices=("quick", "default", "paper"),
+                   help="quick: seconds per run (CI); default: the README's training (hours for the whole report on 2 cores)")
     p.add_argument("--seeds", type=int, default=3, help="number of seeds (0..N-1), each a full set of runs")
     p.add_argument("--out", required=True, type=Path, help="report directory (runs cached in it; rerun to resume)")
     p.add_argument("--workers", type=int, default=1, help="runs in parallel (capped at the number of cores)")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -127,12 +128,12 @@ def test_workers_that_die_or_raise_are_reported(tmp_path):
     """A worker killed by a signal, one that exits without an outcome, one that raises: all three
     recorded as failed with the reason; the pool goes on to the end."""
     jobs = [rr.Job("exit3", "x", tmp_path / "a", (), target=os._exit, target_args=(3,)),
-            rr.Job("abort", "x", tmp_path / "b", (), target=os.abort),
+            rr.Job("killed", "x", tmp_path / "b", (), target=signal.raise_signal, target_args=(signal.SIGKILL,)),
             rr.Job("raise", "run", tmp_path / "c", ("too", "few"))]  # child_main: TypeError in the job body
     res = rr.execute(jobs, workers=2, threads=1)
-    assert {n: o.status for n, o in res.items()} == {"exit3": "failed", "abort": "failed", "raise": "failed"}
+    assert {n: o.status for n, o in res.items()} == {"exit3": "failed", "killed": "failed", "raise": "failed"}
     assert "exited with code 3" in res["exit3"].error
-    assert "SIGABRT" in res["abort"].error
+    assert "killed by SIGKILL" in res["killed"].error
     assert res["raise"].error.startswith("TypeError") and "Traceback" in res["raise"].record["traceback"]
 
 
