@@ -26,6 +26,7 @@ Undefined cases (zero variance of target or prediction, zero target range) give 
 from __future__ import annotations
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 import torch
 
 from .errors import DataError
@@ -123,10 +124,13 @@ def _fit(p: np.ndarray, Phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if p.shape[0] * p.shape[1] < n_par:
         raise DataError(f"PCE fits {n_par} parameters per joint and needs at least that many points")
     out, theta = np.empty(J), np.empty((J, n_par))
-    for j in range(J):
-        A, b = Phi[:, :, j].reshape(-1, n_par), p[:, :, j].reshape(-1)
-        theta[j] = np.linalg.lstsq(A, b, rcond=None)[0]
-        out[j] = np.sqrt(np.mean((b - A @ theta[j]) ** 2))
+    # A (N*T, 9) is tall and skinny: multi-threaded BLAS only adds hand-off cost (measured 33 ms vs
+    # 0.2 ms per fit on a loaded 2-core machine), so the fit runs single-threaded.
+    with threadpool_limits(1):
+        for j in range(J):
+            A, b = Phi[:, :, j].reshape(-1, n_par), p[:, :, j].reshape(-1)
+            theta[j] = np.linalg.lstsq(A, b, rcond=None)[0]
+            out[j] = np.sqrt(np.mean((b - A @ theta[j]) ** 2))
     return out, theta
 
 
