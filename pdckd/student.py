@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from .normalization import InputNormalization
 from .schema import N_CHANNELS, N_JOINTS
 
 
@@ -28,29 +29,13 @@ class StudentConfig:
     n_joints: int = N_JOINTS
 
 
-class Student(nn.Module):
+class Student(InputNormalization):
     def __init__(self, cfg: StudentConfig = StudentConfig()):
-        super().__init__()
+        super().__init__(cfg.n_channels)
         self.cfg = cfg
-        self.register_buffer("in_mean", torch.zeros(cfg.n_channels))
-        self.register_buffer("in_std", torch.ones(cfg.n_channels))
         self.gru = nn.GRU(cfg.n_channels, cfg.hidden, num_layers=cfg.layers, batch_first=True)
         self.adapter = nn.Linear(cfg.hidden, cfg.anchor_dim)  # W_S, weight (D, H)
         self.head = nn.Linear(cfg.anchor_dim, cfg.n_joints)
-
-    @torch.no_grad()
-    def set_normalization(self, mean: torch.Tensor, std: torch.Tensor) -> None:
-        mean = torch.as_tensor(mean, dtype=torch.float32).reshape(-1)
-        std = torch.as_tensor(std, dtype=torch.float32).reshape(-1)
-        if mean.numel() != self.cfg.n_channels or std.numel() != self.cfg.n_channels:
-            raise ValueError(f"normalisation needs {self.cfg.n_channels} channels, got {mean.numel()}/{std.numel()}")
-        if not torch.all(std > 0) or not torch.all(torch.isfinite(mean)):
-            raise ValueError("normalisation std must be > 0 and mean finite for every channel")
-        self.in_mean.copy_(mean)
-        self.in_std.copy_(std)
-
-    def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.in_mean) / self.in_std  # (B, T, C)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         h, _ = self.gru(self.normalize(x))  # (B, T, H)

@@ -32,6 +32,7 @@ from torch import nn
 
 from .cwt import CWT, CWTConfig
 from .errors import DataError
+from .normalization import InputNormalization
 from .schema import N_CHANNELS, N_JOINTS
 
 
@@ -143,12 +144,10 @@ def sinusoidal_positions(t: int, d: int, device=None, dtype=torch.float32) -> to
     return pe.to(dtype)
 
 
-class Teacher(nn.Module):
+class Teacher(InputNormalization):
     def __init__(self, cfg: TeacherConfig = TeacherConfig()):
-        super().__init__()
+        super().__init__(cfg.n_channels)
         self.cfg = cfg
-        self.register_buffer("in_mean", torch.zeros(cfg.n_channels))
-        self.register_buffer("in_std", torch.ones(cfg.n_channels))
         self.cwt = CWT(cfg.cwt)
         self.stem = nn.Sequential(_conv3(cfg.n_channels, cfg.stem_width, cfg.stem_stride),
                                   nn.BatchNorm2d(cfg.stem_width), nn.ReLU())
@@ -166,17 +165,6 @@ class Teacher(nn.Module):
         self.proj = nn.Linear(cfg.d_model, cfg.anchor_dim)  # W_T, weight (D_anchor, D)
         self.head = nn.Linear(cfg.anchor_dim, cfg.n_joints)
 
-    @torch.no_grad()
-    def set_normalization(self, mean: torch.Tensor, std: torch.Tensor) -> None:
-        mean = torch.as_tensor(mean, dtype=torch.float32).reshape(-1)
-        std = torch.as_tensor(std, dtype=torch.float32).reshape(-1)
-        if mean.numel() != self.cfg.n_channels or std.numel() != self.cfg.n_channels:
-            raise ValueError(f"normalisation needs {self.cfg.n_channels} channels, got {mean.numel()}/{std.numel()}")
-        if not torch.all(std > 0) or not torch.all(torch.isfinite(mean)):
-            raise ValueError("normalisation std must be > 0 and mean finite for every channel")
-        self.in_mean.copy_(mean)
-        self.in_std.copy_(std)
-
     def _check(self, x: torch.Tensor) -> None:
         if x.ndim != 3 or x.shape[-1] != self.cfg.n_channels:
             raise DataError(f"teacher input must be (B, T, {self.cfg.n_channels}), got {tuple(x.shape)}")
@@ -184,9 +172,6 @@ class Teacher(nn.Module):
             raise DataError(f"teacher input must be float, got {x.dtype}")
         if not torch.isfinite(x).all():
             raise DataError("teacher input contains NaN or inf")
-
-    def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        return (x - self.in_mean) / self.in_std  # (B, T, C)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """(B, T, C) raw -> (B, T, D) per-time-step features before W_T."""
