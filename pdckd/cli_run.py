@@ -36,29 +36,38 @@ def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str,
         L.append(f"| {name} | {t['r2'][j]:.3f} | {s['r2'][j]:.3f} | {t['rmse'][j]:.3f} | {s['rmse'][j]:.3f} | "
                  f"{s['pce'][j]:.3f} | {s['peak_error_mean'][j]:.3f} |")
     c = bench.get("costs", {})
-    if c.get("status") == "ok" or "student" in c:
-        st, te = c.get("student", {}), c.get("teacher", {})
-        L += ["", "### Size and compute (one 101-step cycle)", "", "| model | params | MFLOPs |", "|---|---|---|"]
-        for name, r in (("teacher", te), ("student", st)):
+    if c.get("status") == "ok":
+        L += ["", "### Size and compute (one 101-step cycle)", "",
+              "| model | params | params deployed | MFLOPs |", "|---|---|---|---|"]
+        for name in ("teacher", "student"):
+            r = c.get(name, {})
             if r.get("status") == "ok":
-                L.append(f"| {name} | {r['params']:,} | {r['flops']['flop_counter'] / 1e6:.2f} |")
-        red = c.get("reduction_pct")
-        if red:
-            L.append(f"\nreduction vs teacher: params {red.get('params', float('nan')):.1f} %, "
-                     f"FLOPs {red.get('flops', float('nan')):.1f} %")
-    L += ["", f"### Latency, batch 1, {bench['settings'].get('threads')} thread(s) (µs)", "",
-          "| backend | status | p50 | p99 | min |", "|---|---|---|---|---|"]
+                dep = r.get("params_deployed")
+                L.append(f"| {name} | {r['params']:,} | {f'{dep:,}' if dep else '–'} | "
+                         f"{r['flops']['flop_counter'] / 1e6:.2f} |")
+        red = c.get("reduction_pct", {})
+        L.append("\nreduction teacher -> student: " + ", ".join(f"{k} {v:.1f} %" for k, v in red.items() if v is not None))
+    L += ["", f"### Latency, batch 1, {bench['settings'].get('threads')} thread(s), "
+              f"{bench['settings'].get('runs')} timed runs (µs)", "",
+          "| backend | p50 | p99 | min |", "|---|---|---|---|"]
     for name, r in bench["latency"].items():
         if name.startswith("reference."):
             continue
         b = r.get("batch1")
         if r.get("status") == "ok" and b:
-            L.append(f"| {name} | ok | {b['p50']:.0f} | {b['p99']:.0f} | {b['min']:.0f} |")
+            L.append(f"| {name} | {b['p50_us']:.0f} | {b['p99_us']:.0f} | {b['min_us']:.0f} |")
         else:
-            L.append(f"| {name} | {r.get('status')} ({r.get('reason', '')}) | | | |")
+            L.append(f"| {name} | {r.get('status')}: {r.get('reason', '')} | | |")
     par = manifest.get("parity", {})
-    L += ["", "### Parity (from the export manifest)", "", "```", json.dumps(par, indent=1)[:2000], "```",
-          "", "### Stage wall times (s)", "", " · ".join(f"{k} {v:.0f}" for k, v in stage_s.items())]
+    L += ["", "### Parity (verified at export; worst joint)", "", "| check | value |", "|---|---|"]
+    for path, r in par.get("fp32_vs_pytorch_unfolded", {}).items():
+        L.append(f"| fp32 {path} vs PyTorch, {r['cycles']} cycles | max abs {max(r['max_abs']):.2e} N·m/kg |")
+    q = par.get("int8")
+    if q:
+        L.append(f"| int8 vs fp32 | RMSE +{100 * max(q['rmse_increase_rel']):.2f} % rel., R² drop "
+                 f"{max(q['r2_drop']):.4f}, {q['compression']:.2f}x smaller |")
+    L.append(f"| verification | {'passed' if par.get('passed') else 'FAILED'} |")
+    L += ["", "### Stage wall times (s)", "", " · ".join(f"{k} {v:.0f}" for k, v in stage_s.items())]
     return "\n".join(L) + "\n"
 
 
