@@ -94,7 +94,9 @@ def train_sweep(hiddens: list[int], preset: str, epochs: int, out: Path, data_sp
             print(f"pdckd-bench pareto: training hidden {h} ({epochs} student epochs, preset {preset})",
                   file=sys.stderr, flush=True)
             run(cfg, data, d, data_desc=desc)
-        teacher = teacher or d / "teacher.pt"
+        if teacher is None:  # trained here, or reused from models/ (then run() finds it there again)
+            reused = json.loads((d / "metrics.json").read_text())["teacher"].get("reused")
+            teacher = Path(reused) if reused else d / "teacher.pt"
         paths.append(d / "student.pt")
     return paths
 
