@@ -212,3 +212,22 @@ def test_schema_rejects_missing_keys(run):
                                           "artifact": None, "status": "skipped", "reason": ""}
     with pytest.raises(schema.SchemaError, match="reason"):
         schema.validate(doc)
+
+
+def test_main_job_summary_reads_the_real_bench_and_manifest_layouts(run):
+    """pdckd-run's summary is built from a real bench document and a real export manifest."""
+    from pdckd.cli_run import summary_table
+    from pdckd.metrics import evaluate
+
+    rng = np.random.default_rng(0)
+    y, x = rng.normal(size=(8, 101, 3)), rng.normal(size=(8, 101, 24))
+    metrics = {"test": {name: evaluate(y + s * rng.normal(size=y.shape), y, x=x, duration=np.ones(8))
+                        for name, s in (("teacher", 0.1), ("student", 0.2))}}
+    manifest = json.loads((run["model"] / "manifest.json").read_text())
+    text = summary_table(metrics, run["doc"], manifest, {"train": 1.0})
+    b = run["doc"]["latency"]["student.ort_fp32"]["batch1"]
+    assert f"| student.ort_fp32 | {b['p50_us']:.0f} | {b['p99_us']:.0f} | {b['min_us']:.0f} |" in text
+    assert "| verification | passed |" in text
+    assert ("| int8 vs fp32 |" in text) == bool(manifest["parity"].get("int8"))
+    for j, name in enumerate(("hip", "knee", "ankle")):
+        assert f"| {name} | {metrics['test']['teacher']['r2'][j]:.3f} | {metrics['test']['student']['r2'][j]:.3f} |" in text
