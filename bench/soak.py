@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..runtime import StreamConfig, StreamingEstimator, TorqueEstimator
+from ..runtime.segmentation import match_heel_strikes
 
 log = logging.getLogger(__name__)
 
@@ -290,18 +291,10 @@ def evaluate_segmentation(model: Path, *, size: str = "quick", seed: int = 0, ch
         hs: list[float] = []
         for i in range(0, s.t.size, chunk):
             hs += se.push(s.t[i:i + chunk], s.imu[i:i + chunk]).heel_strikes
-        gt, d = s.heel_strikes, np.array(hs)
-        d = d[(d >= gt[0] - tol) & (d <= gt[-1] + tol)]
-        used = np.zeros(d.size, bool)
-        e = []
-        for h in gt:
-            free = np.flatnonzero(~used & (np.abs(d - h) <= tol))
-            if free.size:
-                j = free[np.argmin(np.abs(d[free] - h))]
-                used[j] = True
-                e.append(float(d[j] - h))
-        tot["tp"] += len(e)
-        tot["det"] += d.size
+        gt = s.heel_strikes
+        tp, n_det, e = match_heel_strikes(hs, gt, tol)
+        tot["tp"] += tp
+        tot["det"] += n_det
         tot["gt"] += gt.size
         errs += e
         by.setdefault(ACTIVITIES[s.activity], []).extend(e)

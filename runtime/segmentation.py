@@ -40,6 +40,8 @@ import statistics
 from collections import deque
 from dataclasses import dataclass
 
+import numpy as np
+
 SEEK, PEAK, TROUGH = 0, 1, 2
 
 
@@ -197,3 +199,23 @@ class HeelStrikeDetector:
         self._last_peak_t = self._pk_t
         self._update_threshold()
         return hs
+
+
+def match_heel_strikes(detected, truth, tol: float) -> tuple[int, int, list[float]]:
+    """Score detections against ground truth: greedy one-to-one matching in time order.
+
+    Detections more than ``tol`` s outside the labelled span [truth[0], truth[-1]] are not scored
+    (the labels cover the steady strides only). Returns (true positives, detections scored,
+    signed timing errors detected − true in s, one per matched heel strike).
+    """
+    gt, det = np.asarray(truth, float), np.asarray(detected, float)
+    d = det[(det >= gt[0] - tol) & (det <= gt[-1] + tol)]
+    used = np.zeros(d.size, bool)
+    errs: list[float] = []
+    for h in gt:
+        free = np.flatnonzero(~used & (np.abs(d - h) <= tol))
+        if free.size:
+            j = free[np.argmin(np.abs(d[free] - h))]
+            used[j] = True
+            errs.append(float(d[j] - h))
+    return len(errs), int(d.size), errs

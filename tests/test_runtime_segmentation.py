@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from pdckd.runtime import StreamingEstimator, TorqueEstimator
+from pdckd.runtime.segmentation import match_heel_strikes
 from pdckd.schema import ACTIVITIES, SEQ_LEN
 from runtime_fixtures import artifacts
 
@@ -50,17 +51,7 @@ def streamed(streams, est):
 
 
 def _match(det: np.ndarray, gt: np.ndarray) -> tuple[int, int, list[float]]:
-    """Greedy one-to-one matching in time order: (true positives, detections considered, errors)."""
-    d = det[(det >= gt[0] - TOL) & (det <= gt[-1] + TOL)]
-    used = np.zeros(d.size, bool)
-    errs = []
-    for h in gt:
-        free = np.flatnonzero(~used & (np.abs(d - h) <= TOL))
-        if free.size:
-            j = free[np.argmin(np.abs(d[free] - h))]
-            used[j] = True
-            errs.append(float(d[j] - h))
-    return len(errs), d.size, errs
+    return match_heel_strikes(det, gt, TOL)
 
 
 def test_heel_strike_precision_recall_and_timing(streams, streamed):
