@@ -239,7 +239,10 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
     use_phy = cfg.baseline is None and cfg.variant == "M3"
 
     y_teacher = z_teacher = None
-    if use_kd:  # frozen teacher on an un-augmented set: caching its outputs is exact (design.md §4)
+    # The frozen teacher's outputs on the clean training cycles are computed once. Under re-mount
+    # augmentation they are the KD target for every augmented copy of a cycle: the torque does not
+    # change when a sensor is re-mounted, and the teacher's clean-input estimate is its best one.
+    if use_kd:
         with torch.no_grad():
             teacher.eval()
             outs = [teacher.forward_all(xt[i:i + 256]) for i in range(0, len(xt), 256)]
