@@ -31,10 +31,13 @@ def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str,
     L = ["## pdckd main job summary", "", "### Accuracy on the synthetic test split (N·m/kg)", "",
          "| joint | teacher R² | student R² | teacher RMSE | student RMSE | student PCE | student peak err |",
          "|---|---|---|---|---|---|---|"]
+    from .cli_train import teacher_line
+
     t, s = metrics["test"]["teacher"], metrics["test"]["student"]
     for j, name in enumerate(JOINTS):
         L.append(f"| {name} | {t['r2'][j]:.3f} | {s['r2'][j]:.3f} | {t['rmse'][j]:.3f} | {s['rmse'][j]:.3f} | "
                  f"{s['pce'][j]:.3f} | {s['peak_error_mean'][j]:.3f} |")
+    L += ["", teacher_line(metrics.get("teacher", {"reused": None, "train_seconds": float("nan")}))]
     c = bench.get("costs", {})
     if c.get("status") == "ok":
         L += ["", "### Size and compute (one 101-step cycle)", "",

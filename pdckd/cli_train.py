@@ -39,6 +39,13 @@ def format_table(metrics: dict) -> str:
     return "\n".join(rows)
 
 
+def teacher_line(tinfo: dict) -> str:
+    """Reused or retrained, and why: a retrain costs minutes (default) to hours, so say it."""
+    if tinfo.get("reused"):
+        return f"teacher: reused ({tinfo.get('reason', tinfo['reused'])})"
+    return f"teacher: trained in {tinfo['train_seconds']:.0f} s (not reused: {tinfo.get('reason', 'no candidate')})"
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
@@ -66,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(metrics, indent=2, default=str))
     else:
         print(format_table(metrics))
+        print("\n" + teacher_line(metrics["teacher"]))
         t = metrics["timing"]
         print(f"\nwrote {args.out}/student.pt  (student {t['train_seconds']:.1f} s, total {t['total_seconds']:.1f} s)")
     return 0

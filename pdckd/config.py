@@ -53,10 +53,17 @@ class TrainConfig:
         return asdict(self)
 
     def teacher_key(self) -> str:
-        """Hash of what determines the teacher: a teacher trained under another key is not reused."""
-        blob = json.dumps({"t": self.teacher_preset, "e": self.teacher_epochs, "b": self.batch_size,
+        """Hash of what determines the teacher: a teacher trained under another key is not reused.
+
+        It covers the teacher's architecture (the preset's ``TeacherConfig``), not only its name:
+        editing ``TEACHER_PRESETS`` must retrain the teacher, never reuse one of another shape.
+        """
+        from .teacher import TEACHER_PRESETS  # torch is already loaded by .student
+
+        arch = asdict(TEACHER_PRESETS[self.teacher_preset])
+        blob = json.dumps({"t": self.teacher_preset, "arch": arch, "e": self.teacher_epochs, "b": self.batch_size,
                            "lr": self.lr, "wd": self.weight_decay, "seed": self.seed,
-                           "aug": asdict(self.augment)}, sort_keys=True)
+                           "aug": asdict(self.augment)}, sort_keys=True, default=list)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def run_key(self) -> str:

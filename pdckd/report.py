@@ -145,7 +145,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     seed_list = list(range(seeds))
     specs = rr.protocol(preset, seed_list, student_epochs=student_epochs, teacher_epochs=teacher_epochs)
     cycles, desc = load_cycles(data, size=specs[0].cfg.data_size)
-    data_path, fp = rr.stage_data(cycles, out)
+    data_path, fp = rr.stage_data(cycles, out, desc)
     teacher_cfg = {s: next(sp.cfg for sp in specs if sp.seed == s) for s in seed_list}
     for sp in specs:  # the sharing of teachers rests on this: say so loudly if config.py ever changes it
         if sp.cfg.teacher_key() != teacher_cfg[sp.seed].teacher_key():

@@ -144,26 +144,33 @@ def teacher_done(out: Path, cfg: TrainConfig, fingerprint: str) -> bool:
 # ----------------------------------------------------------------------------------- data
 
 
-def stage_data(data, out: Path) -> tuple[Path, str]:
-    """Write the cycles once as ``data/cycles-<fp>.npz`` (atomic); every job reads that file."""
-    from .train import data_fingerprint
+def stage_data(data, out: Path, desc: dict | None = None) -> tuple[Path, str]:
+    """Write the cycles once as ``data/cycles-<values hash>.npz`` (atomic); every job reads that file.
 
-    fp = data_fingerprint(data)
-    path = out / "data" / f"cycles-{fp}.npz"
+    Returns (path, fp): fp is the data identity the runs record (the loader's machine-independent
+    fingerprint where it gave one, so the shipped teacher is shared); the file name carries the
+    rounded-values hash that every job checks the file against.
+    """
+    from .data.fingerprint import data_fingerprint, values_fingerprint
+
+    path = out / "data" / f"cycles-{values_fingerprint(data)}.npz"
     if not path.is_file():
         data.save(path)
-    return path, fp
+    return path, data_fingerprint(data, desc)
 
 
 def _load_data(path: str, fingerprint: str):
+    """The staged cycles, checked against the values hash in their file name (``fingerprint`` is
+    the identity recorded by the runs and is not re-derivable from the arrays)."""
     from .data.dataset import GaitCycles
+    from .data.fingerprint import values_fingerprint
     from .errors import DataError
-    from .train import data_fingerprint
 
     data = GaitCycles.load(path)
-    got = data_fingerprint(data)
-    if got != fingerprint:
-        raise DataError(f"{path}: data fingerprint {got}, expected {fingerprint} (file changed under the report?)")
+    want = Path(path).stem.removeprefix("cycles-")
+    got = values_fingerprint(data)
+    if got != want:
+        raise DataError(f"{path}: data values hash {got}, expected {want} (file changed under the report?)")
     return data
 
 
@@ -247,7 +254,7 @@ def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str) -> dict:
     d = Path(tdir)
     data = _load_data(data_path, fp)
     t0 = time.perf_counter()
-    teacher, tinfo = get_teacher(cfg, data, d, progress=False)
+    teacher, tinfo = get_teacher(cfg, data, d, progress=False, fp=fp)
     if tinfo.get("reused") and Path(tinfo["reused"]) != d / "teacher.pt":  # shipped teacher: share a copy
         _copy(Path(tinfo["reused"]), d / "teacher.pt")
     te = data.select("test")

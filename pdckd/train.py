@@ -36,6 +36,7 @@ from .augment import augment_imu
 from .checkpoint import atomic_torch_save, read_checkpoint, save_student
 from .config import TrainConfig
 from .data.dataset import GaitCycles
+from .data.fingerprint import data_fingerprint
 from .errors import CheckpointError
 from .fisher import teacher_fisher_diag
 from .metrics import evaluate
@@ -68,13 +69,6 @@ def atomic_write_json(path: Path, obj) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def data_fingerprint(c: GaitCycles) -> str:
-    h = hashlib.sha256()
-    for a in (c.x, c.y, c.duration, c.split):
-        h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()[:16]
 
 
 def normalization_stats(x: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
@@ -183,26 +177,36 @@ def _val_record(model: nn.Module, x: torch.Tensor, y: torch.Tensor, d: torch.Ten
     return {"val": {"r2": m["r2"], "rmse": m["rmse"], "pce": m["pce"]}}
 
 
-def _load_teacher(path: Path, key: str, fp: str) -> Teacher | None:
+def _load_teacher(path: Path, key: str, fp: str) -> tuple[Teacher | None, str]:
+    """(teacher, why) — the teacher at ``path`` if it was trained under ``key`` on data ``fp``."""
     if not path.exists():
-        return None
+        return None, f"{path}: no such file"
     ck = read_checkpoint(path, expect_format=TEACHER_FORMAT)
-    if ck.get("teacher_key") != key or ck.get("data") != fp:
-        log.info("teacher at %s was trained under another config or data; not reused", path)
-        return None
+    if ck.get("teacher_key") != key:
+        return None, f"{path}: trained under teacher key {ck.get('teacher_key')}, this run needs {key}"
+    if ck.get("data") != fp:
+        return None, f"{path}: trained on data {ck.get('data')}, this run uses {fp}"
     t = Teacher(TeacherConfig(**ck["config"]))
     t.load_state_dict(ck["state_dict"])
-    return t.eval()
+    return t.eval(), f"{path}: teacher key {key} and data {fp} match"
 
 
-def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = True) -> tuple[Teacher, dict]:
-    """Reuse a matching teacher (run dir, then shipped models/), else train one and save it."""
-    key, fp = cfg.teacher_key(), data_fingerprint(data)
+def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = True,
+                fp: str | None = None) -> tuple[Teacher, dict]:
+    """Reuse a matching teacher (run dir, then shipped models/), else train one and save it.
+
+    The returned info says ``reused`` (path or None) and ``reason``: why it was reused, or why
+    each candidate was not — the main job prints it, since a retrain costs minutes to hours.
+    """
+    key, fp = cfg.teacher_key(), fp or data_fingerprint(data)
+    why = []
     for cand in (out / "teacher.pt", SHIPPED_MODELS / f"teacher_{cfg.teacher_preset}.pt"):
-        t = _load_teacher(cand, key, fp)
+        t, reason = _load_teacher(cand, key, fp)
         if t is not None:
-            log.info("reusing teacher %s", cand)
-            return t, {"reused": str(cand), "train_seconds": 0.0}
+            log.info("reusing teacher: %s", reason)
+            return t, {"reused": str(cand), "train_seconds": 0.0, "reason": reason}
+        why.append(reason)
+    log.info("training the teacher: %s", "; ".join(why))
     torch.manual_seed(cfg.seed)
     tr, va = data.select("train"), data.select("val")
     teacher = Teacher(TEACHER_PRESETS[cfg.teacher_preset])
@@ -219,7 +223,7 @@ def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = 
                        "seq_len": SEQ_LEN, "teacher_key": key, "data": fp, "history": hist,
                        "train_seconds": secs}, out / "teacher.pt")
     (out / "teacher_state.pt").unlink(missing_ok=True)
-    return teacher.eval(), {"reused": None, "train_seconds": secs}
+    return teacher.eval(), {"reused": None, "train_seconds": secs, "reason": "; ".join(why)}
 
 
 def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Path,
@@ -289,7 +293,8 @@ def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
-    teacher, tinfo = get_teacher(cfg, data, out, progress)
+    fp = data_fingerprint(data, data_desc)
+    teacher, tinfo = get_teacher(cfg, data, out, progress, fp=fp)
     student, physics, sinfo = train_student(cfg, data, teacher, out, progress)
     te = data.select("test")
     xte, yte = torch.from_numpy(te.x), te.y
@@ -297,7 +302,7 @@ def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc
     for name, model in (("student", student), ("teacher", teacher)):
         res[name] = evaluate(predict(model, xte).numpy(), yte, x=te.x, duration=te.duration)
     metrics = {"config": cfg.to_dict(), "run_key": cfg.run_key(), "data": data_desc or {},
-               "data_fingerprint": data_fingerprint(data), "test": res,
+               "data_fingerprint": fp, "test": res,
                "n_cycles": {s: int((data.split == i).sum()) for i, s in enumerate(("train", "val", "test"))},
                "teacher": tinfo, "timing": {**sinfo["timing"], "total_seconds": time.perf_counter() - t_all},
                "best_epoch": int(np.argmax([np.mean(h["val"]["r2"]) for h in sinfo["history"]]))}

@@ -10,11 +10,18 @@ from .dataset import GaitCycles
 
 
 def load_cycles(spec: str, *, size: str = "default", seed: int = 0) -> tuple[GaitCycles, dict]:
-    """Returns (cycles, description). ``spec`` is ``synthetic``, a ``.npz`` path or a Camargo folder."""
+    """Returns (cycles, description). ``spec`` is ``synthetic``, a ``.npz`` path or a Camargo folder.
+
+    For synthetic data the description carries the machine-independent ``fingerprint`` of the
+    config (:mod:`pdckd.data.fingerprint`); loaded data are fingerprinted by their rounded values.
+    """
     if spec == "synthetic":
         from .cache import load_default
+        from .fingerprint import synthetic_fingerprint
 
-        return load_default(size=size, seed=seed).cycles, {"source": "synthetic", "size": size, "seed": seed}
+        data = load_default(size=size, seed=seed)
+        return data.cycles, {"source": "synthetic", "size": size, "seed": seed,
+                             "fingerprint": synthetic_fingerprint(data.config.key())}
     path = Path(spec)
     if path.suffix == ".npz":
         if not path.is_file():
