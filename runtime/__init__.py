@@ -1,5 +1,6 @@
 """pdckd.runtime: onnxruntime + numpy only. Never imports torch (tested in a subprocess)."""
 
+from .calibration import Calibration, CalibrationError
 from .errors import InvalidInputError, ModelLoadError, ModelOutputError, PdckdRuntimeError
 from .estimator import TorqueEstimator
 from .manifest import Manifest, read_manifest
@@ -10,7 +11,7 @@ from .streaming import (EVENT_KINDS, Cycle, PushResult, SampleEstimates, StreamC
                         StreamingEstimator)
 
 __all__ = [
-    "PdckdRuntimeError", "ModelLoadError", "InvalidInputError", "ModelOutputError",
+    "PdckdRuntimeError", "ModelLoadError", "Calibration", "CalibrationError", "InvalidInputError", "ModelOutputError",
     "TorqueEstimator", "StepModel", "StepStream", "StreamingEstimator", "StreamConfig", "DetectorConfig", "HeelStrikeDetector",
     "Cycle", "StreamEvent", "EVENT_KINDS", "PushResult", "SampleEstimates", "SessionSettings", "Manifest", "read_manifest",
 ]

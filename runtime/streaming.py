@@ -40,6 +40,7 @@ from typing import Callable
 import numpy as np
 
 from . import validation
+from .calibration import Calibration
 from .errors import InvalidInputError
 from .estimator import TorqueEstimator
 from .phase_stepper import PhaseStepper
@@ -164,6 +165,7 @@ class StreamingEstimator:
         self._fault: list | None = None  # [kind, t_start, n] of a fault in progress
         self._n_cycles = 0
         self.counts: Counter = Counter()  # samples, accepted, dropped, resets, heel strikes, cycles, events
+        self.calibration: Calibration | None = None  # sensor-to-segment rotations applied to every sample
 
     # ---- public -----------------------------------------------------------------------------------
     @property
@@ -173,6 +175,31 @@ class StreamingEstimator:
     @property
     def channels(self) -> tuple[str, ...]:
         return self.estimator.channels
+
+    def calibrate(self, timestamps=None, samples=None, *, standing_s: float = 1.0,
+                  calibration: Calibration | None = None) -> Calibration:
+        """Fit (or set) the wearer's sensor-to-segment calibration; every later push is rotated by it.
+
+        Give the first seconds of a session: quiet standing for ``standing_s`` seconds, then level
+        walking (a few strides; ``runtime.calibration`` explains what each part fixes). Or pass a
+        ``calibration`` saved earlier (``Calibration.load(path)``; save with ``.save(path)``).
+        Saturation and NaN checks still see the raw readings; the heel-strike detector and the model
+        see the calibrated ones.
+
+        Raises:
+            InvalidInputError: malformed arrays. CalibrationError: the windows cannot support a
+                calibration (a sensor moving while standing, no gait, ...).
+        """
+        if calibration is None:
+            t, x = self._validate(timestamps, samples)
+            if not (np.isfinite(t).all() and (np.diff(t) > 0).all()):
+                raise InvalidInputError("calibrate: timestamps must be finite and strictly increasing")
+            rel = t - t[0]
+            calibration = Calibration.fit(x[rel < standing_s], x[rel >= standing_s], self.channels)
+        elif not isinstance(calibration, Calibration):
+            raise InvalidInputError(f"calibration: expected a Calibration, got {type(calibration).__name__}")
+        self.calibration = calibration
+        return calibration
 
     def reset(self) -> None:
         """Forget the stream (e.g. a new recording starts): same state as a fresh estimator."""
@@ -339,6 +366,8 @@ class StreamingEstimator:
             self._stepper.reset()
 
     def _process_block(self, t: np.ndarray, x: np.ndarray, events, hs_out, pending, per) -> None:
+        if self.calibration is not None:  # after the raw-value checks, before detector, buffer and model
+            x = self.calibration.apply(x)
         self._ring.append(t, x)
         g = x[:, self._g].tolist()
         tl = t.tolist()
