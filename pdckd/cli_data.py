@@ -1,5 +1,9 @@
 """``pdckd-data``: generate (or load from cache) the embedded synthetic gait dataset, print its summary
-and write ``dataset_summary.json`` plus PNG figures to ``--out``."""
+and write ``dataset_summary.json`` plus PNG figures to ``--out``.
+
+``pdckd-data import MAP ROOT --out cycles.npz``: cut the recordings under ROOT that the column map MAP
+describes (a TOML file, or a shipped map's name: camargo2021, scherpereel2023) into a GaitCycles file,
+plus ``cycles.report.json``: per file, the cycles kept per activity and dropped per reason."""
 
 from __future__ import annotations
 
@@ -78,7 +82,54 @@ def _print_summary(s: dict, out: Path, plots: bool = True) -> None:
           f", {out / 'dataset_curves.png'}, {out / 'dataset_reference.png'}"))
 
 
+def report_json(report) -> dict:
+    """The import report as JSON: per trial the files read, cycles kept and dropped (with reasons)."""
+    return {
+        "source": report.source, "root": report.root, "n_kept": report.n_kept, "n_dropped": report.n_dropped,
+        "dropped_by_reason": report.dropped_by_reason(), "splits": {k: list(v) for k, v in report.splits.items()},
+        "sign_checks": report.sign_checks, "ignored": list(report.ignored), "unconfirmed": list(report.unconfirmed),
+        "trials": [{"trial": t.trial, "subject": t.subject, "files": list(t.files), "heel_strikes": t.heel_strikes,
+                    "kept": t.kept, "dropped": {f"{g}:{r}": n for (g, r), n in t.dropped.items()},
+                    "acc_units": t.acc_units, "gyro_units": t.gyro_units, "calibration_deg": t.calibration_deg}
+                   for t in report.trials],
+    }
+
+
+def import_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="pdckd-data import", description="Cut recordings described by a column "
+                                "map into a GaitCycles .npz and a per-file report (pdckd.data.colmap).")
+    p.add_argument("map", help="column map (.toml) or a shipped map's name (camargo2021, scherpereel2023)")
+    p.add_argument("root", type=Path, help="the data directory")
+    p.add_argument("--out", type=Path, required=True, help="GaitCycles file to write (.npz)")
+    p.add_argument("--seed", type=int, default=0, help="subject split seed")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.out.suffix != ".npz":
+        p.error("--out must end in .npz")
+    from .data.mapped import import_directory
+    from .train import atomic_write_json
+
+    try:
+        cycles, report = import_directory(args.map, args.root, seed=args.seed, progress=not args.quiet)
+        rep = args.out.with_suffix(".report.json")
+        atomic_write_json(rep, report_json(report))  # the report first: a .npz never exists without its report
+        cycles.save(args.out)
+    except (PdckdError, OSError) as e:
+        print(f"pdckd-data import: error: {e}", file=sys.stderr)
+        return 1
+    print(report.summary())
+    for t in report.trials:
+        drops = ", ".join(f"{r} {n}" for (_, r), n in t.dropped.items()) or "none"
+        print(f"  {t.trial}: kept {sum(t.kept.values())}, dropped {sum(t.dropped.values())} ({drops})")
+    print(f"wrote {args.out} ({len(cycles)} cycles) and {rep}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "import":
+        return import_main(argv[1:])
     p = argparse.ArgumentParser(prog="pdckd-data", description=__doc__)
     p.add_argument("--size", choices=("default", "quick"), default="default")
     p.add_argument("--seed", type=int, default=0)
