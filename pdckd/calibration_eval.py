@@ -1,6 +1,6 @@
 """Measure sensor-to-segment calibration on synthetic test-split streams re-mounted by up to 45 deg.
 
-    python -m pdckd.calibration_eval --model models/ --out docs/results/2026-12-15_calibration.md
+    python -m pdckd.calibration_eval --model models/ --out docs/results/2026-12-15_calibration.json
 
 For each test-split subject of the synthetic preset (the shipped model's training data; same
 generator and seed, so the same subjects and streams), every sensor is re-mounted by an extra
@@ -25,6 +25,7 @@ import numpy as np
 from .data.imu_sim import random_misalignment
 from .data.synthetic import SIZES, resample_cycles, sample_subject, simulate_trial, split_subjects
 from .metrics import r2
+from .data.dataset import SPLITS
 from .runtime.calibration import Calibration, rotation_angle_deg
 from .schema import ACTIVITIES, JOINTS, SEGMENTS
 
@@ -49,14 +50,15 @@ def _axis_rotation(rng: np.random.Generator, deg: float) -> np.ndarray:
 
 
 def evaluate(model: str, angles=(0.0, 15.0, 30.0, 45.0), repeats: int = 3, size: str = "default", seed: int = 0,
-             progress: bool = True) -> dict:
+             progress: bool = True, split: str = "test") -> dict:
+    """Rows of (angle, repeat, R^2 per joint raw and calibrated, recovered-rotation error per sensor)."""
     from tqdm import tqdm
 
     from .runtime import TorqueEstimator
 
     est = TorqueEstimator(model)
     cfg = SIZES[size] if seed == 0 else __import__("dataclasses").replace(SIZES[size], seed=seed)
-    test = [s for s, sp in enumerate(split_subjects(cfg.n_subjects, cfg.seed)) if sp == 2]
+    test = [s for s, sp in enumerate(split_subjects(cfg.n_subjects, cfg.seed)) if sp == SPLITS.index(split)]
     acts = [ACTIVITIES.index(a) for a in cfg.activities]
     trials = {(s, a): simulate_trial(cfg, sample_subject(cfg, s), a) for s in test for a in acts}
     rows = []
@@ -82,7 +84,8 @@ def evaluate(model: str, angles=(0.0, 15.0, 30.0, 45.0), repeats: int = 3, size:
         y = np.concatenate(target)
         rows.append({"angle_deg": ang, "repeat": rep, "r2_raw": r2(np.concatenate(pred_raw), y).tolist(),
                      "r2_cal": r2(np.concatenate(pred_cal), y).tolist(), "angle_err_deg": np.array(errs).tolist()})
-    return {"model": model, "size": size, "seed": seed, "test_subjects": test, "repeats": repeats, "rows": rows}
+    return {"model": model, "size": size, "seed": seed, "split": split, "subjects": test, "repeats": repeats,
+            "n_cycles": int(y.shape[0]), "rows": rows}
 
 
 def _table(res: dict) -> str:
@@ -105,21 +108,23 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default="models/")
     p.add_argument("--size", choices=sorted(SIZES), default="default")
-    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=5, help="re-mount draws per angle")
+    p.add_argument("--split", choices=SPLITS, default="test", help="whose streams (the model never saw test)")
     p.add_argument("--angles", type=float, nargs="+", default=[0.0, 15.0, 30.0, 45.0])
-    p.add_argument("--out", type=Path, default=None, help="write the table (markdown) here and the raw rows beside it (.json)")
+    p.add_argument("--out", type=Path, default=None, help="write the raw rows here (.json)")
     a = p.parse_args(argv)
     t0 = time.perf_counter()
-    res = evaluate(a.model, tuple(a.angles), a.repeats, a.size)
+    res = evaluate(a.model, tuple(a.angles), a.repeats, a.size, split=a.split)
     res["wall_s"] = round(time.perf_counter() - t0, 1)
     table = _table(res)
+    print(f"{a.split} subjects {res['subjects']}, {res['n_cycles']} cycles per re-mount, {a.repeats} draws per angle")
     print(table)
     if a.out:
         from .train import atomic_write_json
 
         a.out.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(a.out.with_suffix(".json"), res)
-        print(f"wrote {a.out.with_suffix('.json')}", file=sys.stderr)
+        atomic_write_json(a.out, res)
+        print(f"wrote {a.out}", file=sys.stderr)
     return 0
 
 

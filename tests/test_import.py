@@ -241,25 +241,7 @@ def test_detector_heel_strikes_on_a_synthetic_stream(tmp_path):
             **{j: st.torque[:, i] * st.mass for i, j in enumerate(JOINTS)}}
     pd.DataFrame(cols).to_csv(d / "all.csv", index=False, float_format="%.9g")
     mp = tmp_path / "m.toml"
-    mp.write_text(textwrap.dedent(f"""
-        [map]
-        name = "one-file"
-        [files]
-        imu = "{{subject}}/{{trial}}/all.csv"
-        [channels]
-        {chr(10).join(f'{c} = "{c}"' for c in CHANNELS)}
-        [moments]
-        table = "imu"
-        hip = "hip"
-        knee = "knee"
-        ankle = "ankle"
-        [heel_strike]
-        source = "detector"
-        [mass]
-        values = {{ S01 = {st.mass} }}
-        [activity]
-        default = "level_walk"
-    """))
+    mp.write_text(_one_file_map(st.mass))
     cycles, report = import_directory(mp, tmp_path / "data", progress=False)
     # every steady true cycle must be found, its duration within 30 ms
     assert len(cycles) >= len(hs) - 1
@@ -325,3 +307,66 @@ def test_shipped_maps_parse_and_camargo_loader_uses_its_map():
     from pdckd.data import camargo
 
     assert camargo.ID_COLUMNS["knee"] == cam.moments["knee"].column and camargo.CAMARGO_MOMENT_SIGNS["hip"] == -1
+
+
+def _one_file_map(mass: float, extra: str = "") -> str:
+    return textwrap.dedent(f"""
+        [map]
+        name = "one-file"
+        [files]
+        imu = "{{subject}}/{{trial}}/all.csv"
+        [channels]
+        {chr(10).join(f'{c} = "{c}"' for c in CHANNELS)}
+        [moments]
+        table = "imu"
+        hip = "hip"
+        knee = "knee"
+        ankle = "ankle"
+        [heel_strike]
+        source = "detector"
+        [mass]
+        values = {{ S01 = {mass} }}
+        [activity]
+        default = "level_walk"
+    """) + extra
+
+
+def test_importer_calibrates_a_remounted_recording(tmp_path):
+    """[calibration]: sensors re-mounted by 40 deg (generator misalignment 0, so the truth is the
+    re-mount itself) are rotated back: the fitted rotation angle is 40 deg within the stated 5 deg,
+    and the heel-strike detector (which runs on the calibrated shank rate) finds the strides."""
+    from dataclasses import replace as dc_replace
+
+    from pdckd.data.synthetic import SynthConfig, sample_subject, simulate_trial
+    from pdckd.calibration_eval import _axis_rotation, _remount
+
+    cfg = dc_replace(SynthConfig(n_subjects=3, cycles_per_trial=8), misalign_max_deg=0.0)
+    st, tr, hs = simulate_trial(cfg, sample_subject(cfg, 1), ACTIVITIES.index("level_walk"))
+    rots = np.stack([_axis_rotation(np.random.default_rng(k), 40.0) for k in range(4)])
+    imu = _remount(st.imu, rots)
+    d = tmp_path / "data" / "S01" / "walk"
+    d.mkdir(parents=True)
+    cols = {"time": st.t, **{c: imu[:, i] for i, c in enumerate(CHANNELS)},
+            **{j: st.torque[:, i] * st.mass for i, j in enumerate(JOINTS)}}
+    pd.DataFrame(cols).to_csv(d / "all.csv", index=False, float_format="%.9g")
+    cal = f"[calibration]\nstanding = [0.2, {tr.walk_start - 0.1}]\nwalking = [{hs[0]}, {hs[-1]}]\n"
+    (tmp_path / "m.toml").write_text(_one_file_map(st.mass, cal))
+    cycles, report = import_directory(tmp_path / "m.toml", tmp_path / "data", progress=False)
+    angles = report.trials[0].calibration_deg
+    assert all(abs(a - 40.0) < 5.0 for a in angles.values()), angles
+    assert len(cycles) >= len(hs) - 1
+    # without calibration the detector sees the re-mounted shank: a 40-deg tilt of its axis
+    (tmp_path / "m.toml").write_text(_one_file_map(st.mass))
+    _, raw_report = import_directory(tmp_path / "m.toml", tmp_path / "data", progress=False)
+    assert raw_report.trials[0].calibration_deg is None
+
+
+def test_pdckd_data_import_with_the_shipped_camargo_map(tmp_path):
+    """The Camargo loader is the camargo2021 map: `pdckd-data import camargo2021 ROOT` gives its cycles."""
+    write_subject_info(tmp_path / "d", {"AB06": MASS})
+    write_trial(tmp_path / "d", labels=walk)
+    out = tmp_path / "c.npz"
+    assert data_main(["import", "camargo2021", str(tmp_path / "d"), "--out", str(out), "--quiet"]) == 0
+    via_map = GaitCycles.load(out)
+    direct, _ = load_camargo(tmp_path / "d", progress=False)
+    assert np.array_equal(via_map.x, direct.x) and np.array_equal(via_map.y, direct.y) and len(direct) == 5

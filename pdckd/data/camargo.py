@@ -299,7 +299,7 @@ def _trial_activity(cmap: ColumnMap, subject: str, mode: str, mode_dir: Path, st
     if opt.direction == "labels" or mode == "levelground":
         if cond_path.is_file():
             t_col = cmap.time[cmap.activity_table]
-            cond = read_table(cond_path, (t_col,), text=(col,), variable=cmap.mat_variable)
+            cond = read_table(cond_path, (t_col,), text=(col,), variable=cmap.variables[cmap.activity_table])
             uniq, inverse = np.unique(cond[col], return_inverse=True)
             labels = (cond[t_col], np.array([_canon_label(v) for v in uniq])[inverse])
             return TrialActivity(labels=labels, label_activity=cmap.activity_labels.get(mode, {}),

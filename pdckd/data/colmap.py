@@ -23,6 +23,7 @@ missing entry or a bad value is a ``DataError`` naming the map file and the key)
     [files]                         # table role -> path template under ROOT, {field}s shared by all
     imu = "{subject}/{trial}/imu.csv"          # the first role's template finds the trials
     moments = { path = "{subject}/{trial}/id.sto", time = "time" }
+    labels = { path = "...", variable = "labels" }   # .mat: this role's table variable
 
     [channels]                      # all 24 pdckd channels; "-col" negates; permute by naming columns
     pelvis_acc_x = "IMU1_AccX"
@@ -63,7 +64,7 @@ import os
 import re
 import string
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -123,6 +124,7 @@ class ColumnMap:
     time: dict[str, str]  # role -> time column
     sample_rate_hz: float
     mat_variable: str | None
+    variables: dict[str, str | None]  # role -> .mat table variable (None: the file's only table)
     channels: dict[str, Source]  # all 24 pdckd channels
     acc_units: str  # "auto" | ACC_UNITS
     gyro_units: str
@@ -275,14 +277,18 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
     files_sec = _table(doc, "files", where)
     if not files_sec:
         raise _err(where, "files", "no table roles given")
-    files, times = {}, {}
+    mat_default = _str(m, "mat_variable", "map", where, None)
+    files, times, variables = {}, {}, {}
     for role, spec in files_sec.items():
         if isinstance(spec, str):
-            files[role], times[role] = spec, time_default
-        elif isinstance(spec, dict) and set(spec) <= {"path", "time"} and isinstance(spec.get("path"), str):
+            files[role], times[role], variables[role] = spec, time_default, mat_default
+        elif isinstance(spec, dict) and set(spec) <= {"path", "time", "variable"} and isinstance(spec.get("path"), str) \
+                and all(isinstance(spec.get(k, ""), str) for k in ("time", "variable")):
             files[role], times[role] = spec["path"], spec.get("time", time_default)
+            variables[role] = spec.get("variable", mat_default)
         else:
-            raise _err(where, "files", f"{role}: expected a path template or {{path = ..., time = ...}}, got {spec!r}")
+            raise _err(where, "files", f"{role}: expected a path template or {{path = ..., time = ..., "
+                                       f"variable = ...}}, got {spec!r}")
         if layout == "pattern":
             try:
                 fields = [f for _, f, _, _ in string.Formatter().parse(files[role]) if f is not None]
@@ -385,7 +391,7 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
 
     return ColumnMap(
         path=where, name=name, layout=layout, files=files, time=times, sample_rate_hz=float(rate),
-        mat_variable=_str(m, "mat_variable", "map", where, None), channels=channels, acc_units=acc_units,
+        mat_variable=mat_default, variables=variables, channels=channels, acc_units=acc_units,
         gyro_units=gyro_units, moments=moments, moments_per_kg=per_kg, heel_strike=hss,
         mass_values={str(k): float(v) for k, v in values.items()}, mass_file=mass_file,
         mass_subject_column=_str(ms, "subject_column", "mass", where, "Subject"),

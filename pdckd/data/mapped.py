@@ -453,7 +453,8 @@ def _read_roles(cmap: ColumnMap, paths: Mapping[str, Path]) -> dict[str, tuple[P
         cols = cmap.columns_of(role)
         if len(cols) > 1:
             by_path.setdefault(paths[role], []).extend(c for c in cols if c not in by_path.get(paths[role], []))
-    tables = {p: read_table(p, cols, variable=cmap.mat_variable).columns for p, cols in by_path.items()}
+    var = {paths[r]: cmap.variables.get(r) for r in paths}
+    tables = {p: read_table(p, cols, variable=var[p]).columns for p, cols in by_path.items()}
     return {role: (paths[role], tables[paths[role]]) for role in paths if paths[role] in tables}
 
 
