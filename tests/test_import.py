@@ -22,11 +22,9 @@ from pdckd.errors import DataError
 from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS, SEQ_LEN
 from test_camargo import ATOL, MASS, RTOL, SESSION, Spec, _tables, expected, walk, write_subject_info, write_trial
 
-matio = pytest.importorskip("matio")  # the [import] extra
-
-
 def _write_mat(path: Path, cols: dict) -> None:
     """One MATLAB table in a .mat file, as the release stores each table (variable 'data')."""
+    matio = pytest.importorskip("matio")  # the [import] extra (Python >= 3.11)
     path.parent.mkdir(parents=True, exist_ok=True)
     matio.save_to_mat(str(path), {"data": pd.DataFrame({k: (v if isinstance(v, list) else np.asarray(v))
                                                         for k, v in cols.items()})}, version="v7")

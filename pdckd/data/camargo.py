@@ -193,12 +193,14 @@ def _canon_label(s: str) -> str:
     return re.sub(r"[^a-z]", "", s.lower())
 
 
-def _read_subject_info(root: Path) -> tuple[Path, str, dict[str, tuple[float, str]]]:
-    """(file, mass column, {subject: (mass kg, where)}) from SubjectInfo.csv/.mat; checked per loaded subject."""
-    cands_p = [root / f"{SUBJECT_INFO}{s}" for s in _SUFFIXES if (root / f"{SUBJECT_INFO}{s}").is_file()]
+def _read_subject_info(root: Path, cmap: ColumnMap) -> tuple[Path, str, dict[str, tuple[float, str]]]:
+    """(file, mass column, {subject: (mass kg, where)}) from the map's mass table (SubjectInfo.csv or
+    .mat), its subject column, and a mass column in kg (Weight, Mass, ...); checked per loaded subject."""
+    stem = Path(cmap.mass_file or SUBJECT_INFO).stem
+    cands_p = [root / f"{stem}{s}" for s in _SUFFIXES if (root / f"{stem}{s}").is_file()]
     if not cands_p:
-        raise DataError(f"{root / (SUBJECT_INFO + '.csv')}: file not found (needed for each subject's mass; "
-                        f"{SUBJECT_INFO}.mat also accepted)")
+        raise DataError(f"{root / (stem + '.csv')}: file not found (needed for each subject's mass; "
+                        f"{stem}.mat also accepted)")
     path = cands_p[0]
     header = table_columns(path)
     cands = [h for h in header if re.fullmatch(r"(weight|mass|bodymass)(_?\(?kg\)?)?", re.sub(r"\s", "", h.lower()))]
@@ -208,11 +210,12 @@ def _read_subject_info(root: Path) -> tuple[Path, str, dict[str, tuple[float, st
         raise DataError(f"{path}: missing column 'Weight' (body mass, kg); columns present: {header}")
     if len(cands) > 1:
         raise DataError(f"{path}: several mass columns {cands}; keep one 'Weight' column in kg")
-    table = read_table(path, numeric=(cands[0],), text=("Subject",))
+    subj = cmap.mass_subject_column
+    table = read_table(path, numeric=(cands[0],), text=(subj,))
     masses: dict[str, tuple[float, str]] = {}
-    for i, (name, m) in enumerate(zip(table["Subject"], table[cands[0]])):
+    for i, (name, m) in enumerate(zip(table[subj], table[cands[0]])):
         if name in masses:
-            raise DataError(f"{path}: column 'Subject': {name!r} appears twice")
+            raise DataError(f"{path}: column {subj!r}: {name!r} appears twice")
         masses[str(name)] = (float(m), f"{path}: column {cands[0]!r}, line {i + 2}")
     return path, cands[0], masses
 
@@ -369,7 +372,7 @@ def load_camargo(
     root = Path(root)
     if not root.is_dir():
         raise DataError(f"{root}: not a directory")
-    info_path, mass_col, mass_rows = _read_subject_info(root)
+    info_path, mass_col, mass_rows = _read_subject_info(root, cmap)
 
     ignored: list[str] = []
     found: dict[str, list[tuple[str, Path]]] = {}
@@ -392,7 +395,7 @@ def load_camargo(
     masses = {}
     for s in names:
         if s not in mass_rows:
-            raise DataError(f"{info_path}: column 'Subject' has no row for {s!r} (its mass, column "
+            raise DataError(f"{info_path}: column {cmap.mass_subject_column!r} has no row for {s!r} (its mass, column "
                             f"{mass_col!r}, is needed)")
         masses[s] = subject_mass(mass_rows, s, str(info_path))
 

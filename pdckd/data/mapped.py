@@ -57,6 +57,7 @@ _GYRO_DEG_BAND = (60.0, 1500.0)  # the same in deg/s; 25..60 and <1 fit neither 
 _RAMP_EPS = 1e-9  # HeelStrike values at or below this count as "zero" (flat zero before walking)
 _SPLIT_RATIO = (7, 2, 1)  # tenths
 _MASS_RANGE = (30.0, 200.0)  # kg, a plausible adult body mass
+_SHOW_IGNORED = 30  # ignored paths listed by LoadReport.summary()
 
 
 @dataclass(frozen=True)
@@ -163,8 +164,10 @@ class LoadReport:
         for subj, res in self.sign_checks.items():
             if res != "passed":
                 lines.append(f"  sign check {subj}: {res}")
-        for path in self.ignored:
+        for path in self.ignored[:_SHOW_IGNORED]:
             lines.append(f"  ignored {path}")
+        if len(self.ignored) > _SHOW_IGNORED:  # the full list stays in .ignored (and the import's report JSON)
+            lines.append(f"  ... and {len(self.ignored) - _SHOW_IGNORED} more ignored paths (LoadReport.ignored)")
         for note in self.unconfirmed:
             lines.append(f"  unconfirmed in the map: {note}")
         return "\n".join(lines)
@@ -242,6 +245,13 @@ def _norms(path: Path, x: np.ndarray, cmap: ColumnMap, kind: str) -> dict[str, n
     return out
 
 
+def _check_given(path: Path, cols: str, measured: str, unit: str | None, given: str, sensor: str) -> None:
+    """A unit given by the map or the caller must not contradict what the data clearly are."""
+    if unit is not None and unit != given:
+        raise DataError(f"{path}: columns {cols}: {measured}, which is {unit} for walking, but the units are "
+                        f"given as {given!r}: wrong {sensor} unit")
+
+
 def detect_acc_units(path: Path, x: np.ndarray, cmap: ColumnMap, given: str) -> str:
     """Accelerometer unit, per sensor from the median |acc| (about 1 in g, about 9.81 in m/s^2).
 
@@ -254,9 +264,7 @@ def detect_acc_units(path: Path, x: np.ndarray, cmap: ColumnMap, given: str) -> 
         unit = _classify_acc(med)
         cols = _sensor_columns(cmap, seg, "acc")
         if given != "auto":
-            if unit is not None and unit != given:
-                raise DataError(f"{path}: columns {cols}: median |acc| is {med:.4g}, which is {unit}, but the "
-                                f"units are given as {given!r}: wrong accelerometer unit")
+            _check_given(path, cols, f"median |acc| is {med:.4g}", unit, given, "accelerometer")
             continue
         if unit is None:
             raise DataError(
@@ -281,9 +289,7 @@ def detect_gyro_units(path: Path, x: np.ndarray, cmap: ColumnMap, given: str) ->
     unit = _classify_gyro(s)
     cols = _sensor_columns(cmap, top, "gyro")
     if given != "auto":
-        if unit is not None and unit != given:
-            raise DataError(f"{path}: columns {cols}: 99th percentile of |omega| is {s:.4g}, which is {unit} "
-                            f"for walking, but the units are given as {given!r}: wrong gyroscope unit")
+        _check_given(path, cols, f"99th percentile of |omega| is {s:.4g}", unit, given, "gyroscope")
         return given
     if unit is None:
         raise DataError(

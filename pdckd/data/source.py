@@ -1,5 +1,5 @@
-"""Resolve a ``--data`` argument to gait cycles: the embedded synthetic set, a saved .npz, or a
-Camargo et al. 2021 CSV export folder."""
+"""Resolve a ``--data`` argument to gait cycles: the embedded synthetic set, a saved .npz (e.g. from
+``pdckd-data import``), or a Camargo et al. 2021 folder (the .mat release or its CSV export)."""
 
 from __future__ import annotations
 
@@ -25,4 +25,5 @@ def load_cycles(spec: str, *, size: str = "default", seed: int = 0) -> tuple[Gai
 
         cycles, report = load_camargo(path, seed=seed)
         return cycles, {"source": "camargo", "path": str(path), "report": getattr(report, "summary", lambda: str(report))()}
-    raise DataError(f"--data {spec!r}: expected 'synthetic', a .npz file of GaitCycles, or a Camargo CSV folder")
+    raise DataError(f"--data {spec!r}: expected 'synthetic', a .npz file of GaitCycles (pdckd-data import MAP ROOT --out "
+                    "cycles.npz for other layouts), or a Camargo .mat/CSV folder")
