@@ -15,14 +15,13 @@ rotation and the true sensor-to-segment rotation (generator misalignment compose
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from .data.imu_sim import random_misalignment
 from .data.synthetic import SIZES, resample_cycles, sample_subject, simulate_trial, split_subjects
 from .metrics import r2
 from .data.dataset import SPLITS
@@ -57,7 +56,7 @@ def evaluate(model: str, angles=(0.0, 15.0, 30.0, 45.0), repeats: int = 3, size:
     from .runtime import TorqueEstimator
 
     est = TorqueEstimator(model)
-    cfg = SIZES[size] if seed == 0 else __import__("dataclasses").replace(SIZES[size], seed=seed)
+    cfg = replace(SIZES[size], seed=seed)
     test = [s for s, sp in enumerate(split_subjects(cfg.n_subjects, cfg.seed)) if sp == SPLITS.index(split)]
     acts = [ACTIVITIES.index(a) for a in cfg.activities]
     trials = {(s, a): simulate_trial(cfg, sample_subject(cfg, s), a) for s in test for a in acts}

@@ -33,16 +33,16 @@ import os
 import re
 import string
 from collections import Counter
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Mapping, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..errors import DataError
 from ..schema import ACTIVITIES, CHANNELS, GRAVITY, JOINTS, SAGITTAL_AXIS, SAMPLE_RATE_HZ, SEGMENTS, SEQ_LEN
-from .colmap import ACC_UNITS, GYRO_UNITS, ColumnMap, Source, load_map
+from .colmap import ColumnMap, Source, load_map
 from .dataset import SPLITS, GaitCycles
 from .tables import SUFFIXES, read_table
 
