@@ -368,3 +368,57 @@ def test_pdckd_data_import_with_the_shipped_camargo_map(tmp_path):
     via_map = GaitCycles.load(out)
     direct, _ = load_camargo(tmp_path / "d", progress=False)
     assert np.array_equal(via_map.x, direct.x) and np.array_equal(via_map.y, direct.y) and len(direct) == 5
+
+
+def test_per_kg_moments_and_nan_force_cycles_counted(tmp_path):
+    """per_kg = true takes the moments as they are (no division by mass); NaN force inside a cycle
+    drops that cycle as phase_invalid (counted, never filled)."""
+    spec = Spec(tail=0.4)
+    root = tmp_path / "data"
+    write_lab_trial(root, spec)
+    d = root / "S01" / "walk_01"
+    sto = read_table(d / "id.sto", ("time", "hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_r_moment"))
+    write_sto(d / "id.sto", {k: (v / MASS if k != "time" else v) for k, v in sto.columns.items()})
+    grf = pd.read_csv(d / "grf.csv")
+    mid = spec.t_first + 2.5 * spec.T  # inside cycle 2 (0-based), in its swing
+    grf.loc[(grf["time"] - mid).abs() < 0.01, "FY"] = np.nan
+    grf.to_csv(d / "grf.csv", index=False, float_format="%.17g")
+    mp = _lab_map(tmp_path, **{"[moments]": "[moments]\nper_kg = true"})
+    cycles, report = import_directory(mp, root, progress=False)
+    x, y = expected(spec, [0, 1, 3, 4])
+    np.testing.assert_allclose(cycles.y, y, rtol=RTOL, atol=ATOL)
+    assert report.trials[0].dropped == {("level_walk", "phase_invalid"): 1}
+    assert report.dropped_by_reason() == {"phase_invalid": 1}
+
+
+def test_dataset_b_map_reads_its_described_layout(tmp_path):
+    """The Scherpereel 2023 map on a tree laid out as its description says (<subject>/<task>/
+    <subject>_<task>_<kind>.csv, m/s^2 and deg/s, N*m, 20 N force threshold); columns as the map
+    guesses them. Non-walking tasks are listed as ignored, not read."""
+    spec = Spec(tail=0.4)
+    tabs = _tables(spec, 79.1, 1.0, 180.0 / np.pi, None)
+    imu = tabs["imu"]
+    d = tmp_path / "AB06" / "normal_walk_1_1-2"
+    d.mkdir(parents=True)
+    cols = {"time": imu["Header"]}
+    for c in CHANNELS:
+        seg, kind, ax = c.split("_")
+        src = {"pelvis": "trunk"}.get(seg, seg) + ("_Accel_" if kind == "acc" else "_Gyro_") + ax.upper()
+        cols[f"{seg}_{'Accel' if kind == 'acc' else 'Gyro'}_{ax.upper()}"] = imu[src]
+    pd.DataFrame(cols).to_csv(d / "AB06_normal_walk_1_1-2_imu_real.csv", index=False, float_format="%.17g")
+    pd.DataFrame({"time": imu["Header"], **{k: v for k, v in tabs["id"].items() if k != "Header"}}).to_csv(
+        d / "AB06_normal_walk_1_1-2_moment_filt.csv", index=False, float_format="%.17g")
+    t = imu["Header"]
+    ph = np.mod(t - spec.t_first, spec.T) / spec.T
+    f = _force_with_exact_onsets(t, np.where((t >= spec.t_first) & (ph < 0.6), 700.0, 0.0), spec)
+    pd.DataFrame({"time": t, "RForceY_Vertical": f}).to_csv(d / "AB06_normal_walk_1_1-2_grf.csv", index=False,
+                                                             float_format="%.17g")
+    j = tmp_path / "AB06" / "jump_1_hop"
+    j.mkdir()
+    (j / "AB06_jump_1_hop_imu_real.csv").write_text("time\n0\n")
+    cycles, report = import_directory("scherpereel2023", tmp_path, progress=False)
+    x, y = expected(spec, range(5))
+    np.testing.assert_allclose(cycles.x, x, rtol=RTOL, atol=ATOL)
+    np.testing.assert_allclose(cycles.y, y, rtol=RTOL, atol=ATOL)
+    assert set(cycles.activity.tolist()) == {ACTIVITIES.index("treadmill")} and float(cycles.mass[0]) == pytest.approx(79.1)
+    assert any("jump_1_hop" in p and "no [activity] rule" in p for p in report.ignored)
