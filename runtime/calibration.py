@@ -103,6 +103,10 @@ class Calibration:
         missing = [c for c in CHANNELS if c not in self.channels]
         if missing:
             raise CalibrationError(f"calibration: channels {missing} missing from {self.channels}")
+        # (column indices (3,), R (3, 3)) per sensor triple, computed once: apply() runs on every pushed block
+        plan = [(np.array([self.channels.index(f"{seg}_{k}_{a}") for a in "xyz"]),
+                 np.asarray(self.rotations[seg], np.float64)) for seg in SEGMENTS for k in ("acc", "gyro")]
+        object.__setattr__(self, "_plan", plan)
 
     @classmethod
     def identity(cls, channels: Sequence[str] = CHANNELS) -> "Calibration":
@@ -175,11 +179,8 @@ class Calibration:
         """Rotate samples (..., C) from sensor to segment frames (acc and gyro of each sensor)."""
         x = np.asarray(x)
         out = np.array(x, dtype=np.result_type(x.dtype, np.float32), copy=True)
-        for seg in SEGMENTS:
-            r = np.asarray(self.rotations[seg], np.float64)
-            for k in ("acc", "gyro"):
-                i = [self.channels.index(f"{seg}_{k}_{a}") for a in "xyz"]
-                out[..., i] = (x[..., i].astype(np.float64) @ r.T).astype(out.dtype)  # v_seg = R v_sensor
+        for i, r in self._plan:
+            out[..., i] = x[..., i].astype(np.float64) @ r.T  # row-wise v_seg = R v_sensor
         return out
 
     def angles_deg(self) -> dict[str, float]:

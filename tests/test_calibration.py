@@ -92,3 +92,22 @@ def test_streaming_estimator_calibrates_and_applies_it():
     xc = cal.apply(st.imu.astype(np.float64))
     want = np.stack([np.interp(grid, st.t, xc[:, k]) for k in range(xc.shape[1])], axis=1)
     np.testing.assert_allclose(c.imu, want, rtol=0, atol=1e-4)  # float32 buffer of values up to ~20
+
+
+def test_fit_is_equivariant_under_remounting():
+    """Re-mounting sensor i by Q_i (sensor' = sensor . Q_i, so v_sensor = Q_i v_sensor') must give
+    the fitted rotation R_i Q_i: the same segment-frame signals whatever the mounting. Exact up to
+    round-off (atol 1e-9 on unit-norm matrix entries, float64 throughout)."""
+    from pdckd.calibration_eval import _axis_rotation, _remount
+
+    st, tr, hs = _stream(0, max_deg=10.0)
+    stand, walk = (st.t >= 0.2) & (st.t < tr.walk_start - 0.1), st.t >= hs[0]
+    x = st.imu.astype(np.float64)
+    base = Calibration.fit(x[stand], x[walk])
+    rng = np.random.default_rng(5)
+    q = np.stack([_axis_rotation(rng, 40.0) for _ in SEGMENTS])
+    x2 = _remount(x, q)
+    moved = Calibration.fit(x2[stand], x2[walk])
+    for i, seg in enumerate(SEGMENTS):
+        np.testing.assert_allclose(moved.rotations[seg], base.rotations[seg] @ q[i], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(moved.apply(x2), base.apply(x), rtol=0, atol=1e-9)
