@@ -50,8 +50,9 @@ def augment_imu(x: torch.Tensor, cfg: AugmentConfig, generator: torch.Generator 
     B, T, _ = x.shape
     S = len(SEGMENTS)
     v = x.reshape(B, T, S, 2, 3)  # (B, T, segment, acc|gyro, xyz)
-    R = random_rotations(B * S, cfg.max_deg, generator).reshape(B, S, 3, 3).to(x.dtype)
+    # drawn on the CPU generator (same draws on every device), then moved: (B, S, 3, 3)
+    R = random_rotations(B * S, cfg.max_deg, generator).reshape(B, S, 3, 3).to(device=x.device, dtype=x.dtype)
     v = torch.einsum("bsij,btskj->btski", R, v)
-    bias = torch.randn(B, 1, S, 2, 3, generator=generator).to(x.dtype)
-    bias = bias * torch.tensor([cfg.acc_bias, cfg.gyro_bias], dtype=x.dtype).view(1, 1, 1, 2, 1)
+    bias = torch.randn(B, 1, S, 2, 3, generator=generator).to(device=x.device, dtype=x.dtype)
+    bias = bias * torch.tensor([cfg.acc_bias, cfg.gyro_bias], dtype=x.dtype, device=x.device).view(1, 1, 1, 2, 1)
     return (v + bias).reshape(B, T, N_CHANNELS)

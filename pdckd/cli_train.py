@@ -1,4 +1,8 @@
-"""``pdckd-train``: train the teacher (or reuse it) and distil a PDC-KD student."""
+"""``pdckd-train``: train the teacher (or reuse it) and distil a PDC-KD student.
+
+    pdckd-train --out DIR [--preset ...] [--device auto|cpu|cuda|cuda:N|mps] [--amp auto|on|off]
+    torchrun --nproc_per_node=N "$(command -v pdckd-train)" --out DIR ...   (data-parallel, pdckd.distributed)
+"""
 
 from __future__ import annotations
 
@@ -20,7 +24,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--physics", default="robust", choices=("robust", "naive"))
     p.add_argument("--baseline", default=None, choices=("larger", "fitnets"))
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
+    p.add_argument("--threads", type=int, default=2, help="torch intra-op threads (per process under torchrun)")
+    p.add_argument("--device", default="auto",
+                   help="auto (best available: cuda > mps > cpu), cpu, cuda, cuda:N or mps; an explicit device that is "
+                        "not available is an error, never a silent fallback")
+    p.add_argument("--amp", default="auto", choices=("auto", "on", "off"),
+                   help="bf16 autocast of the teacher's CNN and attention (pdckd.device dtype policy); "
+                        "auto = on for bf16-capable CUDA, off elsewhere")
     p.add_argument("--student-epochs", type=int, default=None)
     p.add_argument("--teacher-epochs", type=int, default=None)
     p.add_argument("--hidden", type=int, default=None, help="student GRU hidden size")
@@ -46,22 +56,40 @@ def main(argv: list[str] | None = None) -> int:
 
     from dataclasses import replace
 
+    from . import distributed as dist
     from .config import make_config
     from .data.source import load_cycles
+    from .device import DeviceError, resolve_amp, select_device
     from .errors import PdckdError
     from .train import run
 
     torch.set_num_threads(args.threads)
+    rank = 0
     try:
+        try:
+            device = select_device(args.device)
+            amp = resolve_amp(args.amp, device)
+        except ValueError as e:  # an unknown device/amp name: a usage error, not a traceback
+            raise DeviceError(str(e)) from e
+        device, dinfo = dist.init_from_env(device)
+        rank = dinfo.rank
+        if dinfo.rank == 0:
+            print(f"pdckd-train: device {device}, bf16 autocast {'on' if amp else 'off'}"
+                  + (f", {dinfo.world_size} processes ({dinfo.backend})" if dinfo.world_size > 1 else ""),
+                  file=sys.stderr, flush=True)
         cfg = make_config(args.preset, variant=args.variant, physics=args.physics, baseline=args.baseline,
                           seed=args.seed, student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs)
         if args.hidden is not None:
             cfg = replace(cfg, student=replace(cfg.student, hidden=args.hidden))
         data, desc = load_cycles(args.data, size=cfg.data_size)
-        metrics = run(cfg, data, args.out, data_desc=desc, progress=not args.no_progress)
+        metrics = run(cfg, data, args.out, data_desc=desc, progress=not args.no_progress, device=device, amp=amp)
     except PdckdError as e:
-        print(f"pdckd-train: error: {e}", file=sys.stderr)
+        print(f"pdckd-train: error{f' (rank {rank})' if rank else ''}: {e}", file=sys.stderr)
         return 2
+    finally:
+        dist.shutdown()
+    if rank != 0:  # rank 0 alone reports (and alone wrote the files)
+        return 0
     if args.json:
         print(json.dumps(metrics, indent=2, default=str))
     else:

@@ -56,6 +56,7 @@ from scipy.signal import savgol_coeffs
 from torch import nn
 from torch.nn import functional as F
 
+from .device import full_precision
 from .errors import DataError
 from .schema import JOINT_DISTAL_SEGMENT, JOINTS, N_CHANNELS, SAGITTAL_AXIS, acc_slice, gyro_slice
 
@@ -220,7 +221,9 @@ def physics_loss(tau_s: torch.Tensor, tau_dyn: torch.Tensor) -> torch.Tensor:
     """
     if tau_s.shape != tau_dyn.shape or tau_s.ndim != 3:
         raise DataError(f"physics_loss: need equal (B, T, J) shapes, got {tuple(tau_s.shape)} vs {tuple(tau_dyn.shape)}")
-    return (tau_s - tau_dyn.to(tau_s.dtype)).pow(2).sum(-1).mean()
+    with full_precision(tau_s.device):  # float32 at least, even under autocast (pdckd.device)
+        dt = torch.promote_types(tau_s.dtype, torch.float32)
+        return (tau_s.to(dt) - tau_dyn.to(dt)).pow(2).sum(-1).mean()
 
 
 class PhysicsModel(nn.Module):
@@ -250,17 +253,22 @@ class PhysicsModel(nn.Module):
         J = self.L_diag.shape[0]
         L = torch.diag_embed(F.softplus(self.L_diag))
         rows, cols = torch.tril_indices(3, 3, offset=-1)
-        return L.index_put((torch.arange(J)[:, None], rows[None], cols[None]), self.L_lower)
+        dev = self.L_diag.device
+        return L.index_put((torch.arange(J, device=dev)[:, None], rows[None].to(dev), cols[None].to(dev)), self.L_lower)
 
     def inertia(self) -> torch.Tensor:
         """I_eff (J, 3, 3) in float64, SI units per body mass (m² = N·m/kg per rad/s²)."""
         c = self.cfg.inertia_scale
         if self.robust:
             L = self.cholesky_factor()
-            return c * (L @ L.transpose(-1, -2) + self.cfg.eps * torch.eye(3, dtype=L.dtype))
+            return c * (L @ L.transpose(-1, -2) + self.cfg.eps * torch.eye(3, dtype=L.dtype, device=L.device))
         return c * self.I_raw
 
     def forward(self, x_raw: torch.Tensor, duration: torch.Tensor) -> torch.Tensor:
+        with full_precision(x_raw.device):  # never bf16, whatever encloses it (pdckd.device)
+            return self._forward(x_raw, duration)
+
+    def _forward(self, x_raw: torch.Tensor, duration: torch.Tensor) -> torch.Tensor:
         w, wd, g_hat = joint_kinematics(x_raw, duration, self.cfg.window, self.cfg.order)  # (B, T, J, 3)
         I = self.inertia().to(w.device)  # (J, 3, 3)
         Iw = torch.einsum("jpq,btjq->btjp", I, w)

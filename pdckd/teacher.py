@@ -31,6 +31,7 @@ import torch
 from torch import nn
 
 from .cwt import CWT, CWTConfig
+from .device import region
 from .errors import DataError
 from .normalization import InputNormalization
 from .schema import N_CHANNELS, N_JOINTS
@@ -177,15 +178,20 @@ class Teacher(InputNormalization):
         """(B, T, C) raw -> (B, T, D) per-time-step features before W_T."""
         self._check(x)
         xn = self.normalize(x)  # (B, T, C)
-        img = self.cnn(self.stem(self.cwt(xn)))  # (B, C', S', T)
+        dev = x.device
+        w = self.cwt(xn)  # (B, C, S, T), float32 (pdckd.device: dtype policy)
+        with region("teacher.cnn", dev):  # bf16 under amp
+            img = self.cnn(self.stem(w))  # (B, C', S', T)
+        img = img.float()
         b, c, s, t = img.shape[0], int(img.shape[1]), int(img.shape[2]), int(img.shape[3])  # batch stays symbolic
         tok = self.collapse(img.permute(0, 3, 1, 2).reshape(b, t, c * s))  # (B, T, D)
         if self.signal is not None:
             tok = tok + self.signal(xn)
         tok = tok + sinusoidal_positions(t, self.cfg.d_model, tok.device, tok.dtype)
-        for blk in self.blocks:
-            tok = blk(tok)
-        return self.norm(tok)  # (B, T, D)
+        with region("teacher.attention", dev):  # bf16 under amp
+            for blk in self.blocks:
+                tok = blk(tok)
+        return self.norm(tok.float())  # (B, T, D), float32
 
     def forward_all(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         """feat (B,T,D), anchor activations z = W_T feat (B,T,256), torque y (B,T,J)."""

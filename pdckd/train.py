@@ -15,6 +15,7 @@ sees the same batches as an uninterrupted one.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import logging
@@ -31,11 +32,13 @@ import torch
 from torch import nn
 from tqdm.auto import tqdm
 
+from . import distributed as dist
 from . import losses as L
 from .augment import augment_imu
 from .checkpoint import atomic_torch_save, read_checkpoint, save_student
 from .config import TrainConfig
 from .data.dataset import GaitCycles
+from .device import amp_enabled
 from .errors import CheckpointError
 from .fisher import teacher_fisher_diag
 from .metrics import evaluate
@@ -101,16 +104,54 @@ def _schedule(cfg: TrainConfig, epochs: int, steps_per_epoch: int) -> Callable[[
     return f
 
 
+def _device_of(model: nn.Module) -> torch.device:
+    p = next(model.parameters(), None)
+    return p.device if p is not None else torch.device("cpu")
+
+
 @torch.no_grad()
 def predict(model: nn.Module, x: torch.Tensor, batch: int = 256) -> torch.Tensor:
+    """Eval-mode predictions (N, T, J) as a float32 CPU tensor; ``x`` may live on any device (it is
+    moved batch by batch to the model's, a no-op when the run already put it there)."""
     model.eval()
-    return torch.cat([model(x[i:i + batch]) for i in range(0, len(x), batch)])
+    dev = _device_of(model)
+    return torch.cat([model(x[i:i + batch].to(dev)).float().cpu() for i in range(0, len(x), batch)])
+
+
+class _Step(nn.Module):
+    """The modules of one training stage behind a forward that runs one step's loss terms, so that
+    DistributedDataParallel (which hooks a module's forward) can wrap the whole stage."""
+
+    def __init__(self, modules: dict[str, nn.Module], step_fn):
+        super().__init__()
+        self.parts = nn.ModuleDict(modules)
+        self.step_fn = step_fn
+
+    def forward(self, idx: torch.Tensor, g: torch.Generator, sel: slice) -> dict[str, torch.Tensor]:
+        return self.step_fn(idx, g, sel)
+
+
+def _wrap_ddp(modules: dict[str, nn.Module], step_fn, device: torch.device):
+    """step_fn itself in one process; a DDP-wrapped _Step under torchrun (gradients all-reduced)."""
+    if not dist.active():
+        return step_fn
+    from torch.nn.parallel import DistributedDataParallel as DDP
+
+    # find_unused_parameters: e.g. the physics parameters exist in M0/M1 runs but get no gradient
+    wrapped = DDP(_Step(modules, step_fn), device_ids=[device.index] if device.type == "cuda" else None,
+                  find_unused_parameters=True)
+    return wrapped
 
 
 def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cfg: TrainConfig,
-         step_fn: Callable[[torch.Tensor, torch.Generator], dict[str, torch.Tensor]],
-         eval_fn: Callable[[], dict], state_path: Path, progress: bool) -> list[dict]:
-    """Generic resumable AdamW loop. Keeps (and finally loads) the weights of the best val epoch."""
+         step_fn: Callable[[torch.Tensor, torch.Generator, slice], dict[str, torch.Tensor]],
+         eval_fn: Callable[[], dict], state_path: Path, progress: bool,
+         device: torch.device = torch.device("cpu")) -> list[dict]:
+    """Generic resumable AdamW loop. Keeps (and finally loads) the weights of the best val epoch.
+
+    ``step_fn(idx, g, sel)``: loss terms of the cycles ``idx[sel]`` of the global batch ``idx``
+    (``sel`` = this rank's shard, everything in one process; pdckd.distributed). Under torchrun the
+    stage runs in DistributedDataParallel and only rank 0 writes the state and history files."""
     params = [p for m in modules.values() for p in m.parameters() if p.requires_grad]
     # Physics parameters are physical quantities (Cholesky factor, gravity coefficients): weight
     # decay would pull the inertia towards zero rather than regularise a network, so none there.
@@ -134,7 +175,9 @@ def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cf
             log.info("%s: resuming after epoch %d from %s", name, start, state_path)
         except Exception as e:  # a state we cannot read is not resumed from, and says so
             raise CheckpointError(f"{state_path}: cannot resume {name} training: {e}; delete it to restart") from e
-    bar = tqdm(range(start, epochs), desc=f"{name}", disable=not progress, initial=start, total=epochs)
+    run_step = _wrap_ddp(modules, step_fn, device)
+    bar = tqdm(range(start, epochs), desc=f"{name}", disable=not progress or not dist.is_main(), initial=start,
+               total=epochs)
     for epoch in bar:
         for m in modules.values():
             m.train()
@@ -144,17 +187,23 @@ def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cf
         t0 = time.perf_counter()
         for i in range(0, n_train, cfg.batch_size):
             idx = perm[i:i + cfg.batch_size]
-            terms = step_fn(idx, g)
+            sel = dist.shard(len(idx))  # slice(0, len(idx)) in one process
+            n_local = sel.stop - sel.start
+            terms = run_step(idx, g, sel)
             L.check_finite(terms)
             loss = L.total_loss(terms, cfg.weights)
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            if dist.active():  # DDP averages over ranks: weight each rank by its share of the batch
+                (loss * dist.loss_scale(n_local, len(idx))).backward()
+            else:
+                loss.backward()
             torch.nn.utils.clip_grad_norm_(params, cfg.clip_norm)
             opt.step()
             sched.step()
             for k, v in terms.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach()) * len(idx)
-            sums["total"] = sums.get("total", 0.0) + float(loss.detach()) * len(idx)
+                sums[k] = sums.get(k, 0.0) + float(v.detach()) * n_local
+            sums["total"] = sums.get("total", 0.0) + float(loss.detach()) * n_local
+        sums = dist.all_reduce_sum(sums, device)  # every rank: the global epoch sums
         rec = {"epoch": epoch, "lr": sched.get_last_lr()[0], "seconds": time.perf_counter() - t0,
                "loss": {k: v / n_train for k, v in sums.items()}}
         rec.update(eval_fn())
@@ -162,11 +211,15 @@ def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cf
         score = float(np.mean(rec["val"]["r2"]))
         if score > best["score"]:
             best = {"score": score, "epoch": epoch,
-                    "state": {k: {n: t.detach().clone() for n, t in m.state_dict().items()} for k, m in modules.items()}}
+                    "state": {k: {n: t.detach().cpu().clone() for n, t in m.state_dict().items()}
+                              for k, m in modules.items()}}
         bar.set_postfix(loss=f"{rec['loss']['total']:.4f}", val_r2=f"{score:.3f}")
-        atomic_torch_save({"modules": {k: m.state_dict() for k, m in modules.items()}, "opt": opt.state_dict(),
-                           "sched": sched.state_dict(), "history": history, "best": best, "epoch": epoch}, state_path)
-        atomic_write_json(state_path.with_name(f"{name}_history.json"), history)
+        if dist.is_main():
+            atomic_torch_save({"modules": {k: m.state_dict() for k, m in modules.items()}, "opt": opt.state_dict(),
+                               "sched": sched.state_dict(), "history": history, "best": best, "epoch": epoch},
+                              state_path)
+            atomic_write_json(state_path.with_name(f"{name}_history.json"), history)
+        dist.barrier()  # no rank runs ahead of the state a restart would resume from
     if best["state"] is not None:
         for k, m in modules.items():
             m.load_state_dict(best["state"][k])
@@ -177,9 +230,12 @@ def _augmented(x: torch.Tensor, cfg: TrainConfig, g: torch.Generator) -> torch.T
     return augment_imu(x, cfg.augment, g) if cfg.augment.enabled else x
 
 
-def _val_record(model: nn.Module, x: torch.Tensor, y: torch.Tensor, d: torch.Tensor) -> dict:
+def _val_record(model: nn.Module, x: torch.Tensor, y: torch.Tensor, d: torch.Tensor,
+                x_host: torch.Tensor | None = None) -> dict:
+    """Validation metrics (float64, numpy). ``x`` may be on the training device; ``y``, ``d`` and
+    ``x_host`` (the same cycles on the CPU, for PCE; default ``x``) are CPU tensors."""
     pred = predict(model, x).numpy()
-    m = evaluate(pred, y.numpy(), x=x.numpy(), duration=d.numpy())
+    m = evaluate(pred, y.numpy(), x=(x if x_host is None else x_host).numpy(), duration=d.numpy())
     return {"val": {"r2": m["r2"], "rmse": m["rmse"], "pce": m["pce"]}}
 
 
@@ -195,42 +251,74 @@ def _load_teacher(path: Path, key: str, fp: str) -> Teacher | None:
     return t.eval()
 
 
-def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = True) -> tuple[Teacher, dict]:
-    """Reuse a matching teacher (run dir, then shipped models/), else train one and save it."""
+def _sync_batchnorm(teacher: Teacher, device: torch.device) -> nn.Module:
+    """Under CUDA DDP, BatchNorm over the global batch (SyncBatchNorm); else the teacher as is.
+    torch has no CPU SyncBatchNorm: with gloo each rank normalises its shard (pdckd.distributed)."""
+    if dist.active() and device.type == "cuda":
+        return nn.SyncBatchNorm.convert_sync_batchnorm(copy.deepcopy(teacher))  # converts in place: a copy
+    if dist.active():
+        log.warning("teacher BatchNorm under CPU DDP uses per-rank batch statistics (no SyncBatchNorm on CPU)")
+    return teacher
+
+
+def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = True,
+                device: torch.device = torch.device("cpu")) -> tuple[Teacher, dict]:
+    """Reuse a matching teacher (run dir, then shipped models/), else train one and save it.
+
+    ``device``: where the teacher trains and is returned; under torchrun every rank trains it
+    (DDP) and rank 0 alone writes ``teacher.pt``."""
     key, fp = cfg.teacher_key(), data_fingerprint(data)
     for cand in (out / "teacher.pt", SHIPPED_MODELS / f"teacher_{cfg.teacher_preset}.pt"):
         t = _load_teacher(cand, key, fp)
         if t is not None:
             log.info("reusing teacher %s", cand)
-            return t, {"reused": str(cand), "train_seconds": 0.0}
+            return t.to(device), {"reused": str(cand), "train_seconds": 0.0}
     torch.manual_seed(cfg.seed)
     tr, va = data.select("train"), data.select("val")
     teacher = Teacher(TEACHER_PRESETS[cfg.teacher_preset])
     teacher.set_normalization(*normalization_stats(tr.x))
-    xt, yt = torch.from_numpy(tr.x), torch.from_numpy(tr.y)
-    xv, yv, dv = torch.from_numpy(va.x), torch.from_numpy(va.y), torch.from_numpy(va.duration)
+    teacher = teacher.to(device)
+    net = _sync_batchnorm(teacher, device)
+    xt, yt = torch.from_numpy(tr.x).to(device), torch.from_numpy(tr.y).to(device)  # once per run, not per batch
+    xv_host, yv, dv = torch.from_numpy(va.x), torch.from_numpy(va.y), torch.from_numpy(va.duration)
+    xv = xv_host.to(device)
     t0 = time.perf_counter()
-    hist = _fit("teacher", {"teacher": teacher}, cfg.teacher_epochs, len(tr), cfg,
-                lambda idx, g: {"data": L.data_loss(teacher(_augmented(xt[idx], cfg, g)), yt[idx])},
-                lambda: _val_record(teacher, xv, yv, dv), out / "teacher_state.pt", progress)
+    hist = _fit("teacher", {"teacher": net}, cfg.teacher_epochs, len(tr), cfg,
+                lambda idx, g, sel: {"data": L.data_loss(net(_augmented(xt[idx], cfg, g)[sel]), yt[idx][sel])},
+                lambda: _val_record(net, xv, yv, dv, xv_host), out / "teacher_state.pt", progress, device)
     secs = time.perf_counter() - t0
-    atomic_torch_save({"format": TEACHER_FORMAT, "format_version": 1, "config": asdict(teacher.cfg),
-                       "state_dict": teacher.state_dict(), "channels": list(CHANNELS), "joints": list(JOINTS),
-                       "seq_len": SEQ_LEN, "teacher_key": key, "data": fp, "history": hist,
-                       "train_seconds": secs}, out / "teacher.pt")
-    (out / "teacher_state.pt").unlink(missing_ok=True)
+    if net is not teacher:  # plain BatchNorm modules again, with the trained weights and running statistics
+        teacher.load_state_dict(net.state_dict())
+    if dist.is_main():
+        _save_teacher(out, teacher, key, fp, hist, secs)
+    dist.barrier()
     return teacher.eval(), {"reused": None, "train_seconds": secs}
 
 
+def _save_teacher(out: Path, teacher: Teacher, key: str, fp: str, hist: list[dict], secs: float) -> None:
+    atomic_torch_save({"format": TEACHER_FORMAT, "format_version": 1, "config": asdict(teacher.cfg),
+                       "state_dict": {k: v.detach().cpu() for k, v in teacher.state_dict().items()}, "channels": list(CHANNELS), "joints": list(JOINTS),
+                       "seq_len": SEQ_LEN, "teacher_key": key, "data": fp, "history": hist,
+                       "train_seconds": secs}, out / "teacher.pt")
+    (out / "teacher_state.pt").unlink(missing_ok=True)
+
+
 def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Path,
-                  progress: bool = True) -> tuple[Student, PhysicsModel, dict]:
+                  progress: bool = True, device: torch.device = torch.device("cpu")
+                  ) -> tuple[Student, PhysicsModel, dict]:
+    """The student stage on ``device`` (data moved there once). Under torchrun the cached teacher
+    outputs and the Fisher diagonal are rank 0's, broadcast, so every rank distils to the same
+    targets (pdckd.distributed)."""
     torch.manual_seed(cfg.seed)
     tr, va = data.select("train"), data.select("val")
-    xt, yt, dt = (torch.from_numpy(a) for a in (tr.x, tr.y, tr.duration))
-    xv, yv, dv = (torch.from_numpy(a) for a in (va.x, va.y, va.duration))
+    xt, yt, dt = (torch.from_numpy(a).to(device) for a in (tr.x, tr.y, tr.duration))  # once per run
+    xv_host, yv, dv = (torch.from_numpy(a) for a in (va.x, va.y, va.duration))
+    xv = xv_host.to(device)
+    teacher = teacher.to(device)
     student = Student(cfg.student)
     student.set_normalization(*normalization_stats(tr.x))
-    physics = PhysicsModel(robust=cfg.physics == "robust")
+    student = student.to(device)
+    physics = PhysicsModel(robust=cfg.physics == "robust").to(device)
     modules: dict[str, nn.Module] = {"student": student, "physics": physics}
     timing: dict[str, float] = {}
     labels_only = cfg.baseline == "larger" or cfg.variant == "M0"
@@ -246,22 +334,23 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
         with torch.no_grad():
             teacher.eval()
             outs = [teacher.forward_all(xt[i:i + 256]) for i in range(0, len(xt), 256)]
-            y_teacher = torch.cat([o["y"] for o in outs])
+            y_teacher = dist.broadcast(torch.cat([o["y"] for o in outs]).float())  # (N, T, J)
             if cfg.baseline == "fitnets":
-                z_teacher = torch.cat([o["z"] for o in outs])
+                z_teacher = dist.broadcast(torch.cat([o["z"] for o in outs]).float())  # (N, T, D)
     if use_struct:
         t0 = time.perf_counter()
-        fisher = teacher_fisher_diag(teacher, xt, yt)
+        fisher = dist.broadcast(teacher_fisher_diag(teacher, xt, yt).to(device))  # (D,)
         timing["fisher_seconds"] = time.perf_counter() - t0
-        G_T = L.gram(teacher.proj.weight.detach())  # (D, D)
+        G_T = dist.broadcast(L.gram(teacher.proj.weight.detach().float().clone()))  # (D, D)
         t0 = time.perf_counter()
         P_T = L.subspace_projector(G_T, cfg.subspace_k)
         timing["svd_seconds"] = time.perf_counter() - t0
     if cfg.baseline == "fitnets":
-        modules["regressor"] = L.FitNetsRegressor(cfg.student.hidden, z_teacher.shape[-1])
+        modules["regressor"] = L.FitNetsRegressor(cfg.student.hidden, z_teacher.shape[-1]).to(device)
 
-    def step(idx: torch.Tensor, g: torch.Generator) -> dict[str, torch.Tensor]:
-        xb = _augmented(xt[idx], cfg, g)
+    def step(idx: torch.Tensor, g: torch.Generator, sel: slice) -> dict[str, torch.Tensor]:
+        xb = _augmented(xt[idx], cfg, g)[sel]  # augment the global batch, keep this rank's shard
+        idx = idx[sel]
         o = student.forward_all(xb)
         terms = {"data": L.data_loss(o["y"], yt[idx])}
         if use_kd:
@@ -278,19 +367,30 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
 
     t0 = time.perf_counter()
     hist = _fit("student", modules, cfg.student_epochs, len(tr), cfg, step,
-                lambda: _val_record(student, xv, yv, dv), out / "student_state.pt", progress)
+                lambda: _val_record(student, xv, yv, dv, xv_host), out / "student_state.pt", progress, device)
     timing["train_seconds"] = time.perf_counter() - t0
     return student.eval(), physics.eval(), {"history": hist, "timing": timing}
 
 
 def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc: dict | None = None,
-        progress: bool = True) -> dict:
-    """Teacher (reused or trained) → student → ``out/student.pt`` + ``out/metrics.json``."""
+        progress: bool = True, device: torch.device | str = "cpu", amp: bool = False) -> dict:
+    """Teacher (reused or trained) → student → ``out/student.pt`` + ``out/metrics.json``.
+
+    Args:
+        device: where both stages train (pdckd.device.select_device resolves ``auto``); the data
+            are moved there once. Checkpoints are always saved with CPU tensors.
+        amp: bf16 autocast of the teacher's CNN and attention (dtype policy: pdckd.device).
+            Under torchrun (pdckd.distributed) every rank calls this; only rank 0 writes files.
+    """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    device = torch.device(device)
+    if dist.is_main():
+        out.mkdir(parents=True, exist_ok=True)
+    dist.barrier()
     t_all = time.perf_counter()
-    teacher, tinfo = get_teacher(cfg, data, out, progress)
-    student, physics, sinfo = train_student(cfg, data, teacher, out, progress)
+    with amp_enabled(amp):
+        teacher, tinfo = get_teacher(cfg, data, out, progress, device)
+        student, physics, sinfo = train_student(cfg, data, teacher, out, progress, device)
     te = data.select("test")
     xte, yte = torch.from_numpy(te.x), te.y
     res = {}
@@ -300,9 +400,12 @@ def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc
                "data_fingerprint": data_fingerprint(data), "test": res,
                "n_cycles": {s: int((data.split == i).sum()) for i, s in enumerate(("train", "val", "test"))},
                "teacher": tinfo, "timing": {**sinfo["timing"], "total_seconds": time.perf_counter() - t_all},
-               "best_epoch": int(np.argmax([np.mean(h["val"]["r2"]) for h in sinfo["history"]]))}
-    save_student(out / "student.pt", student, physics=physics.state(), metrics=metrics,
-                 train={"config": cfg.to_dict(), "data": data_desc or {}})
-    atomic_write_json(out / "metrics.json", metrics)
-    (out / "student_state.pt").unlink(missing_ok=True)
+               "best_epoch": int(np.argmax([np.mean(h["val"]["r2"]) for h in sinfo["history"]])),
+               "runtime": {"device": str(device), "amp": bool(amp), "world_size": dist.world_size()}}
+    if dist.is_main():
+        save_student(out / "student.pt", student, physics=physics.state(), metrics=metrics,
+                     train={"config": cfg.to_dict(), "data": data_desc or {}})
+        atomic_write_json(out / "metrics.json", metrics)
+        (out / "student_state.pt").unlink(missing_ok=True)
+    dist.barrier()
     return metrics
