@@ -39,7 +39,7 @@ from .checkpoint import atomic_torch_save, read_checkpoint, save_student
 from .config import TrainConfig
 from .data.dataset import GaitCycles
 from .device import amp_enabled
-from .errors import CheckpointError
+from .errors import CheckpointError, TrainingError
 from .fisher import teacher_fisher_diag
 from .metrics import evaluate
 from .physics import PhysicsModel
@@ -175,6 +175,11 @@ def _fit(name: str, modules: dict[str, nn.Module], epochs: int, n_train: int, cf
             log.info("%s: resuming after epoch %d from %s", name, start, state_path)
         except Exception as e:  # a state we cannot read is not resumed from, and says so
             raise CheckpointError(f"{state_path}: cannot resume {name} training: {e}; delete it to restart") from e
+    rest = n_train % cfg.batch_size
+    if dist.active() and 0 < rest < dist.world_size():
+        raise TrainingError(f"{name}: the last batch of each epoch has {rest} cycle(s) for {dist.world_size()} "
+                            f"processes (n_train {n_train}, batch {cfg.batch_size}); every rank needs ≥ 1: "
+                            "use fewer processes or another batch size")
     run_step = _wrap_ddp(modules, step_fn, device)
     bar = tqdm(range(start, epochs), desc=f"{name}", disable=not progress or not dist.is_main(), initial=start,
                total=epochs)
