@@ -16,7 +16,8 @@ part                                   dtype        why
 teacher CNN stem + residual stages     bf16 (amp)   convolutions over a normalised |CWT| image: the
                                                     bulk of the FLOPs, BatchNorm keeps activations O(1)
 teacher self-attention blocks          bf16 (amp)   matmuls on LayerNorm'd tokens; softmax rows sum to
-                                                    1 within bf16's 3 significant digits
+                                                    1 within bf16's 3 significant digits; the residual
+                                                    stream x + f(x) stays float32 (type promotion)
 teacher CWT, input normalisation,      float32      the CWT magnitude spans decades across scales;
 collapse/signal tokens, final norm,                 W_T (``proj``) is what the student is aligned to
 W_T (proj), head                                    (Gram/Fisher terms): kept exact
