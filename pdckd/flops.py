@@ -36,6 +36,8 @@ Independent methods:
 from __future__ import annotations
 
 import math
+import sys
+import time
 from dataclasses import asdict, dataclass, field
 
 import torch
@@ -262,13 +264,164 @@ def model_cost(model: nn.Module, seq_len: int = SEQ_LEN, name: str | None = None
     )
 
 
+# ---------------------------------------------------------------- achieved FLOP rate of a training step
+
+
+@dataclass(frozen=True)
+class StepRate:
+    """Measured training steps of one model: FLOPs per step (forward + backward, counted) and time."""
+
+    name: str
+    device: str
+    amp: bool
+    batch: int
+    params: int
+    flops_per_step: int  #: FlopCounterMode over forward + backward of one step (the optimiser is elementwise: 0)
+    seconds: tuple[float, ...]  #: wall time of each timed step (forward, backward, clip, AdamW)
+
+    @property
+    def median_s(self) -> float:
+        return float(sorted(self.seconds)[len(self.seconds) // 2])
+
+    @property
+    def rate(self) -> float:
+        """Achieved FLOP/s = flops_per_step / median step time."""
+        return self.flops_per_step / self.median_s
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "median_s": self.median_s, "rate_flops_per_s": self.rate}
+
+
+def expected_seconds(flops_per_step: float, rate: float, epochs: int, n_train: int, batch: int) -> float:
+    """Training time predicted from a FLOP rate: T = E · ⌈N / B⌉ · F_step / R (evaluation excluded)."""
+    return epochs * math.ceil(n_train / batch) * flops_per_step / rate
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    elif device.type == "mps":
+        torch.mps.synchronize()
+
+
+def train_step_rate(model: nn.Module, *, batch: int = 64, steps: int = 5, warmup: int = 1,
+                    device: torch.device | str = "cpu", amp: bool = False, name: str | None = None,
+                    seq_len: int = SEQ_LEN) -> StepRate:
+    """Time ``steps`` training steps (data loss, clip, AdamW) of ``model`` on random cycles.
+
+    Args:
+        model: a Teacher, a Student, or any module mapping (B, T, C) to (B, T, J); moved to ``device``.
+        batch: cycles per step (the preset's batch size for a training-time estimate).
+        steps, warmup: timed steps, and untimed ones before them (allocator, kernel selection).
+        amp: bf16 autocast of the AUTOCAST_REGIONS (pdckd.device), as ``pdckd-train --amp``.
+
+    Raises:
+        ValueError: ``batch`` or ``steps`` < 1.
+    """
+    from .device import amp_enabled
+    from .losses import data_loss
+
+    if batch < 1 or steps < 1 or warmup < 0:
+        raise ValueError(f"batch and steps must be >= 1 and warmup >= 0, got {batch}, {steps}, {warmup}")
+    device = torch.device(device)
+    model = model.to(device).train()
+    x = example_input(model, seq_len, batch).to(device)  # (B, T, C)
+    with torch.no_grad():
+        y = torch.randn_like(model.eval()(x).float())  # (B, T, J) targets of the right shape
+    model.train()
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-4)
+
+    def step() -> None:
+        opt.zero_grad(set_to_none=True)
+        data_loss(model(x), y).backward()
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+        opt.step()
+
+    with amp_enabled(amp):
+        counter = FlopCounterMode(display=False)
+        with counter:
+            opt.zero_grad(set_to_none=True)
+            data_loss(model(x), y).backward()
+        flops = int(counter.get_total_flops())
+        for _ in range(warmup):
+            step()
+        times = []
+        for _ in range(steps):
+            _sync(device)
+            t0 = time.perf_counter()
+            step()
+            _sync(device)
+            times.append(time.perf_counter() - t0)
+    return StepRate(name or type(model).__name__, str(device), bool(amp), batch, count_params(model), flops, tuple(times))
+
+
+def _rate_main(args) -> int:
+    from .config import PRESETS
+    from .device import resolve_amp, select_device
+
+    device = select_device(args.device)
+    amp = resolve_amp(args.amp, device)
+    torch.set_num_threads(args.threads)
+    cfg = PRESETS[args.train_preset]
+    if args.student_hidden:
+        model, name, epochs = Student(StudentConfig(hidden=args.student_hidden)), f"student/H{args.student_hidden}", cfg.student_epochs
+    else:
+        model, name, epochs = Teacher(TEACHER_PRESETS[args.teacher]), f"teacher/{args.teacher}", cfg.teacher_epochs
+    epochs = args.epochs or epochs
+    batch = args.batch or cfg.batch_size
+    r = train_step_rate(model, batch=batch, steps=args.steps, warmup=args.warmup, device=device, amp=amp, name=name)
+    per_epoch = math.ceil(args.n_train / batch) * r.median_s
+    print(f"{name} on {r.device} (bf16 autocast {'on' if amp else 'off'}, {torch.get_num_threads()} threads): "
+          f"{r.params:,} params, batch {batch}")
+    print(f"  FLOPs per training step (fwd+bwd, counted): {r.flops_per_step / 1e9:.3f} GFLOP")
+    print(f"  step time: median {r.median_s * 1e3:.1f} ms, min {min(r.seconds) * 1e3:.1f} ms, "
+          f"max {max(r.seconds) * 1e3:.1f} ms over {len(r.seconds)} steps")
+    print(f"  achieved rate R = {r.rate / 1e9:.2f} GFLOP/s")
+    print(f"  epoch of {args.n_train} cycles ({math.ceil(args.n_train / batch)} steps): {per_epoch:.1f} s; "
+          f"{epochs} epochs: {epochs * per_epoch / 60:.1f} min (T = E·⌈N/B⌉·F_step/R, evaluation excluded)")
+    if args.json:
+        import json
+
+        doc = {**r.to_dict(), "n_train": args.n_train, "epochs": epochs, "seconds_per_epoch": per_epoch,
+               "expected_seconds": expected_seconds(r.flops_per_step, r.rate, epochs, args.n_train, batch),
+               "torch": torch.__version__, "threads": torch.get_num_threads()}
+        with open(args.json, "w", encoding="utf-8") as f:
+            json.dump(doc, f, indent=2)
+        print(f"wrote {args.json}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m pdckd.flops``: both counts for every teacher preset and students H = 64/128/256."""
+    """``python -m pdckd.flops``: both counts for every teacher preset and students H = 64/128/256.
+    ``--rate``: the achieved FLOP/s of training steps on this device, and the training time it implies."""
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m pdckd.flops", description=main.__doc__)
     ap.add_argument("--skip-paper", action="store_true", help="leave out the 32 M-parameter paper teacher")
+    g = ap.add_argument_group("--rate: measured training-step FLOP rate")
+    g.add_argument("--rate", action="store_true", help="time training steps instead of listing counts")
+    g.add_argument("--teacher", default="default", choices=tuple(TEACHER_PRESETS), help="teacher preset to time")
+    g.add_argument("--student-hidden", type=int, default=None, help="time a GRU student of this size instead")
+    g.add_argument("--train-preset", default="default", choices=("quick", "default", "paper"),
+                   help="training preset whose batch size and epochs the estimate uses")
+    g.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N, mps (pdckd.device)")
+    g.add_argument("--amp", default="auto", choices=("auto", "on", "off"))
+    g.add_argument("--batch", type=int, default=None, help="cycles per step (default: the training preset's)")
+    g.add_argument("--steps", type=int, default=5, help="timed steps (default 5)")
+    g.add_argument("--warmup", type=int, default=1)
+    g.add_argument("--epochs", type=int, default=None, help="epochs for the estimate (default: the preset's)")
+    g.add_argument("--n-train", type=int, default=2304, help="training cycles per epoch (default 2304)")
+    g.add_argument("--threads", type=int, default=2)
+    g.add_argument("--json", default=None, help="write the measurement here")
     args = ap.parse_args(argv)
+    if args.rate:
+        from .errors import PdckdError
+
+        try:
+            return _rate_main(args)
+        except (PdckdError, ValueError) as e:
+            print(f"python -m pdckd.flops: error: {e}", file=sys.stderr)
+            return 2
     models = [(f"teacher/{k}", Teacher(v)) for k, v in TEACHER_PRESETS.items() if not (args.skip_paper and k == "paper")]
     models += [(f"student/H{h}", Student(StudentConfig(hidden=h))) for h in (64, 128, 256)]
     print(f"{'model':16} {'params':>11} {'params(an.)':>11} {'MFLOPs':>10} {'MFLOPs(an.)':>11} "

@@ -111,3 +111,40 @@ def test_model_cost_record():
     c = ModelCost(name="x", params=10, params_analytic=10, flops=100, flops_analytic=100, cwt_flops=30, cwt_in_flops=True)
     assert c.macs == 50 and c.network_flops == 70 and c.network_macs == 35 and c.agree
     assert not replace(c, flops_analytic=99).agree
+
+
+def test_training_step_flops_by_hand_and_the_time_formula():
+    from pdckd.flops import expected_seconds, train_step_rate
+
+    from types import SimpleNamespace
+
+    torch.manual_seed(0)
+    mlp = nn.Sequential(nn.Linear(5, 7), nn.Tanh(), nn.Linear(7, 3))
+    mlp.cfg = SimpleNamespace(n_channels=5)  # what example_input reads
+    r = train_step_rate(mlp, batch=4, steps=2, warmup=0, seq_len=11)
+    rows = 4 * 11
+    fwd = 2 * rows * (5 * 7 + 7 * 3)
+    # backward: layer 2 needs grad of its input (2·rows·7·3) and of its weight (2·rows·7·3); layer 1,
+    # whose input needs no grad, only of its weight (2·rows·5·7)
+    bwd = 2 * rows * (7 * 3 + 7 * 3 + 5 * 7)
+    assert r.flops_per_step == fwd + bwd
+    assert len(r.seconds) == 2 and all(s > 0 for s in r.seconds) and r.rate == r.flops_per_step / r.median_s
+    # T = E · ceil(N / B) · F / R: 10 epochs of 2304 cycles at batch 64 = 360 steps
+    assert expected_seconds(2e9, 1e12, 10, 2304, 64) == pytest.approx(360 * 2e-3, rel=1e-12)
+    assert expected_seconds(1.0, 1.0, 1, 65, 64) == 2.0  # a partial last batch is a step
+
+
+def test_rate_cli_on_the_quick_teacher(tmp_path, capsys):
+    from pdckd.flops import main
+
+    rc = main(["--rate", "--teacher", "quick", "--train-preset", "quick", "--steps", "2", "--device", "cpu",
+               "--threads", "1", "--json", str(tmp_path / "r.json")])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "achieved rate R =" in out and "T = E·⌈N/B⌉·F_step/R" in out
+    doc = json.loads((tmp_path / "r.json").read_text())
+    assert doc["batch"] == 32 and doc["amp"] is False and doc["rate_flops_per_s"] > 0
+    # the counted step is more than one forward pass (backward counted too) and at most 3 of them
+    fwd = count_flops(Teacher(TEACHER_PRESETS["quick"]), torch.randn(32, T, 24))
+    assert fwd < doc["flops_per_step"] <= 3 * fwd
+    assert main(["--rate", "--device", "cuda:7"]) == 2 or torch.cuda.device_count() > 7
