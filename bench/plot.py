@@ -92,3 +92,31 @@ def pareto_png(rows: list[dict], path: str | os.PathLike, title: str = "") -> Pa
         return _save(fig, path)
     finally:
         plt.close(fig)
+
+
+def fronts_png(rows: list[dict], path: str | os.PathLike, title: str = "") -> Path:
+    """Test R² (mean of joints; bars: 95 % CI over seeds) against onnxruntime p50 latency (bars: 95 %
+    CI of the median), one front per variant, sizes annotated."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    labels = {"M0": "labels only (M0)", "M3": "PDC-KD (M3)"}
+    for v in sorted({r["variant"] for r in rows}):
+        pts = sorted((r for r in rows if r["variant"] == v), key=lambda r: r["hidden"])
+        x = [r["p50_us"] for r in pts]
+        y = [r["r2_mean"] for r in pts]
+        xerr = [[r["p50_us"] - r["p50_ci95_us"][0] for r in pts], [r["p50_ci95_us"][1] - r["p50_us"] for r in pts]]
+        yerr = [r["r2_ci95"] or 0.0 for r in pts]
+        ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt="o-", capsize=3, label=labels.get(v, v))
+        for r in pts:
+            ax.annotate(f"H={r['hidden']}", (r["p50_us"], r["r2_mean"]), xytext=(4, -11), textcoords="offset points",
+                        fontsize=7)
+    ax.set_xscale("log")
+    ax.set_xlabel("onnxruntime fp32 latency per cycle, µs (batch 1, p50)")
+    ax.set_ylabel("test R² (mean of joints), 95 % CI over seeds")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title(title or "student size fronts", fontsize=8)
+    try:
+        return _save(fig, path)
+    finally:
+        plt.close(fig)

@@ -127,10 +127,23 @@ def cv_pct(values: Iterable[float]) -> float | None:
     return 100.0 * s["sd"] / abs(s["mean"])
 
 
-def paired(a: dict[int, float], b: dict[int, float]) -> dict:
-    """Mean paired difference a − b over the seeds both have, with its 95 % CI half-width."""
+def t_ci95(sd: float | None, n: int) -> float | None:
+    """95 % CI half-width of a mean of n values with sample sd: t(0.975, n−1)·sd/√n (None for n < 2)."""
     from scipy import stats as sps
 
+    if n < 2 or sd is None:
+        return None
+    return float(sps.t.ppf(0.975, n - 1) * sd / math.sqrt(n))
+
+
+def mean_ci(values: Iterable[float]) -> dict:
+    """:func:`stat` plus ``ci95``, the half-width of the 95 % CI of the mean."""
+    s = stat(values)
+    return {**s, "ci95": t_ci95(s["sd"], s["n"])}
+
+
+def paired(a: dict[int, float], b: dict[int, float]) -> dict:
+    """Mean paired difference a − b over the seeds both have, with its 95 % CI half-width."""
     seeds = sorted(s for s in a if s in b and np.isfinite(a[s]) and np.isfinite(b[s]))
     d = np.asarray([a[s] - b[s] for s in seeds], dtype=np.float64)
     n = int(d.size)
@@ -138,8 +151,7 @@ def paired(a: dict[int, float], b: dict[int, float]) -> dict:
            "sd": float(d.std(ddof=1)) if n > 1 else None, "ci95": None,
            "a_mean": float(np.mean([a[s] for s in seeds])) if n else None,
            "b_mean": float(np.mean([b[s] for s in seeds])) if n else None}
-    if n > 1:
-        out["ci95"] = float(sps.t.ppf(0.975, n - 1) * out["sd"] / math.sqrt(n))
+    out["ci95"] = t_ci95(out["sd"], n)
     return out
 
 
@@ -647,6 +659,58 @@ def tableA3(R: dict, C: Claims) -> tuple[dict, str]:
               verdict_threshold(frac, None if frac is None else frac < 10.0, m3["n_seeds"]), metric="overhead_pct",
               ours={"fisher_plus_svd_pct_of_training": frac}, paper={"pct": 100 * 0.52 / 166.1},
               criterion="(Fisher + SVD) < 10 % of the student's training time")
+    return out, "\n\n".join(md)
+
+
+# ================================================================================= KD gain vs student size
+
+KD_SIZE_METRICS = (("r2", "ΔR²", +1), ("rmse", "ΔRMSE", -1), ("pce", "ΔPCE", -1), ("peak_error_mean", "ΔPeak Error", -1))
+KD_SIZE_TITLE = "KD gain vs student size"
+
+
+def size_group(variant: str, hidden: int) -> str:
+    """Name of the report group of ``variant`` at student size ``hidden`` (pdckd-report --sizes)."""
+    return f"{variant}-h{hidden}"
+
+
+def kd_size_cells(R: dict, sizes: Iterable[int], base_hidden: int) -> dict[int, dict[str, dict[int, dict]]]:
+    """{hidden: {"M0"|"M3": {seed: test metrics of the student}}} from a report's runs; the preset's
+    own size is the protocol's M0/M3 groups, the others the ``M0-h<H>``/``M3-h<H>`` groups."""
+    cells = {}
+    for h in sizes:
+        cells[int(h)] = {v: {s: r["test"]["student"] for s, r in ok_runs(R, v if h == base_hidden else size_group(v, h)).items()}
+                         for v in ("M0", "M3")}
+    return cells
+
+
+def kd_gain_by_size(cells: dict[int, dict[str, dict[int, dict]]], C: Claims | None = None) -> tuple[dict, str]:
+    """The table "KD gain vs student size": PDC-KD (M3) minus labels only (M0), paired by seed, per
+    student size and joint, for R², RMSE, PCE and the mean peak error (± 95 % CI, * = excludes 0).
+
+    Args:
+        cells: {hidden: {"M0": {seed: test metrics}, "M3": {seed: test metrics}}}; metrics as
+            pdckd.metrics.evaluate returns them (per-joint lists).
+        C: if given, one claim per size and joint ("PDC-KD raises R² over labels only").
+    """
+    out, rows = {}, []
+    for h in sorted(cells):
+        m0, m3 = cells[h].get("M0", {}), cells[h].get("M3", {})
+        for j, jn in enumerate(JOINTS):
+            get = lambda key: (lambda t: t[key][j])
+            cell = {key: paired(by_seed(m3, get(key)), by_seed(m0, get(key))) for key, _, _ in KD_SIZE_METRICS}
+            r2m0, r2m3 = (stat(by_seed(x, get("r2")).values()) for x in (m0, m3))
+            out[f"h{h}/{jn}"] = {"hidden": h, "joint": jn, "M0_r2": r2m0, "M3_r2": r2m3, **cell}
+            rows.append([str(h) if j == 0 else "", jn, fs(r2m0, 4), fs(r2m3, 4),
+                         *(fd(cell[key], METRIC_DIGITS[key]) for key, _, _ in KD_SIZE_METRICS)])
+            if C is not None:
+                C.add(KD_SIZE_TITLE, f"PDC-KD (M3) raises R² over labels only (M0) at hidden {h}",
+                      verdict_better(cell["r2"], +1), joint=jn, metric="r2", ours=cell["r2"],
+                      criterion="paired ΔR² > 0, CI excludes 0")
+    n = sorted({len(c.get(v, {})) for c in cells.values() for v in ("M0", "M3")})
+    md = [f"Test split; M3 − M0 paired by seed (same seed ⇒ same teacher and data order), ± = 95 % CI half-width "
+          f"(t, n − 1 d.o.f.), * = CI excludes 0; seeds per cell: {', '.join(map(str, n)) or '0'}. Better is "
+          "ΔR² > 0 and ΔRMSE, ΔPCE, ΔPeak Error < 0.",
+          md_table(["hidden", "joint", "M0 R²", "M3 R²", *(lab for _, lab, _ in KD_SIZE_METRICS)], rows)]
     return out, "\n\n".join(md)
 
 

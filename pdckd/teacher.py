@@ -217,11 +217,20 @@ def _cwt(n_scales: int, **kw) -> CWTConfig:
 #: (synthetic val R² hip/knee/ankle after 30 epochs: 0.80/0.86/0.96 vs 0.77/0.86/0.96; a GRU-128
 #: student on labels alone: 0.74/0.79/0.91).
 #: ``quick``: seconds, for tests.
+#: ``large``: the candidate ≥ 1.5 M-parameter teacher of issue 11 (not yet trained or shipped; the
+#: main job keeps ``default``): 2.03 M parameters (95.4 % fewer in the hidden-128 student), 591
+#: MFLOPs per cycle (31 of them the CWT), 32 scales, three residual stages (32/64/128 channels) and
+#: two 256-wide attention blocks. Chosen by measurement among four candidates of 1.5-2.0 M
+#: parameters (docs/results/2026-12-15_large_teacher_candidates.md): it has the most scales and
+#: attention width per second of training step; a 1.52 M attention-heavy variant missed the 94 %
+#: reduction and a CNN-heavy 1.71 M one cost 1.5x the FLOPs.
 TEACHER_PRESETS: dict[str, TeacherConfig] = {
     "quick": TeacherConfig(cwt=_cwt(8), stem_width=8, stem_stride=2, widths=(8,), d_model=32, n_heads=2,
                            n_layers=1, ffn_mult=2, dropout=0.0),
     "default": TeacherConfig(cwt=_cwt(16), stem_width=16, stem_stride=2, widths=(16, 32), d_model=64,
                              n_heads=4, n_layers=1, ffn_mult=2, dropout=0.1),
+    "large": TeacherConfig(cwt=_cwt(32), stem_width=32, stem_stride=2, widths=(32, 64, 128), d_model=256,
+                           n_heads=8, n_layers=2, ffn_mult=4, dropout=0.1),
     "paper": TeacherConfig(cwt=_cwt(115), stem_width=16, stem_stride=2, widths=(16, 32, 64), blocks_per_stage=1,
                            d_model=800, n_heads=8, n_layers=4, ffn_mult=4, dropout=0.1),
 }

@@ -54,13 +54,77 @@ def test_checkpoint_without_metrics_or_duplicate_is_refused(tmp_path, capsys):
     assert rc == 2 and "second checkpoint with hidden 16" in out.err
 
 
-@pytest.mark.slow
-def test_sweep_by_training_quick_preset(tmp_path, capsys):
-    rc, out = _main(["--hidden", "8", "16", "--preset", "quick", "--epochs", "1", "--teacher-epochs", "1",
-                     "--out", str(tmp_path / "runs"), "--runs", "20", "--json", str(tmp_path / "p.json")], capsys)
+# ------------------------------------------------------------------ fronts mode, deployable-size rule
+
+
+def _row(h, r2, p99, params=None):
+    return {"hidden": h, "r2_mean": r2, "p99_us": p99, "params": params if params is not None else h * h}
+
+
+@pytest.mark.parametrize("front,tol,budget,want,best", [
+    # saturating front: 64 is within 0.01 of the best (128), 32 is not
+    ([_row(16, 0.80, 100), _row(32, 0.88, 150), _row(64, 0.925, 250), _row(128, 0.93, 600)], 0.01, 1000, 64, 128),
+    # a larger tolerance moves the choice down the front
+    ([_row(16, 0.80, 100), _row(32, 0.88, 150), _row(64, 0.925, 250), _row(128, 0.93, 600)], 0.06, 1000, 32, 128),
+    # the best size misses the budget: the best *within* it sets the bar
+    ([_row(16, 0.80, 100), _row(32, 0.88, 150), _row(64, 0.90, 900), _row(128, 0.95, 1400)], 0.01, 1000, 64, 64),
+    # non-monotone front (the largest overfits): the smallest size near the best, not the largest
+    ([_row(16, 0.91, 100), _row(32, 0.92, 150), _row(64, 0.95, 250), _row(128, 0.94, 600)], 0.01, 1000, 64, 64),
+    # no budget at all
+    ([_row(16, 0.80, 100), _row(128, 0.95, 5000)], 0.01, None, 128, 128),
+])
+def test_deployable_size_rule_on_synthetic_fronts(front, tol, budget, want, best):
+    rec = pareto.choose_deployable(front, tol, budget)
+    assert rec["hidden"] == want and rec["best_hidden"] == best
+    assert rec["excluded_by_latency"] == sorted(r["hidden"] for r in front if budget is not None and r["p99_us"] > budget)
+
+
+def test_deployable_rule_refuses_when_nothing_fits():
+    with pytest.raises(pareto.ParetoError, match=r"latency budget of 50 µs.*hidden 16 at 100 µs"):
+        pareto.choose_deployable([_row(16, 0.8, 100), _row(32, 0.9, 200)], 0.01, 50)
+    with pytest.raises(pareto.ParetoError, match="empty front"):
+        pareto.choose_deployable([], 0.01, 1000)
+
+
+def test_median_ci95_covers_the_median_95_percent_of_the_time():
+    import numpy as np
+
+    assert pareto.median_ci95(np.arange(1, 101)) == (41.0, 61.0)  # ranks 50 ∓ 9.8 of 1..100, by hand
+    rng = np.random.default_rng(0)
+    true_median = np.log(2)  # of Exp(1), skewed like latencies
+    hits = sum(lo <= true_median <= hi for lo, hi in (pareto.median_ci95(rng.exponential(size=200)) for _ in range(2000)))
+    # 2000 draws: binomial sd of the coverage 0.005; the normal approximation gives ~0.95-0.96
+    assert 0.93 <= hits / 2000 <= 0.975
+
+
+def test_fronts_by_training_quick_preset(tmp_path, capsys):
+    import numpy as np
+
+    rc, out = _main(["--hidden", "8", "16", "--variants", "M0", "M3", "--seeds", "2", "--preset", "quick",
+                     "--epochs", "1", "--teacher-epochs", "1", "--out", str(tmp_path / "runs"), "--runs", "20",
+                     "--threads", "1", "--json", str(tmp_path / "f.json"), "--png", str(tmp_path / "f.png")], capsys)
     assert rc == 0, out.err
-    doc = json.loads((tmp_path / "p.json").read_text())
-    assert [r["hidden"] for r in doc["rows"]] == [8, 16] and doc["accuracy"]["source"] == "trained"
-    assert all(r["train"]["student_epochs"] == 1 for r in doc["rows"])
-    # the teacher was trained once and reused
-    assert (tmp_path / "runs" / "h16" / "teacher.pt").is_file()
+    doc = json.loads((tmp_path / "f.json").read_text())
+    assert doc["schema"] == "pdckd-bench-pareto-fronts"
+    assert [(r["variant"], r["hidden"]) for r in doc["fronts"]] == [("M0", 8), ("M0", 16), ("M3", 8), ("M3", 16)]
+    runs = tmp_path / "runs"
+    for r in doc["fronts"]:  # the front's R² is the mean over seeds of each run's joint-mean test R²
+        per = [np.mean(json.loads((runs / f"seed{s}" / r["variant"] / f"h{r['hidden']}" / "metrics.json").read_text())
+                       ["test"]["student"]["r2"]) for s in (0, 1)]
+        assert r["r2_mean"] == pytest.approx(np.mean(per), rel=1e-12) and r["seeds"] == [0, 1]
+        assert r["p50_ci95_us"][0] <= r["p50_us"] <= r["p50_ci95_us"][1]
+    # KD gain: M3 − M0 paired by seed, recomputed here from the runs' own metrics files
+    for h in (8, 16):
+        d = [json.loads((runs / f"seed{s}" / "M3" / f"h{h}" / "metrics.json").read_text())["test"]["student"]["rmse"][1]
+             - json.loads((runs / f"seed{s}" / "M0" / f"h{h}" / "metrics.json").read_text())["test"]["student"]["rmse"][1]
+             for s in (0, 1)]
+        cell = doc["kd_gain_by_size"][f"h{h}/knee"]["rmse"]
+        assert cell["n"] == 2 and cell["delta"] == pytest.approx(np.mean(d), rel=1e-12)
+    assert doc["recommendation"]["hidden"] in (8, 16)
+    assert "KD gain vs student size" in out.out and "deployable: hidden" in out.out
+    assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
+    # one teacher per seed: seed 1's runs share seed 1's teacher, which is not seed 0's
+    t = {(s, v, h): (runs / f"seed{s}" / v / f"h{h}" / "teacher.pt").read_bytes()
+         for s in (0, 1) for v in ("M0", "M3") for h in (8, 16)}
+    assert len({t[k] for k in t if k[0] == 0}) == 1 and len({t[k] for k in t if k[0] == 1}) == 1
+    assert t[(0, "M0", 8)] != t[(1, "M0", 8)]

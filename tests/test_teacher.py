@@ -136,10 +136,21 @@ def test_quick_preset_learns_in_seconds():
 
 
 def test_presets_are_configs():
-    assert set(TEACHER_PRESETS) == {"quick", "default", "paper"}
+    assert set(TEACHER_PRESETS) == {"quick", "default", "large", "paper"}
     assert TEACHER_PRESETS["paper"].cwt.n_scales == 115  # the paper's scale count
     for cfg in TEACHER_PRESETS.values():
         assert cfg.anchor_dim == 256 and cfg.n_joints == 3 and cfg.n_channels == 24
+
+
+def test_large_preset_is_the_issue_11_candidate():
+    from pdckd.flops import count_params
+    from pdckd.student import Student, StudentConfig
+
+    n_t = count_params(Teacher(TEACHER_PRESETS["large"]))
+    n_s = count_params(Student(StudentConfig(hidden=128)))
+    assert n_t >= 1_500_000 and 1 - n_s / n_t >= 0.94, (n_t, n_s)  # issue 11: ≥ 1.5 M, ≥ 94 % reduction
+    assert n_t * 4 <= 25e6  # float32 weights fit the 25 MB budget of models/
+    assert count_params(Teacher(TEACHER_PRESETS["default"])) == 79_747  # the shipped default is unchanged
 
 
 def test_exports_to_onnx_with_dynamic_batch(tmp_path):
