@@ -119,8 +119,12 @@ def _student_params(specs: list[rr.RunSpec]) -> dict[str, int]:
 
 def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 1, threads: int | None = None,
              data: str = "synthetic", student_epochs: int | None = None, teacher_epochs: int | None = None,
-             bench: str = "auto", progress: bool = True, echo: Callable[[str], None] = print) -> dict:
-    """Plan, run what is not cached, and write DIR/report.md, DIR/report.json, DIR/figures/*.png."""
+             bench: str = "auto", progress: bool = True, echo: Callable[[str], None] = print,
+             sizes: tuple[int, ...] = (), teacher_preset: str | None = None) -> dict:
+    """Plan, run what is not cached, and write DIR/report.md, DIR/report.json, DIR/figures/*.png.
+
+    ``sizes``: extra student sizes for the table "KD gain vs student size" (M0 and M3 at each);
+    ``teacher_preset``: teacher architecture instead of the preset's (e.g. ``large``)."""
     from tqdm.auto import tqdm
 
     from .data.source import load_cycles
@@ -143,7 +147,15 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
             echo(f"pdckd-report: {workers} × {threads} threads exceeds {cores} cores: using {max(1, cores // workers)}")
         threads = max(1, cores // workers)
     seed_list = list(range(seeds))
-    specs = rr.protocol(preset, seed_list, student_epochs=student_epochs, teacher_epochs=teacher_epochs)
+    if teacher_preset is not None:
+        from .teacher import teacher_preset as _check_teacher_preset
+
+        try:
+            _check_teacher_preset(teacher_preset)
+        except ValueError as e:
+            raise rr.ReportError(str(e)) from e
+    specs = rr.protocol(preset, seed_list, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
+                        sizes=tuple(sizes), teacher_preset=teacher_preset)
     cycles, desc = load_cycles(data, size=specs[0].cfg.data_size)
     data_path, fp = rr.stage_data(cycles, out)
     teacher_cfg = {s: next(sp.cfg for sp in specs if sp.seed == s) for s in seed_list}
@@ -190,6 +202,8 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     R = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
          "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
          "preset": preset, "seeds": seed_list, "groups": list(rr.GROUPS),
+         "sizes": sorted({*map(int, sizes), specs[0].cfg.student.hidden}) if sizes else [],
+         "base_hidden": specs[0].cfg.student.hidden, "teacher_preset": specs[0].cfg.teacher_preset,
          "epochs": {"student": specs[0].cfg.student_epochs, "teacher": specs[0].cfg.teacher_epochs},
          "data": {**desc, "fingerprint": fp, "file": str(data_path.relative_to(out))},
          "n_cycles": {s: int((cycles.split == i).sum()) for i, s in enumerate(("train", "val", "test"))},
@@ -282,8 +296,10 @@ def build_report(R: dict, out: Path, test) -> str:
 
     C = rt.Claims()
     tables = {}
+    kd_size = lambda R, C: rt.kd_gain_by_size(rt.kd_size_cells(R, R["sizes"], R["base_hidden"]), C)
     for key, fn in (("table1", rt.table1), ("table2", rt.table2), ("table3", rt.table3), ("table4", rt.table4),
-                    ("table6", rt.table6), ("tableA3", rt.tableA3), ("tableA4", rt.tableA4)):
+                    ("table6", rt.table6), ("tableA3", rt.tableA3), ("tableA4", rt.tableA4),
+                    *((("kd_size", kd_size),) if R.get("sizes") else ())):
         try:
             tables[key] = fn(R, C)
         except Exception as e:  # a table that cannot be built is reported, never silently dropped
@@ -335,6 +351,8 @@ def build_report(R: dict, out: Path, test) -> str:
               "table6": "Table 6 — baselines",
               "tableA3": "Table A3 — offline overhead",
               "tableA4": "Table A4 — noise sensitivity"}
+    if "kd_size" in tables:
+        titles["kd_size"] = f"{rt.KD_SIZE_TITLE} — PDC-KD (M3) minus labels only (M0)"
     for key, title in titles.items():
         s += [f"## {title}", "", f"_{rt.DIFFERENT_DATA}._", "", tables[key][1], "", _claims_for(C, title.split(" — ")[0]), ""]
     s += ["## Figures", "", f"_{rt.DIFFERENT_DATA}._", ""]
@@ -446,6 +464,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--teacher-epochs", type=int, default=None, help="override the preset's")
     p.add_argument("--bench", default="auto", choices=BENCH_MODES,
                    help="latency measurement of Table 2: auto = tiny for quick, full otherwise; off = params/FLOPs only")
+    p.add_argument("--sizes", type=int, nargs="+", default=(),
+                   help="also train M0 and M3 at these student sizes (e.g. 16 32 64 128) for the table "
+                        "'KD gain vs student size'")
+    p.add_argument("--teacher-preset", default=None, help="teacher architecture instead of the preset's (e.g. large)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -458,7 +480,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         res = generate(args.out, args.preset, args.seeds, workers=args.workers, threads=args.threads, data=args.data,
                        student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs, bench=args.bench,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, sizes=tuple(args.sizes), teacher_preset=args.teacher_preset)
     except (PdckdError, ValueError) as e:
         print(f"pdckd-report: error: {e}", file=sys.stderr)
         return 2

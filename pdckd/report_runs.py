@@ -92,15 +92,37 @@ class RunSpec:
         return self.cfg.run_key()
 
 
+#: the variants trained at every extra student size of ``pdckd-report --sizes`` (KD gain vs size)
+SIZE_VARIANTS = ("M0", "M3")
+
+
 def protocol(preset: str, seeds: list[int], *, student_epochs: int | None = None,
-             teacher_epochs: int | None = None, groups: tuple[str, ...] = tuple(GROUPS)) -> list[RunSpec]:
-    """Every run of the protocol. Epoch overrides apply to every group alike (never per variant)."""
+             teacher_epochs: int | None = None, groups: tuple[str, ...] = tuple(GROUPS),
+             sizes: tuple[int, ...] = (), teacher_preset: str | None = None) -> list[RunSpec]:
+    """Every run of the protocol. Epoch overrides apply to every group alike (never per variant).
+
+    ``sizes``: extra student hidden sizes; each adds an M0 and an M3 group ``M0-h<H>``/``M3-h<H>``
+    (report_tables.size_group) with the same teacher, data and schedule. The preset's own size is
+    already the protocol's M0/M3 groups and adds nothing."""
+    from dataclasses import replace
+
+    from .report_tables import size_group
+
     unknown = [g for g in groups if g not in GROUPS]
     if unknown:
         raise ReportError(f"unknown run groups {unknown}; expected some of {list(GROUPS)}")
-    return [RunSpec(g, s, make_config(preset, seed=s, student_epochs=student_epochs,
-                                      teacher_epochs=teacher_epochs, **GROUPS[g]))
-            for s in seeds for g in groups]
+    if any(int(h) < 1 for h in sizes):
+        raise ReportError(f"--sizes must be >= 1, got {list(sizes)}")
+    mk = lambda s, g: make_config(preset, seed=s, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
+                                  teacher_preset=teacher_preset, **GROUPS[g])
+    specs = [RunSpec(g, s, mk(s, g)) for s in seeds for g in groups]
+    base = make_config(preset).student.hidden
+    for s in seeds:
+        for h in sorted({int(h) for h in sizes} - {base}):
+            for v in SIZE_VARIANTS:
+                cfg = mk(s, v)
+                specs.append(RunSpec(size_group(v, h), s, replace(cfg, student=replace(cfg.student, hidden=h))))
+    return specs
 
 
 def run_dir(out: Path, spec: RunSpec) -> Path:

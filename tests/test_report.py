@@ -124,6 +124,29 @@ def test_rerun_reuses_cached_runs_and_retries_the_failed_one(first):
     assert time.perf_counter() - t0 < 60
 
 
+def test_kd_gain_vs_student_size_table(first):
+    """--sizes adds M0/M3 runs at other student sizes (the cached runs are not retrained) and the
+    table "KD gain vs student size"; one cell recomputed here from the runs' own numbers."""
+    out = first[0]
+    rc = main([*ARGS, "--sizes", "8", "32", "--out", str(out)])
+    assert rc in (0, 1)  # 1 only if the broken run of the first report is still broken
+    R = _strict_json(out / "report.json")
+    assert R["sizes"] == [8, 32] and R["base_hidden"] == 32
+    assert sorted(R["jobs_run_now"]) in (sorted(f"{v}-h8/seed{s}" for v in ("M0", "M3") for s in (0, 1)),
+                                         sorted([*(f"{v}-h8/seed{s}" for v in ("M0", "M3") for s in (0, 1)), BROKEN]))
+    assert R["runs"]["M3-h8/seed1"]["config"]["student"]["hidden"] == 8
+    t = R["tables"]["kd_size"]
+    for h, m0, m3 in ((8, "M0-h8", "M3-h8"), (32, "M0", "M3")):  # the preset's size is the M0/M3 groups
+        d = [R["runs"][f"{m3}/seed{s}"]["test"]["student"]["peak_error_mean"][2]
+             - R["runs"][f"{m0}/seed{s}"]["test"]["student"]["peak_error_mean"][2] for s in (0, 1)]
+        cell = t[f"h{h}/ankle"]["peak_error_mean"]
+        np.testing.assert_allclose(cell["delta"], np.mean(d), rtol=1e-12, atol=1e-15)  # float rounding only
+        assert cell["n"] == 2 and cell["ci95"] is not None
+    md = (out / "report.md").read_text()
+    assert "## KD gain vs student size" in md and "ΔPeak Error" in md
+    assert sum(c["table"] == "KD gain vs student size" for c in R["claims"]) == 2 * 3  # sizes × joints
+
+
 def test_workers_that_die_or_raise_are_reported(tmp_path):
     """A worker killed by a signal, one that exits without an outcome, one that raises: all three
     recorded as failed with the reason; the pool goes on to the end."""
