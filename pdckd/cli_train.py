@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--student-epochs", type=int, default=None)
     p.add_argument("--teacher-epochs", type=int, default=None)
     p.add_argument("--hidden", type=int, default=None, help="student GRU hidden size")
+    p.add_argument("--teacher-preset", default=None,
+                   help="teacher architecture instead of the preset's (pdckd.teacher.TEACHER_PRESETS, e.g. large)")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--json", action="store_true", help="print the metrics JSON instead of a table")
     return p
@@ -60,7 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     from .config import make_config
     from .data.source import load_cycles
     from .device import DeviceError, resolve_amp, select_device
-    from .errors import PdckdError
+    from .errors import PdckdError, TrainingError
+    from .teacher import teacher_preset
     from .train import run
 
     torch.set_num_threads(args.threads)
@@ -77,8 +80,14 @@ def main(argv: list[str] | None = None) -> int:
             print(f"pdckd-train: device {device}, bf16 autocast {'on' if amp else 'off'}"
                   + (f", {dinfo.world_size} processes ({dinfo.backend})" if dinfo.world_size > 1 else ""),
                   file=sys.stderr, flush=True)
+        if args.teacher_preset is not None:
+            try:
+                teacher_preset(args.teacher_preset)
+            except ValueError as e:
+                raise TrainingError(str(e)) from e
         cfg = make_config(args.preset, variant=args.variant, physics=args.physics, baseline=args.baseline,
-                          seed=args.seed, student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs)
+                          seed=args.seed, student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs,
+                          teacher_preset=args.teacher_preset)
         if args.hidden is not None:
             cfg = replace(cfg, student=replace(cfg.student, hidden=args.hidden))
         data, desc = load_cycles(args.data, size=cfg.data_size)

@@ -88,3 +88,21 @@ def test_normalization_refuses_dead_channels():
     x[:, :, 5] = 1.0
     with pytest.raises(ValueError, match="pelvis_gyro_z"):
         normalization_stats(x)
+
+
+def test_cli_trains_with_the_large_teacher_preset(cycles, tmp_path, capsys):
+    """--teacher-preset large (issue 11 candidate) end to end on the quick data: the teacher saved is
+    that architecture, and the metrics say so."""
+    from pdckd.checkpoint import read_checkpoint
+    from pdckd.cli_train import main
+    from pdckd.teacher import TEACHER_PRESETS, TeacherConfig
+
+    data = tmp_path / "c.npz"
+    cycles.save(data)
+    rc = main(["--preset", "quick", "--data", str(data), "--out", str(tmp_path / "r"), "--teacher-preset", "large",
+               "--teacher-epochs", "1", "--student-epochs", "1", "--threads", "2", "--no-progress", "--device", "cpu"])
+    assert rc == 0, capsys.readouterr().err
+    ck = read_checkpoint(tmp_path / "r" / "teacher.pt", expect_format="pdckd-teacher")
+    assert TeacherConfig(**ck["config"]) == TEACHER_PRESETS["large"]
+    m = __import__("json").loads((tmp_path / "r" / "metrics.json").read_text())
+    assert m["config"]["teacher_preset"] == "large" and m["runtime"]["device"] == "cpu"
