@@ -11,6 +11,11 @@ Both stages are resumable: after every epoch the full state (modules, optimiser,
 history, best weights) is written atomically, and a restarted run with the same config continues
 from the last finished epoch. Shuffling uses a generator seeded by (seed, epoch), so a resumed run
 sees the same batches as an uninterrupted one.
+
+Devices and processes: ``run(..., device=, amp=)`` trains on any torch device (pdckd.device: the
+selection and the one bf16 dtype policy), the data moved there once per stage; under ``torchrun``
+each stage runs in DistributedDataParallel (pdckd.distributed: how a batch is split, what stays
+identical to one process) and only rank 0 writes files.
 """
 
 from __future__ import annotations
