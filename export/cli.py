@@ -57,6 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--int8-rmse-rel", type=float, default=Budget.int8_rmse_rel, help="int8 RMSE increase budget (relative)")
     p.add_argument("--int8-r2-drop", type=float, default=Budget.int8_r2_drop, help="int8 R^2 drop budget")
     p.add_argument("--min-compression", type=float, default=Budget.int8_min_compression, help="fp32/int8 bytes, at least")
+    p.add_argument("--acc-full-scale-g", type=float, default=16.0,
+                   help="accelerometer range recorded in the manifest, g (default 16): the runtime refuses input beyond it")
+    p.add_argument("--gyro-full-scale-dps", type=float, default=2000.0,
+                   help="gyroscope range recorded in the manifest, deg/s (default 2000)")
     p.add_argument("--no-plot", action="store_true", help="skip latency.png")
     p.add_argument("--json", action="store_true", help="print machine-readable JSON instead of the table")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress to stderr")
@@ -127,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
             budget=Budget(args.max_abs, args.int8_rmse_rel, args.int8_r2_drop, args.min_compression),
             reference_cycles=args.reference_cycles, max_val_cycles=args.max_val_cycles,
             latency_runs=args.latency_runs, threads=args.threads, default_variant=args.default_variant,
-            force=args.force, plot=not args.no_plot)
+            force=args.force, plot=not args.no_plot, acc_full_scale_g=args.acc_full_scale_g,
+            gyro_full_scale_dps=args.gyro_full_scale_dps)
         from .outdir import check_out_dir
 
         check_out_dir(out, force=args.force)  # fail fast, before loading data

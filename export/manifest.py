@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 FORMAT = "pdckd-onnx"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: full_scale, input_stats, the steps model, metadata_props in every .onnx
 MANIFEST_NAME = "manifest.json"
 
 
@@ -41,6 +41,37 @@ def versions() -> dict[str, str]:
 
     return {"pdckd": __version__, "torch": torch.__version__, "onnx": onnx.__version__,
             "onnxruntime": onnxruntime.__version__, "numpy": numpy.__version__, "python": platform.python_version()}
+
+
+def model_metadata(seq_sig: dict, checkpoint_sha256: str | None, full_scale: dict,
+                   format_version: int) -> dict[str, str]:
+    """The contract every exported .onnx carries in ``metadata_props`` (onnxruntime:
+    ``session.get_modelmeta().custom_metadata_map``; shown by model viewers such as Netron), so a
+    gateway handed only the .onnx still knows its inputs. Values are strings (JSON for lists and
+    objects). The manifest stays the verified source: these are not hashed separately."""
+    from ..schema import CHANNEL_UNITS, CHANNELS, JOINTS, SAMPLE_RATE_HZ, SEQ_LEN, TORQUE_UNITS
+
+    return {
+        "pdckd.format": FORMAT, "pdckd.format_version": str(format_version),
+        "pdckd.channels": json.dumps(list(CHANNELS)), "pdckd.channel_units": json.dumps(list(CHANNEL_UNITS)),
+        "pdckd.joints": json.dumps(list(JOINTS)), "pdckd.torque_units": TORQUE_UNITS,
+        "pdckd.seq_len": str(SEQ_LEN), "pdckd.sample_rate_hz": repr(float(SAMPLE_RATE_HZ)),
+        "pdckd.full_scale": json.dumps(full_scale), "pdckd.source_checkpoint_sha256": checkpoint_sha256 or "",
+        "pdckd.cycle_signature": json.dumps(seq_sig),
+        "pdckd.note": "inputs are raw units in channel order; manifest.json beside this file is the verified source",
+    }
+
+
+def stamp_metadata(path: Path, props: dict[str, str]) -> None:
+    """Replace the pdckd.* entries of ``metadata_props`` in an .onnx file (weights stay inline)."""
+    import onnx
+
+    model = onnx.load(str(path), load_external_data=False)
+    keep = [(p.key, p.value) for p in model.metadata_props if not p.key.startswith("pdckd.")]
+    del model.metadata_props[:]
+    for k, v in [*keep, *props.items()]:
+        model.metadata_props.add(key=k, value=v)
+    onnx.save_model(model, str(path), save_as_external_data=False)
 
 
 def utc_now() -> str:

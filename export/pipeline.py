@@ -1,7 +1,8 @@
 """The export stage end to end: checkpoint -> folded, checked, quantised, verified ONNX + manifest.
 
-    load (weights_only) -> fold adapter+head -> export fp32 (GRU op) + step model -> MatMul-form GRU
-    -> int8 -> ONNX checker -> parity on validation cycles -> latency -> manifest (last) -> rename into place
+    load (weights_only) -> fold adapter+head -> export fp32 (GRU op) + step model + multi-step model
+    -> MatMul-form GRU -> int8 -> metadata_props stamped into every .onnx -> ONNX checker
+    -> parity on validation cycles -> latency -> manifest (last) -> rename into place
 
 Everything is written into a staging directory beside ``out`` and renamed into place only after
 every check passed (see outdir.py); any failure raises and leaves nothing behind.
@@ -22,15 +23,18 @@ from ..checkpoint import load_student
 from ..data.dataset import GaitCycles
 from ..errors import CheckpointError, DataError
 from ..schema import CHANNEL_UNITS, CHANNELS, JOINTS, SAMPLE_RATE_HZ, SEQ_LEN, TORQUE_UNITS
-from . import gru_ops, latency, onnx_export, parity, quantize
+from ..runtime.plausibility import FullScale, InputStats
+from . import gru_ops, latency, onnx_export, parity, quantize, steps
 from .errors import ExportError, ParityError
 from .fold import FoldedStudent, folded_weights
-from .manifest import FORMAT, FORMAT_VERSION, file_entry, sha256_file, utc_now, versions, write_manifest
+from .manifest import (FORMAT, FORMAT_VERSION, file_entry, model_metadata, sha256_file, stamp_metadata, utc_now,
+                       versions, write_manifest)
 from .outdir import Staging
 
 log = logging.getLogger(__name__)
 
 FP32_FILE, INT8_FILE, STEP_FILE, PLOT_FILE = "student.onnx", "student_int8.onnx", "student_step.onnx", "latency.png"
+STEPS_FILE = "student_steps.onnx"
 DEFAULT_CHOICES = ("auto", "fp32", "int8")
 
 
@@ -52,8 +56,14 @@ class ExportConfig:
     tie_rel: float = 0.05
     force: bool = False
     plot: bool = True
+    acc_full_scale_g: float = 16.0  # sensor ranges recorded in the manifest: beyond them no IMU reads
+    gyro_full_scale_dps: float = 2000.0
 
     def __post_init__(self) -> None:
+        try:
+            self.full_scale
+        except ValueError as e:
+            raise ExportError(f"--acc-full-scale-g / --gyro-full-scale-dps: {e}") from None
         if not onnx_export.MIN_OPSET <= self.opset <= onnx_export.MAX_OPSET:
             raise ExportError(f"--opset {self.opset}: supported opsets are {onnx_export.MIN_OPSET}..{onnx_export.MAX_OPSET}")
         if self.quantize not in quantize.QUANT_MODES:
@@ -67,6 +77,10 @@ class ExportConfig:
         if self.latency_runs < 1 or self.reference_cycles < 1 or self.threads < 1 or self.calib_cycles < 1 \
                 or (self.max_val_cycles is not None and self.max_val_cycles < 1):
             raise ExportError("latency runs, reference/validation/calibration cycles and threads must be >= 1")
+
+    @property
+    def full_scale(self) -> FullScale:
+        return FullScale.from_units(self.acc_full_scale_g, self.gyro_full_scale_dps)
 
     @property
     def form(self) -> str | None:
@@ -142,6 +156,11 @@ def _build(d: Path, folded: FoldedStudent, data: GaitCycles, cfg: ExportConfig, 
     ir = {"fp32": onnx_export.check_onnx(d / FP32_FILE, expect=seq_sig).ir_version}
     onnx_export.save_inline(onnx_export.export_step(folded, opset=cfg.opset), d / STEP_FILE)
     ir["step"] = onnx_export.check_onnx(d / STEP_FILE, expect=step_sig).ir_version
+    w = folded_weights(folded)
+    onnx_export.save_inline(steps.build_steps_model(w, opset=cfg.opset, producer_version=onnx_export._pdckd_version()),
+                            d / STEPS_FILE)
+    ir["steps"] = onnx_export.check_onnx(d / STEPS_FILE, expect=steps.signature(len(w.layers), w.hidden, w.n_channels,
+                                                                                  w.n_joints)).ir_version
     if cfg.form is None:
         return _Built(ir, None, None)
     log.info("building the MatMul-form GRU (%s)", cfg.form)
@@ -166,6 +185,29 @@ def _build(d: Path, folded: FoldedStudent, data: GaitCycles, cfg: ExportConfig, 
     return _Built(ir, mm_path, int8)
 
 
+def _stamp(d: Path, built: _Built, meta: dict[str, str]) -> None:
+    """metadata_props into every shipped .onnx (before hashing: the manifest hashes what ships)."""
+    for variant, name in (("fp32", FP32_FILE), ("int8", INT8_FILE), ("step", STEP_FILE), ("steps", STEPS_FILE)):
+        if variant in built.ir:
+            stamp_metadata(d / name, {**meta, "pdckd.variant": variant})
+
+
+def _input_stats(student, train: GaitCycles) -> dict:
+    """The training statistics the runtime's OOD score uses: the student's own normalisation (computed
+    on the training split) and the distribution of the score over the training cycles."""
+    mean = student.in_mean.detach().cpu().double().numpy()
+    std = student.in_std.detach().cpu().double().numpy()
+    rec = {"source": "training split: the student's input normalisation (in_mean, in_std)",
+           "mean": mean.tolist(), "std": std.tolist(),
+           "ood_score": {"definition": "per cycle: max over samples and channels of |x - mean| / std", "train": {}}}
+    if len(train):
+        sc = InputStats(mean, std, {}).scores(np.asarray(train.x, np.float32)).astype(np.float64)
+        rec["ood_score"]["train"] = {"cycles": int(sc.size), "p50": float(np.quantile(sc, 0.5)),
+                                     "p99": float(np.quantile(sc, 0.99)), "p999": float(np.quantile(sc, 0.999)),
+                                     "max": float(sc.max())}
+    return rec
+
+
 def _verify(d: Path, student, folded: FoldedStudent, built: _Built, x: np.ndarray, y: np.ndarray,
             cfg: ExportConfig) -> parity.ParityReport:
     """Every parity check on the files as written; raises ParityError listing every failure."""
@@ -179,6 +221,8 @@ def _verify(d: Path, student, folded: FoldedStudent, built: _Built, x: np.ndarra
     parity.check_fp32(rep, "onnx_reference_evaluator", parity.run_reference(onnx.load(str(d / FP32_FILE)), x[:k]), y_ref[:k])
     parity.check_fp32(rep, "step_model_rolled",
                       parity.roll_step(parity.session(d / STEP_FILE), x, folded.layers, folded.hidden), y_ref)
+    parity.check_fp32(rep, "steps_model_ragged_rows",
+                      steps.roll_steps(parity.session(d / STEPS_FILE), x, folded.layers, folded.hidden), y_ref)
     if built.matmul is not None:
         parity.check_fp32(rep, f"matmul_{cfg.form}_fp32", parity.run_sequence(parity.session(built.matmul), x), y_ref)
         built.matmul.unlink()  # scratch: verified, not shipped
@@ -229,6 +273,8 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
     with Staging(out, force=cfg.force) as stage:
         d = stage.path
         built = _build(d, folded, data, cfg, seq_sig, step_sig)
+        full_scale = cfg.full_scale.to_dict()
+        _stamp(d, built, model_metadata(seq_sig, ckpt_sha, full_scale, FORMAT_VERSION))
         rep = _verify(d, student, folded, built, x_val, y_val, cfg)
         lat = _measure(d, x_val[:1], L, H, built.int8 is not None, cfg, checkpoint.name)
 
@@ -240,8 +286,12 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
                 "int8_initializers": sorted(quantize.int8_weight_names(built.int8))})
         models["step"] = file_entry(d / STEP_FILE, ir_version=built.ir["step"], inputs=step_sig["inputs"],
                                     outputs=step_sig["outputs"], state={"name": "h_in", "shape": [L, "batch", H], "initial": "zeros"})
+        steps_sig = steps.signature(L, H, len(CHANNELS), len(JOINTS))
+        models["steps"] = file_entry(d / STEPS_FILE, ir_version=built.ir["steps"], inputs=steps_sig["inputs"],
+                                     outputs=steps_sig["outputs"], lengths="seq_lens",
+                                     state={"name": "h_in", "shape": [L, "batch", H], "initial": "zeros"})
         default, rule = _choose_default(cfg, lat, {k: models[k]["bytes"] for k in ("fp32", "int8") if k in models})
-        variants = {k: {"bytes": models[k]["bytes"], "latency": lat[k], **rep.accuracy.get(k, {})} for k in models}
+        variants = {k: {"bytes": models[k]["bytes"], "latency": lat[k], **rep.accuracy.get(k, {})} for k in models if k in lat}
         manifest: dict[str, Any] = {
             "format": FORMAT, "format_version": FORMAT_VERSION, "created_utc": utc_now(),
             "source_checkpoint": {"path": str(checkpoint), "sha256": ckpt_sha, "format_version": ckpt["format_version"]},
@@ -249,6 +299,9 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles, *, cfg
             "channels": list(CHANNELS), "channel_units": list(CHANNEL_UNITS), "joints": list(JOINTS),
             "torque_units": TORQUE_UNITS, "seq_len": SEQ_LEN, "time_axis": "fixed",
             "sample_rate_hz": float(SAMPLE_RATE_HZ), "opset": cfg.opset, "hidden": H, "layers": L,
+            "full_scale": {**full_scale, "rule": "|value| beyond these is not a measurement: predict refuses it, "
+                                                  "streams report 'saturated'"},
+            "input_stats": _input_stats(student, data.select("train")),
             "normalisation": "inside the graph: inputs are raw units (m/s^2, rad/s)",
             "adapter": f"folded into the head (W = W_head W_S, b = W_head b_S + b_head; anchor dim "
                        f"{student.cfg.anchor_dim} absent from the graph)",

@@ -2,7 +2,9 @@
 
     raw IMU cycle (B, 101, 24) float32/64 --ONNX student--> torque (B, 101, 3) N*m/kg [* mass -> N*m]
 
-The model file is verified against the sha256 in ``manifest.json`` before onnxruntime sees it.
+The model file is read once, verified against the sha256 in ``manifest.json``, and those same bytes
+are what onnxruntime loads. ``predict`` refuses input beyond the sensors' full scale (recorded in
+the manifest) and can return each cycle's out-of-distribution score (pdckd.runtime.plausibility).
 One ``InferenceSession`` is built per estimator and shared by all calls: onnxruntime's ``run``
 is thread-safe, and the estimator keeps no per-call state, so concurrent ``predict`` calls from
 several threads give exactly the serial results (tested).
@@ -20,6 +22,7 @@ import numpy as np
 from . import validation
 from .errors import ModelLoadError, ModelOutputError
 from .manifest import Manifest, ModelFile, resolve
+from .plausibility import FullScale, check_full_scale
 from .session import DEFAULT, SessionSettings, make_session
 
 log = logging.getLogger(__name__)
@@ -41,24 +44,31 @@ def check_io(session, mf: ModelFile, inputs: dict[str, int], outputs: dict[str, 
 class TorqueEstimator:
     """Joint torques for whole gait cycles from an exported model directory (or one of its .onnx files).
 
-    ``threads``: onnxruntime intra-op threads (2 helps batches; at batch 1 one thread is as fast,
-    see pdckd.runtime.session). ``variant``: ``"fp32"`` or ``"int8"``; None takes the manifest's
-    ``default_variant``. ``settings`` overrides the measured session defaults.
+    ``threads``: onnxruntime intra-op threads; None takes the measured default
+    (``SessionSettings().intra_op_threads``, see pdckd.runtime.session; retune on your device with
+    ``python -m pdckd.runtime.tune``). ``variant``: ``"fp32"`` or ``"int8"``; None takes the
+    manifest's ``default_variant``. ``settings`` overrides the measured session defaults.
+    ``full_scale``: sensor ranges for the plausibility check; None takes the manifest's.
+
+    Raises ModelLoadError for a missing, corrupt, tampered or old-format model directory.
     """
 
-    def __init__(self, model_dir_or_onnx: str | os.PathLike, *, threads: int = 2, variant: str | None = None,
-                 settings: SessionSettings | None = None):
+    def __init__(self, model_dir_or_onnx: str | os.PathLike, *, threads: int | None = None, variant: str | None = None,
+                 settings: SessionSettings | None = None, full_scale: FullScale | None = None):
         man, mf = resolve(model_dir_or_onnx, variant)
         if mf.variant == STEP_VARIANT:
             raise ModelLoadError(f"{mf.path}: variant {mf.variant!r} is the per-sample model, not a whole-cycle one; "
                                  f"expected e.g. {CYCLE_VARIANTS} (use StepModel or StreamingEstimator(per_sample=True))")
+        base = settings or DEFAULT
         try:
-            self.settings = replace(settings or DEFAULT, intra_op_threads=threads)
+            self.settings = replace(base, intra_op_threads=base.intra_op_threads if threads is None else threads)
         except ValueError as e:
             raise ValueError(f"threads: {e}") from None
         self.manifest: Manifest = man
         self.model_file: ModelFile = mf
-        self._session = make_session(mf.path, self.settings)
+        self.full_scale: FullScale = full_scale or man.full_scale
+        self._limits = self.full_scale.limits(man.channels)  # (C,) float32
+        self._session = make_session(mf, self.settings)
         check_io(self._session, mf, {man.input_name: 3}, {man.output_name: 3})
         self._out_names = [man.output_name]
         log.info("loaded %s (%s, sha256 %s…) with %s", mf.path, mf.variant, mf.sha256[:12], self.settings)
@@ -102,16 +112,47 @@ class TorqueEstimator:
                 f"threads={self.settings.intra_op_threads})")
 
     # ---- inference --------------------------------------------------------------------------------
-    def predict(self, x, *, body_mass=None) -> np.ndarray:
+    def predict(self, x, *, body_mass=None, return_ood: bool = False):
         """Torque for one cycle ``(seq_len, C)`` -> ``(seq_len, J)`` or a batch ``(B, seq_len, C)`` ->
         ``(B, seq_len, J)``; float32 or float64 in raw units (see ``channels``/``channel_units``).
         Returns float32 N*m/kg, or N*m when ``body_mass`` (kg, scalar or one per cycle) is given.
+        With ``return_ood=True`` returns ``(torque, ood)``: each cycle's out-of-distribution score
+        (float, or (B,) float32; see ``ood_score``).
 
-        Raises InvalidInputError for bad shape/dtype/channel count/NaN/inf or body mass, and
-        ModelOutputError if the model produced non-finite torque (never returned).
+        Raises InvalidInputError for bad shape/dtype/channel count/NaN/inf, values beyond the
+        sensors' full scale (naming channel and sample) or a bad body mass, and ModelOutputError if
+        the model produced non-finite torque (never returned).
         """
-        xb, single = validation.cycles(x, self.seq_len, len(self.channels))  # (B, T, C) float32
+        xb, single = self._checked(x)  # (B, T, C) float32
         mass = None if body_mass is None else validation.body_mass(body_mass, xb.shape[0])
+        y = self.predict_checked(xb)
+        if mass is not None:
+            y = (y * mass[:, None, None]).astype(np.float32)
+        y = y[0] if single else y
+        if not return_ood:
+            return y
+        ood = self.manifest.input_stats.scores(xb)  # (B,)
+        return y, (float(ood[0]) if single else ood)
+
+    def ood_score(self, x):
+        """Out-of-distribution score of one cycle (float) or a batch ((B,) float32): the largest
+        ``|x - mean| / std`` over samples and channels, against the training split's per-channel
+        statistics stored in the manifest. The training cycles' own scores are in
+        ``manifest.input_stats.train_score`` (p50/p99/p999/max): above their max, the torque is an
+        extrapolation. Raises InvalidInputError as ``predict`` does."""
+        xb, single = self._checked(x)
+        s = self.manifest.input_stats.scores(xb)
+        return float(s[0]) if single else s
+
+    def _checked(self, x) -> tuple[np.ndarray, bool]:
+        xb, single = validation.cycles(x, self.seq_len, len(self.channels))  # (B, T, C) float32
+        check_full_scale(xb, self._limits, self.channels, self.channel_units)
+        return xb, single
+
+    def predict_checked(self, xb: np.ndarray) -> np.ndarray:
+        """``predict`` for input already validated (float32 C-contiguous (B, T, C), finite, within
+        full scale): the streaming runtimes, whose samples passed their own checks. The output is
+        still checked; returns (B, T, J) float32 N*m/kg."""
         y = self._session.run(self._out_names, {self.manifest.input_name: xb})[0]  # (B, T, J)
         if y.shape != (xb.shape[0], self.seq_len, len(self.joints)):
             raise ModelOutputError(f"{self.path}: model returned shape {y.shape}; expected "
@@ -119,7 +160,4 @@ class TorqueEstimator:
         if not np.isfinite(y).all():
             raise ModelOutputError(f"{self.path}: model produced {int((~np.isfinite(y)).sum())} non-finite torque "
                                    "value(s) for finite input (input far outside the training range?)")
-        y = y.astype(np.float32, copy=False)
-        if mass is not None:
-            y = (y * mass[:, None, None]).astype(np.float32)
-        return y[0] if single else y
+        return y.astype(np.float32, copy=False)

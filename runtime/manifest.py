@@ -2,8 +2,14 @@
 
 A directory holds ``manifest.json`` and the ONNX files it lists, each with its sha256. Nothing is
 trusted before it is checked: the manifest's format and version, the fields the runtime relies on,
-and the hash of the model file about to be loaded. Every failure is a :class:`ModelLoadError`
-naming the file and what was expected.
+and the hash of the model file about to be loaded. A model file is read once; its sha256 is taken
+of those bytes and the same bytes go to onnxruntime (``ModelFile.data``), so what runs is what was
+verified; a model that keeps tensors in external data files is refused. Every failure is a
+:class:`ModelLoadError` naming the file and what was expected.
+
+Format version 2 (pdckd-export since issue 14) adds ``full_scale`` (sensor ranges), ``input_stats``
+(training statistics for the out-of-distribution score) and the ``steps`` model (many grid steps
+of many streams per call). A version-1 manifest is refused with the command that re-exports it.
 """
 
 from __future__ import annotations
@@ -11,17 +17,19 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .errors import ModelLoadError
+from .modelbytes import WireError, external_tensors
+from .plausibility import FullScale, InputStats
 
 MANIFEST_NAME = "manifest.json"
 FORMAT = "pdckd-onnx"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _REQUIRED = ("format", "format_version", "inputs", "outputs", "channels", "joints", "torque_units",
-             "seq_len", "sample_rate_hz", "models")
+             "seq_len", "sample_rate_hz", "models", "full_scale", "input_stats")
 
 
 @dataclass(frozen=True)
@@ -32,6 +40,7 @@ class ModelFile:
     path: Path
     sha256: str
     entry: dict  # the manifest's entry, e.g. {"file", "sha256", "bytes", "state": {...}}
+    data: bytes = field(default=b"", repr=False, compare=False)  # the verified bytes: load these, not the path
 
 
 @dataclass(frozen=True)
@@ -48,6 +57,8 @@ class Manifest:
     input_name: str
     output_name: str
     default_variant: str
+    full_scale: FullScale
+    input_stats: InputStats
     raw: dict
 
     @property
@@ -69,8 +80,8 @@ class Manifest:
             raise ModelLoadError(f"{self.directory / MANIFEST_NAME}: models.{variant}.file {name!r} "
                                  "must be a plain file name inside the model directory")
         path = self.directory / name
-        verify_sha256(path, entry["sha256"])
-        return ModelFile(variant=variant, path=path, sha256=entry["sha256"].lower(), entry=entry)
+        data = read_verified(path, entry["sha256"])
+        return ModelFile(variant=variant, path=path, sha256=entry["sha256"].lower(), entry=entry, data=data)
 
 
 def sha256_file(path: str | os.PathLike, *, chunk: int = 1 << 20) -> str:
@@ -81,13 +92,25 @@ def sha256_file(path: str | os.PathLike, *, chunk: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def verify_sha256(path: Path, expected: str) -> None:
+def read_verified(path: Path, expected: str) -> bytes:
+    """The file's bytes, read once, after checking their sha256 and that the model keeps no tensor
+    in an external data file (onnxruntime would open that one by path, unverified)."""
     if not path.is_file():
         raise ModelLoadError(f"{path}: model file not found (listed in {MANIFEST_NAME})")
-    got = sha256_file(path)
+    data = path.read_bytes()
+    got = hashlib.sha256(data).hexdigest()
     if got != expected.strip().lower():
         raise ModelLoadError(f"{path}: sha256 mismatch: file has {got}, manifest expects {expected} "
                              "(file modified, truncated or from another export)")
+    try:
+        ext = external_tensors(data)
+    except WireError as e:
+        raise ModelLoadError(f"{path}: not a well-formed ONNX protobuf ({e})") from None
+    if ext:
+        raise ModelLoadError(f"{path}: {len(ext)} tensor(s) stored in external data files ({', '.join(ext[:3])}"
+                             f"{', ...' if len(ext) > 3 else ''}); the runtime loads only self-contained models, "
+                             "whose every byte the manifest's sha256 covers (re-export with weights inline)")
+    return data
 
 
 def _io_entry(m: dict, key: str, path: Path) -> dict:
@@ -114,8 +137,11 @@ def read_manifest(directory: str | os.PathLike) -> Manifest:
     if m.get("format") != FORMAT:
         raise ModelLoadError(f"{path}: format {m.get('format')!r}, expected {FORMAT!r}")
     if m.get("format_version") != FORMAT_VERSION:
-        raise ModelLoadError(f"{path}: unsupported format_version {m.get('format_version')!r}; "
-                             f"this runtime reads version {FORMAT_VERSION}")
+        old = isinstance(m.get("format_version"), int) and m.get("format_version") < FORMAT_VERSION
+        raise ModelLoadError(f"{path}: unsupported format_version {m.get('format_version')!r}; this runtime reads "
+                             f"version {FORMAT_VERSION}" + (" (it adds sensor full-scale limits, training input "
+                             "statistics and the multi-step model): re-export the checkpoint with "
+                             "`pdckd-export CHECKPOINT --out DIR --force`" if old else ""))
     missing = [k for k in _REQUIRED if k not in m]
     if missing:
         raise ModelLoadError(f"{path}: manifest lacks required fields {missing}")
@@ -147,7 +173,8 @@ def read_manifest(directory: str | os.PathLike) -> Manifest:
     return Manifest(directory=directory, channels=tuple(channels), channel_units=tuple(str(u) for u in units),
                     joints=tuple(joints), torque_units=str(m["torque_units"]), seq_len=seq_len,
                     sample_rate_hz=float(rate), input_name=inp["name"], output_name=out["name"],
-                    default_variant=default, raw=m)
+                    default_variant=default, full_scale=FullScale.from_manifest(m["full_scale"], str(path)),
+                    input_stats=InputStats.from_manifest(m["input_stats"], len(channels), str(path)), raw=m)
 
 
 def resolve(model_dir_or_onnx: str | os.PathLike, variant: str | None) -> tuple[Manifest, ModelFile]:

@@ -31,11 +31,10 @@ of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
-
 import onnxruntime as ort
 
 from .errors import ModelLoadError
+from .manifest import ModelFile
 
 _OPT = {
     "disable": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
@@ -79,10 +78,15 @@ class SessionSettings:
 DEFAULT = SessionSettings()
 
 
-def make_session(path: Path, settings: SessionSettings) -> ort.InferenceSession:
-    """One CPU InferenceSession; any onnxruntime failure to load becomes a ModelLoadError."""
+def make_session(model: ModelFile, settings: SessionSettings) -> ort.InferenceSession:
+    """One CPU InferenceSession built from ``model.data``, the bytes whose sha256 the manifest
+    check verified (never by reopening the path: the file could change in between); any
+    onnxruntime failure to load becomes a ModelLoadError naming the file."""
+    path = model.path
+    if not model.data:
+        raise ModelLoadError(f"{path}: no verified model bytes; load model files through read_manifest()/resolve()")
     try:
-        return ort.InferenceSession(str(path), sess_options=settings.options(), providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(model.data, sess_options=settings.options(), providers=["CPUExecutionProvider"])
     except Exception as e:  # onnxruntime raises its own Fail/InvalidProtobuf/... types
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise ModelLoadError(f"{path}: onnxruntime cannot load the model (corrupt or not ONNX?): {msg}") from e

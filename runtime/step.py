@@ -35,7 +35,7 @@ class StepModel:
             raise ModelLoadError(f"{mf.path}: state shape {shape!r} needs integer layers and hidden sizes")
         self.layers, self.hidden = layers, hidden
         self.settings = replace(settings or DEFAULT, intra_op_threads=threads)
-        self._session = make_session(mf.path, self.settings)
+        self._session = make_session(mf, self.settings)
         ins = self._session.get_inputs()
         data_in = [i.name for i in ins if i.name != self.state_name]
         if len(data_in) != 1:

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from .manifest import resolve
+from .manifest import ModelFile, resolve
 from .session import DEFAULT, make_session
 
 
-def measure_settings(model_path: Path, *, batch: int = 1, repeats: int = 200, rounds: int = 9) -> list[dict]:
+def measure_settings(model: ModelFile, *, batch: int = 1, repeats: int = 200, rounds: int = 9) -> list[dict]:
     """Batch-``batch`` latency of the model for :data:`DEFAULT` and each single-factor change from
     it, plus process CPU time per call (spinning shows up there, not in latency). Rounds are
     interleaved across settings so load from other processes on a shared CPU hits all alike;
@@ -36,7 +36,7 @@ def measure_settings(model_path: Path, *, batch: int = 1, repeats: int = 200, ro
         "graph_optimization=disable": replace(DEFAULT, graph_optimization="disable"),
         "execution_mode=parallel": replace(DEFAULT, execution_mode="parallel", inter_op_threads=2),
     }
-    sessions = {k: make_session(model_path, s) for k, s in variants.items()}
+    sessions = {k: make_session(model, s) for k, s in variants.items()}
     rng = np.random.default_rng(0)
     # every input at its graph shape, symbolic dims (the batch) set to ``batch``: works for the
     # whole-cycle models and the step model (imu, h_in) alike
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
     a = ap.parse_args(argv)
     _, mf = resolve(a.model_dir, a.variant)
-    rows = measure_settings(mf.path, batch=a.batch, repeats=a.repeats)
+    rows = measure_settings(mf, batch=a.batch, repeats=a.repeats)
     print(f"{mf.path} batch={a.batch} cpus={os.cpu_count()} onnxruntime={ort.__version__}")
     print(f"{'setting':30s} {'median ms':>10s} {'min ms':>8s} {'cpu ms/call':>12s}")
     for r in rows:
