@@ -13,20 +13,30 @@ cycle from its start. While no heel strike is known, or once the phase passes
 ``max_cycle_s`` (the subject stopped), there is no estimate: nothing is output rather than a guess.
 When the cycle lasts exactly ``D`` the per-sample outputs at the grid points equal the
 whole-cycle model's (tested).
+
+The model is not called sample by sample: grid inputs go onto a :class:`~.steps.StepTape`, and
+the stream runs the tape once per push (``finish``), its own or batched with other wearers'
+(pdckd.runtime.steps: per-call overhead dominated the old per-step calls). Between ``advance``
+and ``finish`` an estimate is a *reference*: the index of a step on the tape, or ``HELD`` for
+the last output of an earlier push.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .step import StepModel
+from .steps import StepsModel
+
+HELD = -1  # reference to the output held from an earlier push
 
 
 class PhaseStepper:
-    def __init__(self, model: StepModel, seq_len: int, max_cycle_s: float, initial_cycle_s: float):
+    def __init__(self, model: StepsModel, seq_len: int, max_cycle_s: float, initial_cycle_s: float):
         self.model = model
-        self._stream = model.stream()
+        self.tape = model.tape()
+        self.held = np.zeros(len(model.joints), np.float32)  # (J,) output of the latest step of earlier pushes
         self.trace: list | None = None  # set to [] to record (grid index, torque) of every step (checks)
+        self._trace_pending: list = []
         self.seq_len = seq_len
         self.max_cycle_s = max_cycle_s
         self.duration = initial_cycle_s  # expected duration D of the cycle in progress
@@ -36,7 +46,7 @@ class PhaseStepper:
         """No heel strike known: no estimates until ``start`` is called."""
         self._t0 = None
         self._k = 0  # next grid index
-        self._y = None  # latest torque (J,)
+        self._y = None  # reference to the latest torque: a tape index, HELD, or None (no estimate)
         self._prev = None  # (t, x) of the last sample seen
 
     @property
@@ -47,7 +57,7 @@ class PhaseStepper:
         """Heel strike at ``t0``: zero state, then replay the grid over buffered samples
         ``t_buf``/``x_buf`` (time order, covering ``t0`` to the newest sample)."""
         self._t0, self._k, self._y = t0, 0, None
-        self._stream.reset()
+        self.tape.reset()
         self._prev = None
         for i in range(t_buf.shape[0]):
             self.advance(float(t_buf[i]), x_buf[i])
@@ -55,9 +65,9 @@ class PhaseStepper:
     def _grid_time(self, k: int) -> float:
         return self._t0 + k * self.duration / (self.seq_len - 1)
 
-    def advance(self, t: float, x: np.ndarray) -> np.ndarray | None:
-        """Take sample (t, x); step the model for every grid time up to ``t``; return the current
-        torque (J,) or None when there is no estimate."""
+    def advance(self, t: float, x: np.ndarray) -> int | None:
+        """Take sample (t, x); record a model step for every grid time up to ``t``; return the
+        reference to the current torque (see ``resolve``) or None when there is no estimate."""
         if self._t0 is None:
             return None
         if t - self._t0 > self.max_cycle_s:
@@ -72,11 +82,28 @@ class PhaseStepper:
                 w = (tg - prev[0]) / (t - prev[0])
                 xg = prev[1] + w * (x - prev[1])  # same linear interpolation as np.interp
             # samples reaching here passed the stream's finiteness and range checks
-            self._y = self._stream.step(xg).copy()
+            self._y = self.tape.add(xg)
             if self.trace is not None:
-                self.trace.append((self._k, self._y))
+                self._trace_pending.append((self._k, self._y))
             self._k += 1
         return self._y
+
+    def finish(self, y_steps: np.ndarray, refs: list) -> np.ndarray:
+        """After the tape ran (``y_steps`` (n, J), its outputs in step order): the torques (m, J) of
+        references ``refs`` handed out since the last finish; later references to this push's
+        last output become HELD."""
+        held = self.held
+        out = np.empty((len(refs), held.shape[0]), np.float32)
+        for i, r in enumerate(refs):
+            out[i] = held if r == HELD else y_steps[r]
+        if self.trace is not None:
+            self.trace.extend((k, y_steps[r].copy()) for k, r in self._trace_pending)
+        self._trace_pending = []
+        if y_steps.shape[0]:
+            self.held = y_steps[-1].copy()
+        if self._y is not None:
+            self._y = HELD
+        return out
 
     @property
     def phase(self) -> float:

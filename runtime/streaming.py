@@ -45,6 +45,7 @@ from .estimator import TorqueEstimator
 from .phase_stepper import PhaseStepper
 from .ringbuffer import RingBuffer
 from .segmentation import DetectorConfig, HeelStrikeDetector
+from .steps import StepsModel, run_tapes
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +85,7 @@ class Cycle:
     imu: np.ndarray  # (seq_len, C) float32, the resampled input the torque was computed from
     joints: tuple[str, ...]
     torque_nm: np.ndarray | None = None  # (seq_len, J) N*m when the estimator has a body mass
+    ood: float = float("nan")  # out-of-distribution score vs the training stats (TorqueEstimator.ood_score)
 
     @property
     def duration(self) -> float:
@@ -124,13 +126,15 @@ class StreamingEstimator:
 
     ``model``: a model directory / .onnx path, or a TorqueEstimator to share. Built from a path,
     the estimator uses ``threads=1`` (batch-1 calls; measured as fast as 2 threads).
-    ``body_mass`` (kg) adds ``Cycle.torque_nm``. ``per_sample=True`` also runs the exported step
-    model and returns a torque for every sample after the first heel strike (``PushResult.samples``).
+    ``body_mass`` (kg) adds ``Cycle.torque_nm``. ``per_sample=True`` also runs the exported steps
+    model (one call per push, pdckd.runtime.steps) and returns a torque for every sample after the
+    first heel strike (``PushResult.samples``); pass a StepsModel instead of True to share its session.
+    Every Cycle carries its out-of-distribution score (``Cycle.ood``).
     ``on_cycle`` / ``on_event`` callbacks get the same objects as the return value.
     """
 
     def __init__(self, model: str | os.PathLike | TorqueEstimator, *, config: StreamConfig = StreamConfig(),
-                 body_mass: float | None = None, per_sample: bool = False,
+                 body_mass: float | None = None, per_sample: "bool | StepsModel" = False,
                  on_cycle: Callable[[Cycle], None] | None = None,
                  on_event: Callable[[StreamEvent], None] | None = None,
                  threads: int = 1, variant: str | None = None):
@@ -155,10 +159,8 @@ class StreamingEstimator:
         self.on_cycle, self.on_event = on_cycle, on_event
         self._stepper = None
         if per_sample:
-            from .step import StepModel
-
-            self._stepper = PhaseStepper(StepModel(self.estimator.manifest.directory, threads=1),
-                                         self.estimator.seq_len, config.max_cycle_s, config.initial_cycle_s)
+            model = per_sample if isinstance(per_sample, StepsModel) else StepsModel(self.estimator.manifest.directory)
+            self._stepper = PhaseStepper(model, self.estimator.seq_len, config.max_cycle_s, config.initial_cycle_s)
         self._last_t: float | None = None  # last finite timestamp seen (continuity check)
         self._prev_hs: float | None = None  # last heel strike in the current clean segment
         self._fault: list | None = None  # [kind, t_start, n] of a fault in progress
@@ -187,15 +189,22 @@ class StreamingEstimator:
         Raises InvalidInputError for arrays of the wrong shape/dtype or disagreeing lengths (a bug
         in the caller); bad *values* (NaN, saturation, time faults) are reported as events instead.
         """
+        st = self._ingest(timestamps, samples)
+        y = self.estimator.predict_checked(st.cycle_inputs()) if st.pending else None
+        y_steps = run_tapes(self._stepper.model, [self._stepper.tape])[0] if self._stepper is not None else None
+        return self._complete(st, y, y_steps)
+
+    def _ingest(self, timestamps, samples) -> "_Staged":
+        """Everything of a push up to the model calls: checks, segmentation, cycles to predict
+        (``pending``), per-sample steps recorded on the tape. ``_complete`` finishes it; in between
+        MultiStreamEstimator batches the model calls of many streams."""
         t, x = self._validate(timestamps, samples)
-        events: list[StreamEvent] = []
-        hs_out: list[float] = []
-        pending: list[tuple[float, float, np.ndarray]] = []
+        st = _Staged([], [], [], [] if self._stepper is not None else None)
+        events, hs_out, pending, per = st.events, st.heel_strikes, st.pending, st.per
         n = t.shape[0]
         self.counts["samples"] += n
         if n == 0:
-            return PushResult([], [], [], self._empty_samples() if self._stepper else None)
-        per = [] if self._stepper is not None else None
+            return st
         if self._fault is None and self._all_good(t, x):
             # fast path (almost every push): nothing to report, no reset, one run of samples
             self.counts["accepted"] += n
@@ -217,19 +226,26 @@ class StreamingEstimator:
                 for s in range(0, use.size, self.config.block):
                     blk = use[s: s + self.config.block]
                     self._process_block(t[blk], x[blk], events, hs_out, pending, per)
-        cycles = self._predict(pending)
+        return st
+
+    def _complete(self, st: "_Staged", y: np.ndarray | None, y_steps: np.ndarray | None) -> PushResult:
+        """Cycles from the model's output ``y`` (K, T, J) for ``st.pending`` and per-sample torques
+        from the tape's outputs ``y_steps``; callbacks; the PushResult."""
+        cycles = self._make_cycles(st.pending, y)
         for c in cycles:
             if self.on_cycle:
                 self.on_cycle(c)
-        for e in events:
+        for e in st.events:
             self.counts["event_" + e.kind] += 1
             if self.on_event:
                 self.on_event(e)
         samples = None
         if self._stepper is not None:
-            samples = (SampleEstimates(np.array([p[0] for p in per]), np.array([p[1] for p in per], np.float32),
-                                       np.array([p[2] for p in per])) if per else self._empty_samples())
-        return PushResult(cycles, events, hs_out, samples)
+            per = st.per
+            tq = self._stepper.finish(y_steps, [p[1] for p in per])  # (m, J)
+            samples = (SampleEstimates(np.array([p[0] for p in per]), tq, np.array([p[2] for p in per]))
+                       if per else self._empty_samples())
+        return PushResult(cycles, st.events, st.heel_strikes, samples)
 
     # ---- internals --------------------------------------------------------------------------------
     def _empty_samples(self) -> SampleEstimates:
@@ -388,15 +404,28 @@ class StreamingEstimator:
         if self._stepper is not None:
             self._stepper.duration = dur
 
-    def _predict(self, pending) -> list[Cycle]:
+    def _make_cycles(self, pending, y: np.ndarray | None) -> list[Cycle]:
+        """Cycles from the model output y (K, T, J) for the K pending (start, end, imu) in order."""
         if not pending:
             return []
-        xb = np.stack([p[2] for p in pending])  # (K, T, C)
-        y = self.estimator.predict(xb)  # (K, T, J)
+        ood = self.estimator.manifest.input_stats.scores(np.stack([p[2] for p in pending]))  # (K,)
         out = []
         for k, (a, b, xr) in enumerate(pending):
             nm = None if self.body_mass is None else (y[k] * np.float32(self.body_mass)).astype(np.float32)
-            out.append(Cycle(self._n_cycles, a, b, y[k], xr, self.joints, nm))
+            out.append(Cycle(self._n_cycles, a, b, y[k], xr, self.joints, nm, float(ood[k])))
             self._n_cycles += 1
         self.counts["cycles"] += len(out)
         return out
+
+
+@dataclass
+class _Staged:
+    """A push between ``_ingest`` and ``_complete``."""
+
+    events: list
+    heel_strikes: list
+    pending: list  # (start, end, imu (T, C) float32) of the cycles completed in this push
+    per: list | None  # (t, tape reference, phase) per sample with an estimate (per-sample mode)
+
+    def cycle_inputs(self) -> np.ndarray:
+        return np.stack([p[2] for p in self.pending])  # (K, T, C) float32
