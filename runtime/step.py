@@ -68,8 +68,7 @@ class StepModel:
         if b.ndim != 2 or b.shape[1] != c or b.shape[0] == 0:
             raise InvalidInputError(f"x: shape {a.shape}; expected ({c},) for one sample or (B, {c})")
         validation.check_finite(b, "x")
-        b = np.ascontiguousarray(b, np.float32)
-        validation.check_float32_range(b, "x")
+        b = validation.to_float32(b, "x")
         h = np.asarray(h)
         if h.shape != (self.layers, b.shape[0], self.hidden) or h.dtype != np.float32:
             raise InvalidInputError(f"h: shape {h.shape} dtype {h.dtype}; expected float32 "

@@ -51,18 +51,24 @@ def cycles(x, seq_len: int, n_channels: int) -> tuple[np.ndarray, bool]:
     if b.shape[0] == 0:
         raise InvalidInputError(f"x: empty batch (shape {a.shape}); expected at least one cycle")
     check_finite(b, "x")
-    b32 = np.ascontiguousarray(b, dtype=np.float32)
-    if b.dtype != np.float32:
-        check_float32_range(b32, "x")
-    return b32, single
+    return to_float32(b, "x"), single
 
 
-def check_float32_range(a32: np.ndarray, what: str) -> None:
-    """After a float64 -> float32 cast: finite float64 beyond float32's range became inf."""
-    if not np.isfinite(a32).all():
-        first = tuple(int(i) for i in np.argwhere(~np.isfinite(a32))[0])
-        raise InvalidInputError(f"{what}: value at index {first} exceeds the float32 range (|x| > 3.4e38) the model "
-                                "computes in; expected raw sensor units")
+_F32_MAX = float(np.finfo(np.float32).max)  # 3.4028235e38
+
+
+def to_float32(a: np.ndarray, what: str) -> np.ndarray:
+    """Finite float32/float64 -> float32 C-contiguous. A float64 value beyond float32's largest
+    finite value (|x| > 3.4028235e38) is an InvalidInputError naming its index: checked before the
+    cast, since the cast would round values just above the limit down onto it and turn the rest
+    into inf."""
+    if a.dtype != np.float32:
+        over = np.abs(a) > _F32_MAX
+        if over.any():
+            first = tuple(int(i) for i in np.argwhere(over)[0])
+            raise InvalidInputError(f"{what}: value {float(a[first]):.6g} at index {first} exceeds the float32 range "
+                                    f"(|x| <= {_F32_MAX:.8g}) the model computes in; expected raw sensor units")
+    return np.ascontiguousarray(a, dtype=np.float32)
 
 
 def body_mass(mass, batch: int) -> np.ndarray:

@@ -187,7 +187,12 @@ def test_corrupt_manifest(tmp_path):
 
 
 @pytest.mark.parametrize("changes, match", [
-    ({"format_version": 2}, r"unsupported format_version 2; this runtime reads version 1"),
+    ({"format_version": 3}, r"unsupported format_version 3; this runtime reads version 2$"),
+    ({"format_version": 1}, r"unsupported format_version 1; this runtime reads version 2 .*re-export the checkpoint "
+                            r"with `pdckd-export CHECKPOINT --out DIR --force`"),
+    ({"full_scale": None}, r"lacks required fields \['full_scale'\]"),
+    ({"full_scale": {"acc_m_s2": -1, "gyro_rad_s": 3}}, r"'full_scale' must hold positive"),
+    ({"input_stats": {"mean": [0] * 24, "std": [0] * 24, "ood_score": {"train": {}}}}, r"std > 0"),
     ({"format": "other"}, r"format 'other', expected 'pdckd-onnx'"),
     ({"channels": None}, r"lacks required fields \['channels'\]"),
     ({"seq_len": 100}, r"input shape .* disagrees with seq_len 100"),
@@ -218,12 +223,14 @@ def test_hash_mismatch_and_missing_file(tmp_path):
 def test_corrupt_model_with_matching_hash(tmp_path):
     d = copy_artifacts(tmp_path)
     p = d / "student.onnx"
-    p.write_bytes(b"\x08\x07not a protobuf at all")
-    m = json.loads((d / "manifest.json").read_text())
-    m["models"]["fp32"]["sha256"] = sha256_file(p)
-    (d / "manifest.json").write_text(json.dumps(m))
-    with pytest.raises(ModelLoadError, match="onnxruntime cannot load the model"):
-        TorqueEstimator(d)
+    for data, match in ((b"\x08\x07not a protobuf at all", "not a well-formed ONNX protobuf"),
+                        (b"\x08\x07", "onnxruntime cannot load the model")):  # a valid protobuf (ir_version 7), no graph
+        p.write_bytes(data)
+        m = json.loads((d / "manifest.json").read_text())
+        m["models"]["fp32"]["sha256"] = sha256_file(p)
+        (d / "manifest.json").write_text(json.dumps(m))
+        with pytest.raises(ModelLoadError, match=match):
+            TorqueEstimator(d)
 
 
 def test_variant_choice_errors(art, tmp_path):

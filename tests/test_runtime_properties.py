@@ -34,26 +34,64 @@ def base():
     return toy_stream(10.0, seed=5)
 
 
+# the sensors' ranges, written out from the datasheet figures (not read from the runtime): +-16 g, +-2000 deg/s
+ACC_FS, GYRO_FS = 16 * 9.80665, 2000 * np.pi / 180
+FS = np.array([ACC_FS if "_acc_" in c else GYRO_FS for c in schema.CHANNELS])
+F32_MAX = 3.4028234663852886e38  # float32's largest finite value, (2 - 2**-23) * 2**127
+
+
 @FAST
 @given(data=st.data(), batch=st.one_of(st.none(), st.integers(1, 4)), width=st.sampled_from([32, 64]))
 def test_predict_valid_input_gives_finite_output(est, data, batch, width):
     shape = (T, C) if batch is None else (batch, T, C)
     dtype = np.float32 if width == 32 else np.float64
-    # any finite value representable in float32, including extremes far outside sensor ranges
-    x = data.draw(hnp.arrays(dtype, shape, elements=st.floats(-3.0e38, 3.0e38, width=width) if width == 64 else
-                                 st.floats(allow_nan=False, allow_infinity=False, width=32)))
+    # any value a sensor can read, up to and including full scale (a saturated reading is real)
+    u = data.draw(hnp.arrays(np.float64, shape, elements=st.floats(-1.0, 1.0)))
+    x = (u * FS).astype(dtype)
+    x = np.clip(x, -FS.astype(dtype), FS.astype(dtype))  # float32 rounding of u*FS must not step past full scale
     y = est.predict(x)
     assert y.shape == shape[:-1] + (J,) and y.dtype == np.float32 and np.isfinite(y).all()
 
 
 @FAST
+@given(batch=st.integers(1, 3), pos=st.tuples(st.integers(0, 2), st.integers(0, T - 1), st.integers(0, C - 1)),
+       factor=st.floats(1.001, 1e30), sign=st.sampled_from([-1.0, 1.0]), dtype=st.sampled_from([np.float32, np.float64]))
+def test_predict_beyond_full_scale_names_channel_and_sample(est, batch, pos, factor, sign, dtype):
+    b, t, c = pos[0] % batch, pos[1], pos[2]
+    x = np.zeros((batch, T, C), dtype)
+    x[b, t, c] = sign * FS[c] * factor
+    with pytest.raises(InvalidInputError, match=rf"full scale; first: cycle {b}, sample {t}, channel "
+                                                rf"'{schema.CHANNELS[c]}'"):
+        est.predict(x)
+
+
+@FAST
 @given(x=hnp.arrays(np.float64, (2, T, C), elements=st.floats(-1e300, 1e300, width=64)))
 def test_predict_float64_beyond_float32_is_an_input_error(est, x):
-    if (np.abs(x) > 3.4e38).any():
-        with pytest.raises(InvalidInputError, match="float32 range"):
+    # float32's max is 3.4028235e38, not 3.4e38: values in between are representable (the old
+    # test's threshold made hypothesis's x = 3.4e38 + tiny a failure on every run once found)
+    if (np.abs(x) > F32_MAX).any():
+        with pytest.raises(InvalidInputError, match="exceeds the float32 range"):
+            est.predict(x)
+    elif (np.abs(x) > FS).any():
+        with pytest.raises(InvalidInputError, match="beyond the sensor's full scale"):
             est.predict(x)
     else:
         assert np.isfinite(est.predict(x)).all()
+
+
+@pytest.mark.parametrize("v", [3.4e38, 3.4028234e38, F32_MAX])
+def test_predict_float64_at_float32_max_is_within_range_but_beyond_full_scale(est, v):
+    """The example hypothesis found against the old test: representable in float32, so the error is
+    the full-scale one, not the float32-range one."""
+    x = np.zeros((T, C))
+    x[5, 3] = v
+    with pytest.raises(InvalidInputError, match="beyond the sensor's full scale; first: cycle 0, sample 5, channel "
+                                                "'pelvis_gyro_x'"):
+        est.predict(x)
+    x[5, 3] = np.nextafter(F32_MAX, np.inf)
+    with pytest.raises(InvalidInputError, match=r"at index \(0, 5, 3\) exceeds the float32 range"):
+        est.predict(x)
 
 
 @FAST

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from pdckd import schema
-from pdckd.runtime import InvalidInputError, StepModel, StreamConfig, StreamingEstimator, TorqueEstimator
+from pdckd.runtime import InvalidInputError, StreamConfig, StreamingEstimator, TorqueEstimator
+from pdckd.runtime.steps import StepsModel, run_tapes
 from pdckd.runtime.phase_stepper import PhaseStepper
 from runtime_fixtures import artifacts, toy_stream
 
@@ -177,14 +178,20 @@ def test_memory_is_bounded(est):
 # ---- per-sample mode ------------------------------------------------------------------------------
 def test_phase_stepper_equals_whole_cycle_model_when_the_duration_is_known(est, stream):
     t, x, truth = stream
-    step = StepModel(artifacts(16))
+    steps = StepsModel(artifacts(16))
     t0, t1 = truth[3], truth[4]
-    ps = PhaseStepper(step, schema.SEQ_LEN, max_cycle_s=2.0, initial_cycle_s=t1 - t0)
+    ps = PhaseStepper(steps, schema.SEQ_LEN, max_cycle_s=2.0, initial_cycle_s=t1 - t0)
     ps.trace = []
     sel = (t >= t0 - 0.01) & (t <= t1 + 0.01)
     ps.start(t0, t[sel][:1], x[sel][:1])
-    for ti, xi in zip(t[sel][1:], x[sel][1:]):
-        ps.advance(float(ti), xi)
+    refs = []
+    for i, (ti, xi) in enumerate(zip(t[sel][1:], x[sel][1:])):
+        if (r := ps.advance(float(ti), xi)) is not None:
+            refs.append(r)
+        if i % 10 == 9:  # run the tape every 10 samples, as a push of 10 would
+            ps.finish(run_tapes(steps, [ps.tape])[0], refs)
+            refs = []
+    ps.finish(run_tapes(steps, [ps.tape])[0], refs)
     ks = [k for k, _ in ps.trace]
     assert ks[:schema.SEQ_LEN] == list(range(schema.SEQ_LEN))
     y_step = np.stack([y for _, y in ps.trace[:schema.SEQ_LEN]])
