@@ -3,14 +3,18 @@
 from .errors import InvalidInputError, ModelLoadError, ModelOutputError, PdckdRuntimeError
 from .estimator import TorqueEstimator
 from .manifest import Manifest, read_manifest
+from .multistream import MultiStreamEstimator
+from .plausibility import FullScale, InputStats
 from .segmentation import DetectorConfig, HeelStrikeDetector
 from .session import SessionSettings
 from .step import StepModel, StepStream
+from .steps import StepsModel
 from .streaming import (EVENT_KINDS, Cycle, PushResult, SampleEstimates, StreamConfig, StreamEvent,
                         StreamingEstimator)
 
 __all__ = [
     "PdckdRuntimeError", "ModelLoadError", "InvalidInputError", "ModelOutputError",
-    "TorqueEstimator", "StepModel", "StepStream", "StreamingEstimator", "StreamConfig", "DetectorConfig", "HeelStrikeDetector",
+    "TorqueEstimator", "StepModel", "StepStream", "StepsModel", "StreamingEstimator", "MultiStreamEstimator",
+    "FullScale", "InputStats", "StreamConfig", "DetectorConfig", "HeelStrikeDetector",
     "Cycle", "StreamEvent", "EVENT_KINDS", "PushResult", "SampleEstimates", "SessionSettings", "Manifest", "read_manifest",
 ]

@@ -1,0 +1,118 @@
+"""MultiStreamEstimator against single-wearer StreamingEstimators fed the same packets.
+
+The contract is exact equality: onnxruntime computes each batch row on its own, so batching the
+cycles and per-sample steps of many wearers into one call must not change a single bit of any
+wearer's output (rtol = atol = 0 throughout, np.array_equal). Hypothesis draws the number of
+wearers, their streams (cadence, noise seed, start offset, faults), which wearers send a packet
+in each tick and of what size.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from pdckd.runtime import InvalidInputError, MultiStreamEstimator, StreamingEstimator, TorqueEstimator
+from runtime_fixtures import artifacts, toy_stream
+
+SLOW_OK = settings(max_examples=12, deadline=None,
+                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+
+
+@pytest.fixture(scope="module")
+def est() -> TorqueEstimator:
+    return TorqueEstimator(artifacts(16), threads=1)
+
+
+def _stream(seed: int, cycle_s: float, faults: list[tuple[int, int, str]]):
+    t, x, _ = toy_stream(6.0, cycle_s=cycle_s, seed=seed)
+    x = x.copy()
+    for i, n, kind in faults:  # values the streams must report as events, never pass on
+        x[i: i + n, seed % x.shape[1]] = {"nan": np.nan, "sat": 200.0}[kind]
+    return t + 0.37 * seed, x  # different time bases per wearer
+
+
+def _assert_same(a, b):
+    assert len(a.cycles) == len(b.cycles)
+    for c, d in zip(a.cycles, b.cycles):
+        assert (c.index, c.start, c.end) == (d.index, d.start, d.end)
+        assert np.array_equal(c.torque, d.torque) and np.array_equal(c.imu, d.imu)
+        assert (c.torque_nm is None) == (d.torque_nm is None)
+        if c.torque_nm is not None:
+            assert np.array_equal(c.torque_nm, d.torque_nm)
+        assert c.ood == d.ood and np.isfinite(c.ood)
+    assert [(e.kind, e.t, e.detail, e.n_samples) for e in a.events] == [(e.kind, e.t, e.detail, e.n_samples) for e in b.events]
+    assert a.heel_strikes == b.heel_strikes
+    assert (a.samples is None) == (b.samples is None)
+    if a.samples is not None:
+        assert np.array_equal(a.samples.t, b.samples.t)
+        assert np.array_equal(a.samples.torque, b.samples.torque)
+        assert np.array_equal(a.samples.phase, b.samples.phase)
+
+
+_wearer = st.tuples(st.floats(0.9, 1.4), st.lists(st.tuples(st.integers(0, 1100), st.integers(1, 30),
+                                                            st.sampled_from(["nan", "sat"])), max_size=2))
+
+
+@SLOW_OK
+@given(wearers=st.lists(_wearer, min_size=1, max_size=4), ticks=st.lists(st.integers(1, 60), min_size=1, max_size=6),
+       skip=st.integers(0, 7), per_sample=st.booleans(), mass=st.booleans())
+def test_multi_stream_equals_single_streams_exactly(est, wearers, ticks, skip, per_sample, mass):
+    data = [_stream(k, c, f) for k, (c, f) in enumerate(wearers)]
+    masses = {k: 60.0 + 5 * k for k in range(len(data))} if mass else None
+    multi = MultiStreamEstimator(est, len(data), per_sample=per_sample, body_mass=masses)
+    singles = [StreamingEstimator(est, per_sample=per_sample, body_mass=None if masses is None else masses[k])
+               for k in range(len(data))]
+    pos = [0] * len(data)
+    tick, n_cycles, n_samples = 0, 0, 0
+    while any(p < d[0].size for p, d in zip(pos, data)):
+        packets = {}
+        for k, (t, x) in enumerate(data):
+            if (tick + k) % 8 == skip and tick % 3:  # this wearer's radio is silent this tick
+                continue
+            n = ticks[(tick + k) % len(ticks)]
+            if pos[k] < t.size:
+                packets[k] = (t[pos[k]: pos[k] + n], x[pos[k]: pos[k] + n])
+                pos[k] += n
+        res = multi.push(packets)
+        assert set(res) == set(packets)
+        for k, (t, x) in packets.items():
+            ref = singles[k].push(t, x)
+            _assert_same(res[k], ref)
+            n_cycles += len(ref.cycles)
+            n_samples += 0 if ref.samples is None else ref.samples.t.size
+        tick += 1
+    assert n_cycles >= len(data) * 2  # the test compared real cycles, not empty results
+    if per_sample:
+        assert n_samples > 0
+
+
+def test_tick_batches_cycles_and_steps_into_one_call_each(est, monkeypatch):
+    """Eight wearers with the same cadence complete their cycles in the same ticks: the whole-cycle
+    model must be called once per such tick with all of them, and the steps model once per tick."""
+    data = [_stream(k, 1.1, []) for k in range(8)]
+    multi = MultiStreamEstimator(est, 8, per_sample=True)
+    calls = {"cycles": [], "steps": []}
+    real_predict, real_run = est.predict_checked, multi.steps.run
+    monkeypatch.setattr(est, "predict_checked", lambda xb: calls["cycles"].append(xb.shape[0]) or real_predict(xb))
+    monkeypatch.setattr(multi.steps, "run", lambda x, l, h: calls["steps"].append(x.shape[1]) or real_run(x, l, h))
+    n_ticks = 0
+    for i in range(0, data[0][0].size, 20):
+        multi.push({k: (t[i: i + 20] - 0.37 * k, x[i: i + 20]) for k, (t, x) in enumerate(data)})
+        n_ticks += 1
+    assert calls["cycles"] and max(calls["cycles"]) == 8  # identical cadence: all eight in one call
+    assert len(calls["steps"]) <= n_ticks and max(calls["steps"]) >= 8  # one call per tick, all wearers' rows
+
+
+def test_bad_packet_names_the_wearer_and_changes_nothing(est):
+    t, x = _stream(0, 1.1, [])
+    multi = MultiStreamEstimator(est, ["left", "right"])
+    with pytest.raises(InvalidInputError, match=r"wearer 'right': timestamps \(10\) and samples \(9\) differ"):
+        multi.push({"left": (t[:10], x[:10]), "right": (t[:10], x[:9])})
+    assert multi.streams["left"].counts["samples"] == 0  # the good packet was not consumed either
+    with pytest.raises(InvalidInputError, match="unknown wearer 'centre'"):
+        multi.push({"centre": (t[:10], x[:10])})
+    with pytest.raises(InvalidInputError, match="already present"):
+        multi.add("left")
