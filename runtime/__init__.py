@@ -1,6 +1,6 @@
 """pdckd.runtime: onnxruntime + numpy only. Never imports torch (tested in a subprocess)."""
 
-from .errors import InvalidInputError, ModelLoadError, ModelOutputError, PdckdRuntimeError
+from .errors import InvalidInputError, MissingExtraError, ModelLoadError, ModelOutputError, PdckdRuntimeError
 from .estimator import TorqueEstimator
 from .manifest import Manifest, read_manifest
 from .multistream import MultiStreamEstimator
@@ -13,7 +13,7 @@ from .streaming import (EVENT_KINDS, Cycle, PushResult, SampleEstimates, StreamC
                         StreamingEstimator)
 
 __all__ = [
-    "PdckdRuntimeError", "ModelLoadError", "InvalidInputError", "ModelOutputError",
+    "PdckdRuntimeError", "ModelLoadError", "InvalidInputError", "ModelOutputError", "MissingExtraError",
     "TorqueEstimator", "StepModel", "StepStream", "StepsModel", "StreamingEstimator", "MultiStreamEstimator",
     "FullScale", "InputStats", "StreamConfig", "DetectorConfig", "HeelStrikeDetector",
     "Cycle", "StreamEvent", "EVENT_KINDS", "PushResult", "SampleEstimates", "SessionSettings", "Manifest", "read_manifest",

@@ -26,3 +26,8 @@ class InvalidInputError(PdckdRuntimeError, ValueError):
 
 class ModelOutputError(PdckdRuntimeError, RuntimeError):
     """The model produced non-finite torque for finite input. Never returned: always raised."""
+
+
+class MissingExtraError(PdckdRuntimeError, ImportError):
+    """An optional feature needs a dependency the base install (numpy + onnxruntime) lacks; the
+    message names the extra to install, e.g. ``pip install 'pdckd[train]'``."""

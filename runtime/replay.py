@@ -1,7 +1,8 @@
 """Gateway example: replay a recorded IMU stream (CSV) through StreamingEstimator at real-time pace.
 
     python -m pdckd.runtime.replay stream.csv [--model DIR] [--speed 1.0] [--chunk 10] [--mass KG]
-    python -m pdckd.runtime.replay --write-demo demo.csv [--seconds 30]   # needs pdckd[train] (synthetic data)
+    python -m pdckd.runtime.replay --write-demo demo.csv [--seconds 30]   # numpy only (pdckd.runtime.demo)
+    python -m pdckd.runtime.replay --write-demo demo.csv --synthetic      # physics-based; needs pdckd[train]
 
 The CSV has a header ``t`` plus the model's 24 channel names (any column order; extra columns are
 named and ignored) and one row per sample: ``t`` in seconds, accelerometers in m/s^2, gyroscopes
@@ -25,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InvalidInputError, PdckdRuntimeError
+from .errors import InvalidInputError, MissingExtraError, PdckdRuntimeError
 from .streaming import Cycle, StreamEvent, StreamingEstimator
 
 
@@ -88,25 +89,42 @@ def write_csv(path: Path, t: np.ndarray, x: np.ndarray, channels) -> Path:
     return path
 
 
-def write_demo(path: Path, seconds: float, stream_index: int = 0) -> Path:
-    """A demo CSV cut from pdckd's synthetic 200 Hz streams (imports pdckd.data: needs pdckd[train])."""
-    from pdckd.data.cache import load_default
+def write_demo(path: Path, seconds: float, stream_index: int = 0, *, synthetic: bool = False) -> Path:
+    """A demo CSV: by default a numpy-only gait-like stream (pdckd.runtime.demo, works with the
+    base install); ``synthetic=True`` cuts it from pdckd's physics-based synthetic 200 Hz streams
+    (imports pdckd.data: raises MissingExtraError naming the ``train`` extra when absent)."""
     from pdckd.schema import CHANNELS
 
+    if not synthetic:
+        from .demo import demo_stream
+
+        t, x = demo_stream(seconds, seed=stream_index)
+        return write_csv(path, t, x, CHANNELS)
+    try:
+        from pdckd.data.cache import load_default
+    except ModuleNotFoundError as e:
+        from pdckd.extras import extra_message
+
+        msg = extra_message("--write-demo --synthetic (pdckd.data's gait simulation)", e)
+        if msg is None:
+            raise
+        raise MissingExtraError(msg) from None
     streams = load_default(size="quick", seed=0, progress=False).streams
     s = streams[stream_index % len(streams)]
     n = min(s.t.shape[0], int(round(seconds * 200.0)))
     return write_csv(path, s.t[:n] - s.t[0], s.imu[:n], CHANNELS)
 
 
-def _fmt_cycle(c: Cycle, mass: float | None) -> str:
+def _fmt_cycle(c: Cycle, mass: float | None, ood_max: float | None = None) -> str:
     pk = c.peaks()
     units = "N*m/kg"
     if mass is not None:
         pk = {j: v * mass for j, v in pk.items()}
         units = "N*m"
     peaks = "  ".join(f"{j} {v:+.2f}" for j, v in pk.items())
-    return f"cycle {c.index:4d}  {c.start:9.3f}-{c.end:9.3f} s ({c.duration:.3f} s)  peak {units}: {peaks}"
+    flag = "  (beyond the training cycles' max: extrapolated)" if ood_max is not None and c.ood > ood_max else ""
+    return (f"cycle {c.index:4d}  {c.start:9.3f}-{c.end:9.3f} s ({c.duration:.3f} s)  peak {units}: {peaks}  "
+            f"ood {c.ood:.1f}{flag}")
 
 
 def _fmt_event(e: StreamEvent) -> str:
@@ -117,6 +135,7 @@ def replay(path: Path, model: Path, *, speed: float = 1.0, chunk: int = 10, mass
            out=None) -> dict:
     out = sys.stdout if out is None else out
     est = StreamingEstimator(model, body_mass=mass)
+    ood_max = est.estimator.manifest.input_stats.train_score.get("max")
     cols, extra = read_header(path, est.channels)
     if extra:
         print(f"ignoring columns not used by the model: {', '.join(extra)}", file=out)
@@ -137,7 +156,7 @@ def replay(path: Path, model: Path, *, speed: float = 1.0, chunk: int = 10, mass
         for e in r.events:
             print(_fmt_event(e), file=out)
         for c in r.cycles:
-            print(_fmt_cycle(c, mass), file=out)
+            print(_fmt_cycle(c, mass, ood_max), file=out)
         n_cycles += len(r.cycles)
         n_events += len(r.events)
     summary = {"samples": est.counts["samples"], "cycles": n_cycles, "events": n_events,
@@ -155,11 +174,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--chunk", type=int, default=10, help="samples per pushed packet (10 = 50 ms at 200 Hz)")
     ap.add_argument("--mass", type=float, default=None, help="body mass in kg: print peaks in N*m")
     ap.add_argument("--write-demo", type=Path, default=None, metavar="PATH",
-                    help="write a demo CSV from the synthetic streams (needs pdckd[train]) and exit")
+                    help="write a demo CSV (numpy-only gait-like signals) and exit")
+    ap.add_argument("--synthetic", action="store_true",
+                    help="with --write-demo: cut the demo from pdckd's physics-based synthetic streams (needs pdckd[train])")
     ap.add_argument("--seconds", type=float, default=30.0, help="length of the demo CSV")
     a = ap.parse_args(argv)
     if a.write_demo is not None:
-        p = write_demo(a.write_demo, a.seconds)
+        try:
+            p = write_demo(a.write_demo, a.seconds, synthetic=a.synthetic)
+        except (PdckdRuntimeError, OSError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         print(f"wrote {p}")
         return 0
     if a.csv is None:
