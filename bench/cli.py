@@ -47,6 +47,8 @@ def add_bench_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="CI mode: 200 timed runs per backend instead of 1000")
     p.add_argument("--runs", type=int, default=None, help="timed batch-1 runs per backend (overrides the mode)")
     p.add_argument("--no-teacher-onnx", action="store_true", help="do not export and time the teacher in onnxruntime")
+    p.add_argument("--no-gateway", action="store_true",
+                   help="skip the gateway sections (multi-wearer throughput at N=1,8,32,128; per-sample path)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -177,6 +179,12 @@ def run_bench(args, *, progress=None) -> tuple[dict, dict]:
         doc["latency"]["teacher.ort_fp32"]["artifact"] = "(temporary export)"
         doc["artifacts"]["teacher_onnx"]["file"] = "(temporary export)"
     doc["model"]["notes"] = notes
+    if not getattr(args, "no_gateway", False):
+        from . import multi
+
+        mcfg = multi.MultiSettings.quick() if args.quick else multi.MultiSettings()
+        doc["per_sample"] = multi.per_sample(model, mcfg, progress)
+        doc["multi_wearer"] = multi.multi_wearer(model, mcfg, progress)
     doc["targets"] = targets.evaluate(doc)
     doc["gate"] = None
     return doc, res.samples_ns

@@ -19,6 +19,8 @@ Top level (all keys required; ``null`` where stated)::
     parity_manifest   the manifest's "parity" object, or null without a model directory
     targets           [{name, target, measured|null, unit, met|null, note}]
     gate              null, or {baseline, threshold, threshold_basis, passed, metrics: [...]}
+    per_sample        (optional; absent with --no-gateway) one wearer's per-sample path, old vs new (bench/multi.py)
+    multi_wearer      (optional) N = 1, 8, 32, 128 wearers: model calls and end to end, batched vs separate
 
 A latency entry::
 
@@ -152,6 +154,15 @@ def validate(doc) -> None:
     for i, t in enumerate(doc["targets"]):
         _need(t, f"$.targets[{i}]", ("name", "target", "measured", "unit", "met", "note"))
         _check(t["met"] in (True, False, None), f"$.targets[{i}].met", "true|false|null", t["met"])
+    if "per_sample" in doc:
+        _need(doc["per_sample"], "$.per_sample", ("tick_samples", "phase_grid", "step_every_sample", "one_step_call_us"))
+    if "multi_wearer" in doc:
+        mw = doc["multi_wearer"]
+        _need(mw, "$.multi_wearer", ("settings", "model_calls", "end_to_end", "real_time"))
+        for n, r in mw["end_to_end"].items():
+            _need(r, f"$.multi_wearer.end_to_end[{n!r}]", ("batched", "separate", "speedup", "bitwise_equal"))
+            _check(r["bitwise_equal"] is True, f"$.multi_wearer.end_to_end[{n!r}].bitwise_equal",
+                   "true (batched results must equal single-wearer results exactly)", r["bitwise_equal"])
     g = doc["gate"]
     if g is not None:
         _need(g, "$.gate", ("baseline", "threshold", "passed", "metrics"))

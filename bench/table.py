@@ -113,7 +113,56 @@ def machine_line(doc: dict) -> str:
             f"{m['load_average_start']} -> {m['load_average_end']}. {libs}.")
 
 
+def per_sample_table(doc: dict) -> str:
+    p = doc.get("per_sample")
+    if p is None:
+        return ""
+    rows = [f"### Per-sample path, one wearer (µs per 200 Hz sample, {p['tick_samples']}-sample packets, "
+            f"{p['grid_steps_per_push_mean']:.1f} grid steps per packet; load {p['load_average_start']})", "",
+            "| workload | path | p50 | p99 | min | speedup (p50) |", "|---|---|---:|---:|---:|---:|"]
+    for name, label in (("phase_grid", "phase grid (as streaming runs it)"), ("step_every_sample", "one step per sample")):
+        r = p[name]
+        for k, path in (("old_us_per_sample", "old: one step call per step"), ("new_us_per_sample", "new: one call per packet")):
+            s = r[k]
+            sp = f"{r['speedup_p50']:.2f}x" if k.startswith("new") else ""
+            rows.append(f"| {label} | {path} | {s['p50_us']:.2f} | {s['p99_us']:.2f} | {s['min_us']:.2f} | {sp} |")
+    one = p["one_step_call_us"]
+    rows += ["", "One step, batch 1, per call (µs p50): " + ", ".join(f"{k} {v['p50_us']:.1f}" for k, v in one.items())]
+    return "\n".join(rows)
+
+
+def multi_wearer_table(doc: dict) -> str:
+    m = doc.get("multi_wearer")
+    if m is None:
+        return ""
+    s = m["settings"]
+    rows = [f"### Many wearers, one session ({s['tick_samples']}-sample ticks at 200 Hz, {s['threads']} thread; "
+            f"load {m['load_average_start']} -> {m['load_average_end']})", "",
+            "Model calls of one tick (all wearers complete a cycle / take their grid steps):", "",
+            "| N | cycles/s batched | cycles/s separate | x | samples/s batched | samples/s separate (new) | "
+            "samples/s separate (old path) | x vs old | tick model work x |",
+            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for n, r in m["model_calls"].items():
+        c, sm = r["cycles_per_s"], r["samples_per_s"]
+        rows.append(f"| {n} | {c['batched']:,.0f} | {c['separate']:,.0f} | {r['cycles_speedup']:.2f} | "
+                    f"{sm['batched']:,.0f} | {sm['separate']:,.0f} | {sm['separate_old_path']:,.0f} | "
+                    f"{r['steps_speedup_vs_old_path']:.2f} | {r['tick_model_speedup']:.2f} |")
+    rows += ["", f"End to end ({s['seconds']:g} s of demo data per wearer, per-sample mode, segmentation included):", "",
+             "| N | samples/s batched | samples/s separate | x | cycles/s batched | real-time factor batched | "
+             "real-time factor separate | tick p50 / p99 ms batched | bitwise equal |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    for n, r in m["end_to_end"].items():
+        b, sp = r["batched"], r["separate"]
+        rows.append(f"| {n} | {b['samples_per_s']:,.0f} | {sp['samples_per_s']:,.0f} | {r['speedup']:.2f} | "
+                    f"{b['cycles_per_s']:,.1f} | {b['real_time_factor']:.1f} | {sp['real_time_factor']:.1f} | "
+                    f"{b['tick_ms']['p50_ms']:.2f} / {b['tick_ms']['p99_ms']:.2f} | {'yes' if r['bitwise_equal'] else '**NO**'} |")
+    rt = m["real_time"]
+    rows += ["", f"200 Hz wearers served in real time: {rt['wearers_one_core']:.0f} on one core, "
+                 f"~{rt['wearers_two_cores']:.0f} on two ({rt['basis']})."]
+    return "\n".join(rows)
+
+
 def render(doc: dict) -> str:
-    parts = [latency_table(doc), costs_table(doc), artifacts_table(doc), parity_table(doc), targets_table(doc),
-             gate_table(doc), machine_line(doc)]
+    parts = [latency_table(doc), costs_table(doc), artifacts_table(doc), parity_table(doc), per_sample_table(doc),
+             multi_wearer_table(doc), targets_table(doc), gate_table(doc), machine_line(doc)]
     return "\n\n".join(p for p in parts if p) + "\n"

@@ -53,6 +53,18 @@ def evaluate(doc: dict) -> list[dict]:
     step = _p50(doc, "student.ort_step")
     out.append(_target("step model p50", "<= 30 us per sample", step, "us", None if step is None else step <= 30.0,
                        _why(doc, "student.ort_step") if step is None else f"{step / 30.0:.2f}x the target"))
+    ps = doc.get("per_sample")
+    if ps is not None:
+        new = ps["phase_grid"]["new_us_per_sample"]["p50_us"]
+        out.append(_target("per-sample path p50 (one wearer)", "<= 10 us per 200 Hz sample", new, "us", new <= 10.0,
+                           f"old path {ps['phase_grid']['old_us_per_sample']['p50_us']:.1f} us in the same run; "
+                           f"{ps['tick_samples']}-sample packets"))
+    mw = doc.get("multi_wearer")
+    if mw is not None and "32" in mw["model_calls"]:
+        r = mw["model_calls"]["32"]["tick_model_speedup"]
+        out.append(_target("N=32 wearers: batched vs separate calls", ">= 3x throughput", r, "x", r >= 3.0,
+                           "a tick's model work (steps + 1/22 of a cycle per wearer), batched vs the old separate calls; "
+                           f"end to end (segmentation included) {mw['end_to_end']['32']['speedup']:.2f}x"))
     cold_b = next((b for b in ("student.runtime", "student.ort_fp32")
                    if doc["latency"].get(b, {}).get("status") == "ok"), None)
     cold = doc["latency"][cold_b]["cold_start"]["total_ms"] if cold_b else None
