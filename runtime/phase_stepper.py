@@ -93,9 +93,9 @@ class PhaseStepper:
         references ``refs`` handed out since the last finish; later references to this push's
         last output become HELD."""
         held = self.held
-        out = np.empty((len(refs), held.shape[0]), np.float32)
-        for i, r in enumerate(refs):
-            out[i] = held if r == HELD else y_steps[r]
+        # HELD is -1: index -1 of [y_steps; held] is the held output, others index this push's steps
+        out = np.concatenate([y_steps, held[None]])[np.asarray(refs, np.intp)] if refs else \
+            np.empty((0, held.shape[0]), np.float32)
         if self.trace is not None:
             self.trace.extend((k, y_steps[r].copy()) for k, r in self._trace_pending)
         self._trace_pending = []

@@ -119,30 +119,32 @@ class StepTape:
 def run_tapes(model: StepsModel, tapes: list[StepTape]) -> list[np.ndarray]:
     """Run every tape's recorded steps in one call; returns per tape its outputs (n_i, J) in step
     order and leaves each tape cleared, holding the state after its last step."""
-    J = len(model.joints)
     rows = [(k, s, e, z) for k, tp in enumerate(tapes) for (s, e, z) in tp.rows() if e > s]
-    out = [np.empty((tp.n, J), np.float32) for tp in tapes]
-    if rows:
-        t_max = max(e - s for _, s, e, _ in rows)
-        if len(rows) == 1:  # one stream, one row: its buffer is the input, no copy
-            k, s, e, z = rows[0]
-            x = tapes[k]._x[s:e].reshape(e - s, 1, -1)
-        else:
-            x = np.zeros((t_max, len(rows), tapes[0]._x.shape[1]), np.float32)  # (T, R, C); zero padding
-            for r, (k, s, e, _) in enumerate(rows):
+    J = len(model.joints)
+    if len(rows) == 1:  # one stream, one row (most single-wearer pushes): no packing, no copies
+        k, s, e, z = rows[0]
+        tp = tapes[k]
+        h = np.zeros((model.layers, 1, model.hidden), np.float32) if z else np.ascontiguousarray(tp.h[:, None])
+        y, h_out = model.run(tp._x[s:e].reshape(e - s, 1, -1), np.array([e - s], np.int32), h)
+        out = [np.empty((0, J), np.float32)] * len(tapes)
+        out[k] = y[:, 0]  # (n, J)
+        tp.h = h_out[:, 0]
+    else:
+        out = [np.empty((tp.n, J), np.float32) for tp in tapes]
+        if rows:
+            lens = np.array([e - s for _, s, e, _ in rows], np.int32)
+            x = np.zeros((int(lens.max()), len(rows), tapes[0]._x.shape[1]), np.float32)  # (T, R, C); zero padding
+            h = np.zeros((model.layers, len(rows), model.hidden), np.float32)  # (L, R, H)
+            for r, (k, s, e, z) in enumerate(rows):
                 x[: e - s, r] = tapes[k]._x[s:e]
-        lens = np.array([e - s for _, s, e, _ in rows], np.int32)
-        h = np.zeros((model.layers, len(rows), model.hidden), np.float32)  # (L, R, H)
-        for r, (k, _, _, z) in enumerate(rows):
-            if not z:
-                h[:, r] = tapes[k].h
-        y, h_out = model.run(x, lens, h)  # (T, R, J), (L, R, H)
-        for r, (k, s, e, _) in enumerate(rows):
-            out[k][s:e] = y[: e - s, r]
-            tapes[k].h = h_out[:, r].copy()  # rows of a tape are in time order: the last one wins
+                if not z:
+                    h[:, r] = tapes[k].h
+            y, h_out = model.run(x, lens, h)  # (T, R, J), (L, R, H)
+            for r, (k, s, e, _) in enumerate(rows):
+                out[k][s:e] = y[: e - s, r]
+                tapes[k].h = h_out[:, r]  # rows of a tape are in time order: the last one wins
     for tp in tapes:
-        last = tp.rows()[-1] if tp._rows else None
-        if last is not None and last[2] and last[1] == last[0]:  # ended on a reset with no step after it
+        if tp._rows and tp._rows[-1][1] and tp._rows[-1][0] == tp.n:  # ended on a reset with no step after it
             tp.h = np.zeros_like(tp.h)
         tp.clear()
     return out
