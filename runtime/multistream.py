@@ -106,14 +106,13 @@ class MultiStreamEstimator:
         for w, pkt in packets.items():
             s = self._stream(w)
             try:
-                t, x = pkt
-                s._validate(t, x)
+                t, x = s._validate(*pkt)
             except InvalidInputError as e:
                 raise InvalidInputError(f"wearer {w!r}: {e}") from None
             except (TypeError, ValueError):
                 raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
             streams.append((w, s, t, x))
-        staged = [(w, s, s._ingest(t, x)) for w, s, t, x in streams]
+        staged = [(w, s, s._ingest(t, x, validated=True)) for w, s, t, x in streams]
         # all cycles of the tick in one call; split back by wearer in order
         counts = [len(st.pending) for _, _, st in staged]
         y_all = None

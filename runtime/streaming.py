@@ -194,11 +194,12 @@ class StreamingEstimator:
         y_steps = run_tapes(self._stepper.model, [self._stepper.tape])[0] if self._stepper is not None else None
         return self._complete(st, y, y_steps)
 
-    def _ingest(self, timestamps, samples) -> "_Staged":
+    def _ingest(self, timestamps, samples, *, validated: bool = False) -> "_Staged":
         """Everything of a push up to the model calls: checks, segmentation, cycles to predict
         (``pending``), per-sample steps recorded on the tape. ``_complete`` finishes it; in between
-        MultiStreamEstimator batches the model calls of many streams."""
-        t, x = self._validate(timestamps, samples)
+        MultiStreamEstimator batches the model calls of many streams. ``validated``: the arrays
+        come from ``_validate`` already."""
+        t, x = (timestamps, samples) if validated else self._validate(timestamps, samples)
         st = _Staged([], [], [], [] if self._stepper is not None else None)
         events, hs_out, pending, per = st.events, st.heel_strikes, st.pending, st.per
         n = t.shape[0]
