@@ -17,9 +17,15 @@ of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from 
     (load ~1) 2 threads were ~20 % faster than 1 at batch 32. Step model: ~0.02 ms for every
     setting except parallel (0.04 ms).
 
-* ``intra_op_num_threads``: the caller's ``threads``. A second thread never helped at batch 1
-  (the GRU parallelises only its small per-step gate matmuls) and hurts badly when the CPU is
-  shared; it helps large batches on an idle CPU only. The streaming runtime uses 1.
+* ``intra_op_num_threads`` = 1 by default (issue 14, re-measured 2026-12-15 with
+  ``python -m pdckd.runtime.tune``, load average 2.0 -> 6.1 on the 2 shared cores; full table in
+  docs/results/2026-12-15_gateway.md): batch 1, min ms 0.304 (1 thread) vs 0.311 (2), CPU ms per
+  call 0.31 vs 0.32; batch 32: median 8.8 ms (1 thread) vs 28.0 ms (2); steps model, 32 rows:
+  0.61 vs 17.8 ms. Isolated, issue 14 measured 437 (1) vs 495 us (2) at batch 1. A second
+  thread never helped at batch 1 (the GRU parallelises only its small per-step gate matmuls)
+  and costs badly when the CPU is shared, which a gateway's always is (radio stack, app).
+  Retune on your device: ``python -m pdckd.runtime.tune MODEL_DIR [--batch N] [--variant steps]``,
+  then pass ``threads=`` (or ``settings=``) to the estimators.
 * ``inter_op_num_threads = 1`` with ``ORT_SEQUENTIAL``: the graph is a chain (normalise -> GRU ->
   head); the parallel executor only added a thread pool (2x slower).
 * ``session.intra_op.allow_spinning = 0``: spinning doubled the CPU time per call and did not
@@ -47,7 +53,7 @@ _MODE = {"sequential": ort.ExecutionMode.ORT_SEQUENTIAL, "parallel": ort.Executi
 
 @dataclass(frozen=True)
 class SessionSettings:
-    intra_op_threads: int = 2
+    intra_op_threads: int = 1  # measured: see the module docstring
     inter_op_threads: int = 1
     allow_spinning: bool = False
     graph_optimization: str = "all"  # one of _OPT

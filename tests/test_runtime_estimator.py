@@ -48,7 +48,8 @@ def test_exposes_the_manifest_contract(est):
     assert est.units == schema.TORQUE_UNITS
     assert est.seq_len == schema.SEQ_LEN and est.sample_rate_hz == schema.SAMPLE_RATE_HZ
     assert est.variant == "fp32" and est.path.name == "student.onnx"
-    assert est.settings.intra_op_threads == 2 and est.settings.inter_op_threads == 1
+    # the measured default (pdckd.runtime.session): 1 intra-op thread, fastest at batch 1 on the 2-core class
+    assert est.settings.intra_op_threads == 1 and est.settings.inter_op_threads == 1
     assert not est.settings.allow_spinning
 
 
