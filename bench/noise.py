@@ -100,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--repeat must be >= 2 to measure a spread")
     if a.threads is None:
         a.threads = gate.GATE_THREADS
-    fwd = ["--quick", "--quiet", "--threads", str(a.threads)]
+    fwd = ["--quick", "--quiet", "--threads", str(a.threads), "--no-gateway"]  # gate ratios only
     for flag, v in (("--model", a.model), ("--checkpoint", a.checkpoint), ("--teacher", a.teacher), ("--runs", a.runs)):
         if v is not None:
             fwd += [flag, str(v)]

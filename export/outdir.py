@@ -29,7 +29,8 @@ from pathlib import Path
 from .errors import OutputDirError
 from .manifest import MANIFEST_NAME
 
-ARTIFACT_NAMES = frozenset({"student.onnx", "student_int8.onnx", "student_step.onnx", MANIFEST_NAME, "latency.png"})
+ARTIFACT_NAMES = frozenset({"student.onnx", "student_int8.onnx", "student_step.onnx", "student_steps.onnx", MANIFEST_NAME,
+                            "latency.png"})
 
 
 def _entries(out: Path) -> list[str]:

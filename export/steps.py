@@ -82,9 +82,9 @@ def build_steps_model(w: FoldedWeights, *, opset: int, producer_version: str) ->
     outs = [helper.make_tensor_value_info("torque", TensorProto.FLOAT, ["time", "batch", j]),
             helper.make_tensor_value_info("h_out", TensorProto.FLOAT, [L, "batch", h])]
     graph = helper.make_graph(nodes, "pdckd_student_steps", ins, outs, inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)],
-                              producer_name="pdckd.export", producer_version=producer_version)
-    model.ir_version = min(model.ir_version, 9)  # onnxruntime 1.17 (the oldest supported) reads IR <= 9
+    ops = [helper.make_opsetid("", opset)]
+    model = helper.make_model(graph, opset_imports=ops, producer_name="pdckd.export", producer_version=producer_version)
+    model.ir_version = helper.find_min_ir_version_for(ops)  # as torch.onnx writes it (opset 17: IR 8)
     return model
 
 

@@ -90,9 +90,16 @@ def exported(trained, tmp_path_factory):
 def test_export_writes_verified_artifacts(exported, trained):
     out, man = exported
     ckpt, _ = trained
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "student.onnx", "student_int8.onnx", "student_step.onnx"]
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "student.onnx", "student_int8.onnx", "student_step.onnx",
+                                                     "student_steps.onnx"]
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")], "staging directory left behind"
-    assert man["format"] == "pdckd-onnx" and man["format_version"] == 1
+    assert man["format"] == "pdckd-onnx" and man["format_version"] == 2
+    assert man["models"]["steps"]["lengths"] == "seq_lens" and man["models"]["steps"]["state"]["shape"] == [1, "batch", HIDDEN]
+    assert man["full_scale"]["acc_g"] == pytest.approx(16.0) and man["full_scale"]["gyro_deg_s"] == pytest.approx(2000.0)
+    st = man["input_stats"]
+    assert len(st["mean"]) == len(st["std"]) == len(CHANNELS) and min(st["std"]) > 0
+    tr = st["ood_score"]["train"]
+    assert 0 < tr["p50"] <= tr["p99"] <= tr["p999"] <= tr["max"] and tr["cycles"] > 0
     assert man["channels"] == list(CHANNELS) and man["joints"] == list(JOINTS) and man["torque_units"] == "N*m/kg"
     assert man["seq_len"] == 101 and man["opset"] == 17 and man["hidden"] == HIDDEN and man["layers"] == 1
     assert man["inputs"] == [{"name": "imu", "shape": ["batch", 101, 24], "dtype": "float32"}]
@@ -120,7 +127,7 @@ def test_parity_figures_recorded_and_within_budget(exported):
     assert par["passed"] and not par["mismatches"] and par["n_val_cycles"] == 24
     paths = par["fp32_vs_pytorch_unfolded"]
     assert set(paths) == {"pytorch_folded", "onnxruntime_fp32", "onnx_reference_evaluator", "step_model_rolled",
-                          "matmul_scan_fp32"}
+                          "steps_model_ragged_rows", "matmul_scan_fp32"}
     for name, r in paths.items():
         assert len(r["max_abs"]) == 3 and max(r["max_abs"]) <= 1e-4, name
     assert min(par["accuracy_vs_labels"]["fp32"]["r2"]) > 0.9, "the fixture model must be trained"
@@ -143,7 +150,7 @@ def test_table_output_and_existing_dir_needs_force(exported, trained, capsys):
     for s in ("student.onnx", "onnx_reference_evaluator", "default_variant: fp32", "verification: passed"):
         assert s in text
     new = json.loads((out / "manifest.json").read_text())
-    assert set(new["models"]) == {"fp32", "step"} and not (out / "student_int8.onnx").exists()
+    assert set(new["models"]) == {"fp32", "step", "steps"} and not (out / "student_int8.onnx").exists()
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]
 
 
@@ -161,10 +168,10 @@ def test_default_out_is_the_checkpoint_dir_and_other_files_are_never_touched(tra
     rc, _, _ = run([d / "student.pt", "--data", data, "--force", "--quantize", "none", *FAST], capsys)
     assert rc == 0 and not (d / "student_int8.onnx").exists(), "stale artifact of the previous export left"
     man = json.loads((d / "manifest.json").read_text())
-    assert set(man["models"]) == {"fp32", "step"} and verify_hashes(d, man) == []
+    assert set(man["models"]) == {"fp32", "step", "steps"} and verify_hashes(d, man) == []
     assert {n: sha256_file(d / n) for n in keep} == keep
     assert sorted(p.name for p in d.iterdir()) == ["manifest.json", "notes.txt", "student.onnx", "student.pt",
-                                                   "student_step.onnx"]
+                                                   "student_step.onnx", "student_steps.onnx"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "staging directory left behind"
 
 
@@ -183,7 +190,7 @@ def test_parity_failure_lists_every_mismatch_and_leaves_nothing(trained, tmp_pat
     assert res["ok"] is False and res["error"] == "ParityError"
     failed = {m.split(":")[0] for m in res["mismatches"]}
     assert failed == {"pytorch_folded", "onnxruntime_fp32", "onnx_reference_evaluator", "step_model_rolled",
-                      "matmul_scan_fp32"}
+                      "steps_model_ragged_rows", "matmul_scan_fp32"}
     assert not out.exists() and not list(tmp_path.iterdir()), "no artifacts may be left behind"
 
 
@@ -271,3 +278,28 @@ def test_bad_options_and_missing_data(trained, tmp_path, capsys):
     rc, _, err = run([ckpt, "--out", tmp_path / "o3", "--data", tmp_path / "none.npz", *FAST], capsys)
     assert rc == 2 and "DataError" in err and "not found" in err
     assert not [p for p in tmp_path.iterdir() if p.name.startswith("o")]
+
+
+def test_full_scale_options_reach_manifest_metadata_and_runtime(trained, tmp_path):
+    import onnxruntime as ort
+
+    from pdckd.runtime import InvalidInputError, TorqueEstimator
+
+    ckpt, _ = trained
+    out = tmp_path / "fs"
+    assert cli.main([str(ckpt), "--out", str(out), "--json", *FAST, "--acc-full-scale-g", "8",
+                     "--gyro-full-scale-dps", "1000"]) == 0
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["full_scale"]["acc_g"] == pytest.approx(8.0) and man["full_scale"]["gyro_deg_s"] == pytest.approx(1000.0)
+    meta = ort.InferenceSession(str(out / "student_steps.onnx")).get_modelmeta().custom_metadata_map
+    assert json.loads(meta["pdckd.full_scale"])["acc_m_s2"] == pytest.approx(8 * 9.80665)
+    x = np.zeros((101, len(CHANNELS)), np.float32)
+    x[7, CHANNELS.index("foot_acc_z")] = 9 * 9.80665  # within a 16 g sensor, beyond this 8 g one
+    with pytest.raises(InvalidInputError, match="sample 7, channel 'foot_acc_z'"):
+        TorqueEstimator(out).predict(x)
+
+
+def test_bad_full_scale_option_is_refused(trained, tmp_path, capsys):
+    ckpt, _ = trained
+    assert cli.main([str(ckpt), "--out", str(tmp_path / "bad"), "--acc-full-scale-g", "0"]) == 2
+    assert "--acc-full-scale-g" in capsys.readouterr().err and not (tmp_path / "bad").exists()
