@@ -25,8 +25,9 @@ log = logging.getLogger(__name__)
 
 #: where an editable install / a clone keeps the shipped model (repo-root models/)
 SHIPPED_MODELS = Path(__file__).resolve().parent.parent / "models"
-#: the product setting (a 2-core gateway); the gate runs at gate.GATE_THREADS instead
-DEFAULT_THREADS = 2
+#: the product setting: the runtime's measured session default (pdckd.runtime.session, 1 intra-op
+#: thread on the 2-core class); the gate runs at gate.GATE_THREADS instead
+DEFAULT_THREADS = 1
 
 
 class BenchInputError(ValueError):
@@ -42,7 +43,7 @@ def add_bench_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--teacher", type=Path, default=None,
                    help="teacher.pt (default: teacher.pt beside the student checkpoint, if present)")
     p.add_argument("--threads", type=int, default=None,
-                   help="intra-op threads for every engine (default 2; with --check: the baseline's, 1 for the "
+                   help="intra-op threads for every engine (default 1, the runtime's measured default; with --check: the baseline's, 1 for the "
                         "committed one; pdckd-bench noise: 1)")
     p.add_argument("--quick", action="store_true", help="CI mode: 200 timed runs per backend instead of 1000")
     p.add_argument("--runs", type=int, default=None, help="timed batch-1 runs per backend (overrides the mode)")

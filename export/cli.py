@@ -49,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default_variant in the manifest (default auto: chosen on measured latency)")
     p.add_argument("--force", action="store_true", help="replace a previous export in --out")
     p.add_argument("--latency-runs", type=int, default=300, help="timed batch-1 runs per variant (default 300)")
-    p.add_argument("--threads", type=int, default=2, help="intra-op threads for the latency measurement (default 2)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="intra-op threads for the latency measurement (default 1, the runtime's measured default)")
     p.add_argument("--reference-cycles", type=int, default=4,
                    help="cycles checked with ONNX's (slow, independent) reference evaluator (default 4)")
     p.add_argument("--max-val-cycles", type=int, default=None, help="limit the validation cycles (default: all)")

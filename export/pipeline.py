@@ -51,7 +51,7 @@ class ExportConfig:
     calib_cycles: int = 64  # training cycles for static calibration
     latency_runs: int = 300
     latency_warmup: int = 30
-    threads: int = 2
+    threads: int = 1  # latency measured as the runtime runs (pdckd.runtime.session default)
     default_variant: str = "auto"  # auto: lowest p50 among variants that passed; ties (tie_rel) -> smaller file
     tie_rel: float = 0.05
     force: bool = False
