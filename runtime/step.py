@@ -20,14 +20,14 @@ from .manifest import resolve, state_spec
 from .session import DEFAULT, SessionSettings, make_session
 
 
-class StepModel:
-    """One GRU step at a time. ``threads`` defaults to 1: a step is a few small matmuls, and a
-    second thread only adds synchronisation."""
+class RecurrentModel:
+    """What the step and steps models share: a verified recurrent model file, its state layout
+    (from the manifest entry's ``state``), one session, the manifest's channels and joints."""
 
-    def __init__(self, model_dir: str | os.PathLike, *, threads: int = 1, settings: SessionSettings | None = None):
+    def __init__(self, model_dir: str | os.PathLike, variant: str, threads: int, settings: SessionSettings | None):
         from dataclasses import replace
 
-        man, mf = resolve(model_dir, STEP_VARIANT)
+        man, mf = resolve(model_dir, variant)
         self.manifest, self.model_file = man, mf
         self.state_name, shape = state_spec(mf)
         layers, hidden = shape[0], shape[2]
@@ -36,6 +36,23 @@ class StepModel:
         self.layers, self.hidden = layers, hidden
         self.settings = replace(settings or DEFAULT, intra_op_threads=threads)
         self._session = make_session(mf, self.settings)
+
+    @property
+    def channels(self) -> tuple[str, ...]:
+        return self.manifest.channels
+
+    @property
+    def joints(self) -> tuple[str, ...]:
+        return self.manifest.joints
+
+
+class StepModel(RecurrentModel):
+    """One GRU step at a time. ``threads`` defaults to 1: a step is a few small matmuls, and a
+    second thread only adds synchronisation."""
+
+    def __init__(self, model_dir: str | os.PathLike, *, threads: int = 1, settings: SessionSettings | None = None):
+        super().__init__(model_dir, STEP_VARIANT, threads, settings)
+        mf = self.model_file
         ins = self._session.get_inputs()
         data_in = [i.name for i in ins if i.name != self.state_name]
         if len(data_in) != 1:
@@ -47,14 +64,6 @@ class StepModel:
         if len(outs) != 2:
             raise ModelLoadError(f"{mf.path}: step model outputs {outs}; expected (torque, h_out)")
         self._outs = outs
-
-    @property
-    def channels(self) -> tuple[str, ...]:
-        return self.manifest.channels
-
-    @property
-    def joints(self) -> tuple[str, ...]:
-        return self.manifest.joints
 
     def initial_state(self, batch: int = 1) -> np.ndarray:
         return np.zeros((self.layers, batch, self.hidden), np.float32)  # (L, B, H): the export's zero state

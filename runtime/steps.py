@@ -24,13 +24,13 @@ import numpy as np
 
 from .errors import ModelLoadError, ModelOutputError
 from .estimator import check_io
-from .manifest import resolve, state_spec
-from .session import DEFAULT, SessionSettings, make_session
+from .session import SessionSettings
+from .step import RecurrentModel
 
 STEPS_VARIANT = "steps"
 
 
-class StepsModel:
+class StepsModel(RecurrentModel):
     """The exported multi-step model (``student_steps.onnx``). Thread-safe; state lives in tapes.
 
     ``threads`` defaults to 1: a tick's call is small, and a second thread pays off only for
@@ -38,17 +38,9 @@ class StepsModel:
     Raises ModelLoadError when the directory has no verified steps model (manifest < v2)."""
 
     def __init__(self, model_dir: str | os.PathLike, *, threads: int = 1, settings: SessionSettings | None = None):
-        from dataclasses import replace
-
-        man, mf = resolve(model_dir, STEPS_VARIANT)
-        self.manifest, self.model_file = man, mf
-        self.state_name, shape = state_spec(mf)
-        self.layers, self.hidden = shape[0], shape[2]
-        if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 1 for v in (self.layers, self.hidden)):
-            raise ModelLoadError(f"{mf.path}: state shape {shape!r} needs integer layers and hidden sizes")
+        super().__init__(model_dir, STEPS_VARIANT, threads, settings)
+        mf = self.model_file
         self.lens_name = mf.entry.get("lengths", "seq_lens")
-        self.settings = replace(settings or DEFAULT, intra_op_threads=threads)
-        self._session = make_session(mf, self.settings)
         data_in = [i.name for i in self._session.get_inputs() if i.name not in (self.state_name, self.lens_name)]
         outs = [o.name for o in self._session.get_outputs()]
         if len(data_in) != 1 or len(outs) != 2:
@@ -57,14 +49,6 @@ class StepsModel:
         self.input_name = data_in[0]
         check_io(self._session, mf, {self.input_name: 3, self.lens_name: 1, self.state_name: 3}, {outs[0]: 3, outs[1]: 3})
         self._outs = outs
-
-    @property
-    def channels(self) -> tuple[str, ...]:
-        return self.manifest.channels
-
-    @property
-    def joints(self) -> tuple[str, ...]:
-        return self.manifest.joints
 
     def run(self, x: np.ndarray, lens: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """x (T, R, C) float32 C-contiguous, finite, raw units (checked by the caller: the streams
