@@ -241,6 +241,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.png:
         plot.latency_png(doc, samples, args.png)
         print(f"wrote {args.png}")
+        if "multi_wearer" in doc:
+            gp = plot.gateway_png(doc, args.png.with_name(f"{args.png.stem}_gateway.png"))
+            print(f"wrote {gp}")
     if args.write_baseline:
         th = args.threshold if args.threshold is not None else gate.DEFAULT_THRESHOLD
         try:

@@ -92,3 +92,33 @@ def pareto_png(rows: list[dict], path: str | os.PathLike, title: str = "") -> Pa
         return _save(fig, path)
     finally:
         plt.close(fig)
+
+
+def gateway_png(doc: dict, path: str | os.PathLike) -> Path:
+    """Multi-wearer throughput (samples/s of 200 Hz data, log) vs N wearers: model calls batched /
+    separate / old path, and end to end batched / separate; the real-time line per core."""
+    plt = _pyplot()
+    m = doc["multi_wearer"]
+    ns = [int(n) for n in m["model_calls"]]
+    mc = [m["model_calls"][str(n)]["samples_per_s"] for n in ns]
+    e2e = [m["end_to_end"][str(n)] for n in ns]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    a.plot(ns, [r["batched"] for r in mc], "o-", label="one call per tick (batched)")
+    a.plot(ns, [r["separate"] for r in mc], "s--", label="one call per wearer")
+    a.plot(ns, [r["separate_old_path"] for r in mc], "^:", label="old path: one call per step")
+    a.set(title="per-sample steps, model calls only", xlabel="wearers N", ylabel="samples/s served", xscale="log",
+          yscale="log")
+    b.plot(ns, [r["batched"]["samples_per_s"] for r in e2e], "o-", label="MultiStreamEstimator")
+    b.plot(ns, [r["separate"]["samples_per_s"] for r in e2e], "s--", label="N StreamingEstimators")
+    b.axhline(200.0 * m["real_time"]["wearers_one_core"], color="grey", lw=0.8)
+    b.set(title="end to end (segmentation + cycles + per-sample)", xlabel="wearers N", ylabel="samples/s processed",
+          xscale="log", yscale="log")
+    for ax in (a, b):
+        ax.set_xticks(ns, [str(n) for n in ns])
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{doc['machine']['cpu_model']}, {m['settings']['threads']} thread, load {m['load_average_start']}",
+                 fontsize=9)
+    out = _save(fig, path)
+    plt.close(fig)
+    return out
