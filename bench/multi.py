@@ -71,6 +71,7 @@ def _fill(tape, xs: np.ndarray) -> None:
 
 def _model_calls(est, steps, stepm, n: int, cfg: MultiSettings, xcyc: np.ndarray, xstep: np.ndarray) -> dict:
     """One tick's model calls for n wearers, batched vs separate, interleaved."""
+    from ..runtime.multistream import DEFAULT_MAX_BATCH
     from ..runtime.steps import run_tapes
 
     xb = np.ascontiguousarray(xcyc[:n])  # (n, T, C)
@@ -95,8 +96,10 @@ def _model_calls(est, steps, stepm, n: int, cfg: MultiSettings, xcyc: np.ndarray
             for xi in x:
                 s.step(xi).copy()
 
+    mb = DEFAULT_MAX_BATCH  # as MultiStreamEstimator splits a tick's cycles
+
     calls: dict[str, Callable] = {
-        "cycles_batched": lambda: est.predict_checked(xb),
+        "cycles_batched": lambda: [est.predict_checked(xb[i:i + mb]) for i in range(0, n, mb)],
         "cycles_separate": lambda: [est.predict_checked(xb[i:i + 1]) for i in range(n)],
         "steps_batched": steps_batched, "steps_separate": steps_separate_new, "steps_separate_old": steps_separate_old,
     }

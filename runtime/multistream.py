@@ -34,6 +34,9 @@ from .steps import StepsModel, run_tapes
 from .streaming import Cycle, PushResult, StreamConfig, StreamEvent, StreamingEstimator
 
 
+DEFAULT_MAX_BATCH = 16  # cycles per whole-cycle call: fastest per cycle here (see MultiStreamEstimator)
+
+
 class MultiStreamEstimator:
     """Serve many wearers with one shared session (see module docstring).
 
@@ -45,6 +48,9 @@ class MultiStreamEstimator:
         per_sample: also estimate a torque for every sample (the steps model, one call per tick).
         on_cycle / on_event: callbacks ``f(wearer, cycle)`` / ``f(wearer, event)``.
         threads: intra-op threads of the shared sessions when built from a path.
+        max_batch: cycles per whole-cycle call (more are split into calls of this size; results are
+            the same). Measured on the 2-core machine: 274 us per cycle at batch 1, 173 at 16, 178 at
+            32, 205 at 128 (min of 5 rounds; the GRU's input projections of a big batch leave the cache).
 
     Raises ModelLoadError for an unusable model directory, InvalidInputError for bad wearer ids
     or body masses. Not thread-safe: one ``push`` at a time (the gateway's tick).
@@ -54,7 +60,10 @@ class MultiStreamEstimator:
                  config: StreamConfig = StreamConfig(), body_mass: float | Mapping | None = None,
                  per_sample: bool = False, on_cycle: Callable[[Hashable, Cycle], None] | None = None,
                  on_event: Callable[[Hashable, StreamEvent], None] | None = None, threads: int = 1,
-                 variant: str | None = None):
+                 variant: str | None = None, max_batch: int = DEFAULT_MAX_BATCH):
+        if not (isinstance(max_batch, int) and max_batch >= 1):
+            raise InvalidInputError(f"max_batch must be an integer >= 1, got {max_batch!r}")
+        self.max_batch = max_batch
         self.estimator = model if isinstance(model, TorqueEstimator) else TorqueEstimator(model, threads=threads,
                                                                                          variant=variant)
         self.steps = StepsModel(self.estimator.manifest.directory, threads=threads) if per_sample else None
@@ -117,7 +126,9 @@ class MultiStreamEstimator:
         counts = [len(st.pending) for _, _, st in staged]
         y_all = None
         if sum(counts):
-            y_all = self.estimator.predict_checked(np.concatenate([st.cycle_inputs() for _, _, st in staged if st.pending]))
+            xb = np.concatenate([st.cycle_inputs() for _, _, st in staged if st.pending])  # (K, T, C)
+            mb = self.max_batch
+            y_all = np.concatenate([self.estimator.predict_checked(xb[i:i + mb]) for i in range(0, xb.shape[0], mb)])
         offs = np.r_[0, np.cumsum(counts)]
         # all per-sample grid steps of the tick in one call
         y_steps = [None] * len(staged)

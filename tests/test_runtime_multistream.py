@@ -62,7 +62,7 @@ _wearer = st.tuples(st.floats(0.9, 1.4), st.lists(st.tuples(st.integers(0, 1100)
 def test_multi_stream_equals_single_streams_exactly(est, wearers, ticks, skip, per_sample, mass):
     data = [_stream(k, c, f) for k, (c, f) in enumerate(wearers)]
     masses = {k: 60.0 + 5 * k for k in range(len(data))} if mass else None
-    multi = MultiStreamEstimator(est, len(data), per_sample=per_sample, body_mass=masses)
+    multi = MultiStreamEstimator(est, len(data), per_sample=per_sample, body_mass=masses, max_batch=1 + skip % 3)
     singles = [StreamingEstimator(est, per_sample=per_sample, body_mass=None if masses is None else masses[k])
                for k in range(len(data))]
     pos = [0] * len(data)
@@ -93,7 +93,7 @@ def test_tick_batches_cycles_and_steps_into_one_call_each(est, monkeypatch):
     """Eight wearers with the same cadence complete their cycles in the same ticks: the whole-cycle
     model must be called once per such tick with all of them, and the steps model once per tick."""
     data = [_stream(k, 1.1, []) for k in range(8)]
-    multi = MultiStreamEstimator(est, 8, per_sample=True)
+    multi = MultiStreamEstimator(est, 8, per_sample=True, max_batch=8)
     calls = {"cycles": [], "steps": []}
     real_predict, real_run = est.predict_checked, multi.steps.run
     monkeypatch.setattr(est, "predict_checked", lambda xb: calls["cycles"].append(xb.shape[0]) or real_predict(xb))
