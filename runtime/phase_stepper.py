@@ -67,7 +67,7 @@ class PhaseStepper:
 
     def advance(self, t: float, x: np.ndarray) -> int | None:
         """Take sample (t, x); record a model step for every grid time up to ``t``; return the
-        reference to the current torque (see ``resolve``) or None when there is no estimate."""
+        reference to the current torque (see ``finish``) or None when there is no estimate."""
         if self._t0 is None:
             return None
         if t - self._t0 > self.max_cycle_s:
