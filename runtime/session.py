@@ -18,12 +18,12 @@ of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from 
     setting except parallel (0.04 ms).
 
 * ``intra_op_num_threads`` = 1 by default (issue 14, re-measured 2026-12-15 with
-  ``python -m pdckd.runtime.tune``, load average 2.0 -> 6.1 on the 2 shared cores; full table in
-  docs/results/2026-12-15_gateway.md): batch 1, min ms 0.304 (1 thread) vs 0.311 (2), CPU ms per
-  call 0.31 vs 0.32; batch 32: median 8.8 ms (1 thread) vs 28.0 ms (2); steps model, 32 rows:
-  0.61 vs 17.8 ms. Isolated, issue 14 measured 437 (1) vs 495 us (2) at batch 1. A second
-  thread never helped at batch 1 (the GRU parallelises only its small per-step gate matmuls)
-  and costs badly when the CPU is shared, which a gateway's always is (radio stack, app).
+  ``python -m pdckd.runtime.tune``, load average ~3.8 on the 2 shared cores; JSON and table in
+  docs/results/2026-12-15_gateway.md / 2026-12-15_tune_*.json). Median ms, 1 vs 2 threads:
+  whole cycle batch 1 0.303 vs 0.308; batch 32 9.3 vs 31.4; steps model, 32 rows x 5 steps 0.45
+  vs 16.0. Isolated, issue 14 measured 437 (1) vs 495 us (2) at batch 1. A second thread never
+  helped at batch 1 (the GRU parallelises only its small per-step gate matmuls) and costs badly
+  when the CPU is shared, which a gateway's always is (radio stack, app).
   Retune on your device: ``python -m pdckd.runtime.tune MODEL_DIR [--batch N] [--variant steps]``,
   then pass ``threads=`` (or ``settings=``) to the estimators.
 * ``inter_op_num_threads = 1`` with ``ORT_SEQUENTIAL``: the graph is a chain (normalise -> GRU ->
