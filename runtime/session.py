@@ -1,9 +1,11 @@
 """onnxruntime session settings, chosen by measurement (``python -m pdckd.runtime.tune DIR``).
 
 A gateway runs the estimator next to other work (radio stack, app logic) on a small CPU and calls
-it at batch 1: once per gait cycle (~1 s), or once per phase step (~11 ms) in per-sample mode.
+it at batch 1: once per gait cycle (~1 s), and in per-sample mode once per radio packet (the
+steps model, pdckd.runtime.steps; MultiStreamEstimator batches many wearers into one call).
 Measured on the 2-core development machine (shared, load average 3-5; interleaved rounds, median
-of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from the default):
+of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from the default of
+that time, 2 intra-op threads):
 
     setting (batch 1, whole cycle)   median ms   CPU ms/call
     default                          0.38        0.38
@@ -37,6 +39,7 @@ of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import onnxruntime as ort
 
 from .errors import ModelLoadError
