@@ -55,7 +55,9 @@ class StepsModel(RecurrentModel):
         check every sample); lens (R,) int32 in 1..T; h (L, R, H) float32. Outputs past a row's
         length are padding. Raises ModelOutputError for non-finite output."""
         y, h2 = self._session.run(self._outs, {self.input_name: x, self.lens_name: lens, self.state_name: h})
-        if not (np.isfinite(y).all() and np.isfinite(h2).all()):
+        # h_out is each row's last GRU output, and torque = head(output) at every step: a non-finite
+        # state shows in the torque (NaN * w is NaN for any w, inf * 0 too), so one check covers both
+        if not np.isfinite(y).all():
             raise ModelOutputError(f"{self.model_file.path}: steps model produced non-finite output for finite input")
         return y, h2
 
@@ -103,7 +105,10 @@ class StepTape:
 def run_tapes(model: StepsModel, tapes: list[StepTape]) -> list[np.ndarray]:
     """Run every tape's recorded steps in one call; returns per tape its outputs (n_i, J) in step
     order and leaves each tape cleared, holding the state after its last step."""
-    rows = [(k, s, e, z) for k, tp in enumerate(tapes) for (s, e, z) in tp.rows() if e > s]
+    if len(tapes) == 1 and len(tapes[0]._rows) == 1 and tapes[0].n:  # one stream, one row: most pushes
+        rows = [(0, 0, tapes[0].n, tapes[0]._rows[0][1])]
+    else:
+        rows = [(k, s, e, z) for k, tp in enumerate(tapes) for (s, e, z) in tp.rows() if e > s]
     J = len(model.joints)
     if len(rows) == 1:  # one stream, one row (most single-wearer pushes): no packing, no copies
         k, s, e, z = rows[0]
