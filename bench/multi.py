@@ -40,7 +40,8 @@ class MultiSettings:
     wearers: tuple[int, ...] = (1, 8, 32, 128)
     tick_samples: int = 10  # 50 ms at 200 Hz: a radio packet
     steps_per_tick: int = 5  # phase-grid steps in 50 ms: 101 per ~1.1 s stride
-    seconds: float = 20.0  # end-to-end: stream length per wearer
+    seconds: float = 10.0  # end-to-end: stream length per wearer
+    e2e_rounds: int = 3  # end-to-end passes; the least-time pass is reported
     call_runs: int = 60  # timed runs per model-call workload
     rounds: int = 10
     push_runs: int = 400  # per-sample section: timed pushes per path
@@ -48,7 +49,7 @@ class MultiSettings:
 
     @classmethod
     def quick(cls) -> "MultiSettings":
-        return cls(seconds=6.0, call_runs=15, rounds=5, push_runs=150)
+        return cls(seconds=4.0, e2e_rounds=2, call_runs=15, rounds=5, push_runs=150)
 
 
 def _stats(ns: np.ndarray, per: float = 1.0) -> dict:
@@ -123,44 +124,52 @@ def _model_calls(est, steps, stepm, n: int, cfg: MultiSettings, xcyc: np.ndarray
 
 
 def _end_to_end(model_dir: Path, n: int, cfg: MultiSettings) -> dict:
-    """N wearers' streams through MultiStreamEstimator vs N StreamingEstimators, tick by tick."""
+    """N wearers' streams through MultiStreamEstimator vs N StreamingEstimators, interleaved tick by
+    tick, ``e2e_rounds`` passes with fresh estimators; each figure from the pass with the least
+    total time (a load burst from elsewhere inflates a pass, never deflates it)."""
     from ..runtime import MultiStreamEstimator, StreamingEstimator, TorqueEstimator
     from ..runtime.steps import StepsModel
 
     data = _demo_streams(n, cfg.seconds)
     est = TorqueEstimator(model_dir, threads=cfg.threads, variant="fp32")
-    multi = MultiStreamEstimator(est, n, per_sample=True, threads=cfg.threads)
     shared_steps = StepsModel(model_dir, threads=cfg.threads)
-    singles = [StreamingEstimator(est, per_sample=shared_steps) for _ in range(n)]
-    m = data[0][0].size
-    ts, t_multi, t_single = cfg.tick_samples, [], []
+    m, ts = data[0][0].size, cfg.tick_samples
+    passes = {"batched": [], "separate": []}  # per pass: list of tick ns
     exact, cycles, samples = True, 0, 0
-    for i in range(0, m, ts):
-        packets = {k: (t[i:i + ts], x[i:i + ts]) for k, (t, x) in enumerate(data)}
-        order = (0, 1) if (i // ts) % 2 else (1, 0)  # alternate which goes first
-        for o in order:
-            t0 = time.perf_counter_ns()
-            if o == 0:
-                rm = multi.push(packets)
-                t_multi.append(time.perf_counter_ns() - t0)
-            else:
-                rs = [s.push(*packets[k]) for k, s in enumerate(singles)]
-                t_single.append(time.perf_counter_ns() - t0)
-        for k in range(n):
-            a, b = rm[k], rs[k]
-            cycles += len(a.cycles)
-            samples += a.samples.t.size
-            exact &= len(a.cycles) == len(b.cycles) and all(np.array_equal(c.torque, d.torque)
-                                                            for c, d in zip(a.cycles, b.cycles))
-            exact &= np.array_equal(a.samples.torque, b.samples.torque)
+    for _ in range(cfg.e2e_rounds):
+        multi = MultiStreamEstimator(est, n, per_sample=True, threads=cfg.threads)
+        singles = [StreamingEstimator(est, per_sample=shared_steps) for _ in range(n)]
+        t_multi, t_single = [], []
+        cycles = samples = 0
+        for i in range(0, m, ts):
+            packets = {k: (t[i:i + ts], x[i:i + ts]) for k, (t, x) in enumerate(data)}
+            for o in ((0, 1) if (i // ts) % 2 else (1, 0)):  # alternate which goes first
+                t0 = time.perf_counter_ns()
+                if o == 0:
+                    rm = multi.push(packets)
+                    t_multi.append(time.perf_counter_ns() - t0)
+                else:
+                    rs = [s.push(*packets[k]) for k, s in enumerate(singles)]
+                    t_single.append(time.perf_counter_ns() - t0)
+            for k in range(n):
+                a, b = rm[k], rs[k]
+                cycles += len(a.cycles)
+                samples += a.samples.t.size
+                exact &= len(a.cycles) == len(b.cycles) and all(np.array_equal(c.torque, d.torque)
+                                                                for c, d in zip(a.cycles, b.cycles))
+                exact &= np.array_equal(a.samples.torque, b.samples.torque)
+        passes["batched"].append(t_multi)
+        passes["separate"].append(t_single)
     data_s = n * m / RATE_HZ
-    rec = {"wearers": n, "seconds_per_wearer": m / RATE_HZ, "ticks": len(t_multi), "cycles": cycles,
-           "per_sample_estimates": samples, "bitwise_equal": bool(exact)}
-    for name, tt in (("batched", t_multi), ("separate", t_single)):
-        wall = sum(tt) / 1e9
-        rec[name] = {"wall_s": wall, "samples_per_s": n * m / wall, "cycles_per_s": cycles / wall,
-                     "real_time_factor": data_s / wall, "tick_ms": {k.replace("_us", "_ms"): v / 1e3 for k, v in
-                                                                    _stats(tt).items() if k != "n"}}
+    rec = {"wearers": n, "seconds_per_wearer": m / RATE_HZ, "ticks": m // ts + (m % ts > 0), "passes": cfg.e2e_rounds,
+           "cycles": cycles, "per_sample_estimates": samples, "bitwise_equal": bool(exact)}
+    for name, pp in passes.items():
+        walls = [sum(tt) / 1e9 for tt in pp]
+        best = int(np.argmin(walls))
+        wall = walls[best]
+        rec[name] = {"wall_s": wall, "wall_s_all_passes": walls, "samples_per_s": n * m / wall,
+                     "cycles_per_s": cycles / wall, "real_time_factor": data_s / wall,
+                     "tick_ms": {k.replace("_us", "_ms"): v / 1e3 for k, v in _stats(pp[best]).items() if k != "n"}}
     rec["speedup"] = rec["separate"]["wall_s"] / rec["batched"]["wall_s"]
     return rec
 

@@ -147,7 +147,8 @@ def multi_wearer_table(doc: dict) -> str:
         rows.append(f"| {n} | {c['batched']:,.0f} | {c['separate']:,.0f} | {r['cycles_speedup']:.2f} | "
                     f"{sm['batched']:,.0f} | {sm['separate']:,.0f} | {sm['separate_old_path']:,.0f} | "
                     f"{r['steps_speedup_vs_old_path']:.2f} | {r['tick_model_speedup']:.2f} |")
-    rows += ["", f"End to end ({s['seconds']:g} s of demo data per wearer, per-sample mode, segmentation included):", "",
+    rows += ["", f"End to end ({s['seconds']:g} s of demo data per wearer, per-sample mode, segmentation included; "
+                 f"least-time of {s.get('e2e_rounds', 1)} passes):", "",
              "| N | samples/s batched | samples/s separate | x | cycles/s batched | real-time factor batched | "
              "real-time factor separate | tick p50 / p99 ms batched | bitwise equal |",
              "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Hashable, Iterable, Mapping
+from itertools import accumulate
 from typing import Callable
 
 import numpy as np
@@ -129,7 +130,7 @@ class MultiStreamEstimator:
             xb = np.concatenate([st.cycle_inputs() for _, _, st in staged if st.pending])  # (K, T, C)
             mb = self.max_batch
             y_all = np.concatenate([self.estimator.predict_checked(xb[i:i + mb]) for i in range(0, xb.shape[0], mb)])
-        offs = np.r_[0, np.cumsum(counts)]
+        offs = [0, *accumulate(counts)]  # plain ints: np.r_/cumsum cost more than a small tick's model call
         # all per-sample grid steps of the tick in one call
         y_steps = [None] * len(staged)
         if self.steps is not None:
