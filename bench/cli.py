@@ -25,8 +25,9 @@ log = logging.getLogger(__name__)
 
 #: where an editable install / a clone keeps the shipped model (repo-root models/)
 SHIPPED_MODELS = Path(__file__).resolve().parent.parent / "models"
-#: the product setting (a 2-core gateway); the gate runs at gate.GATE_THREADS instead
-DEFAULT_THREADS = 2
+#: the product setting: the runtime's measured session default (pdckd.runtime.session, 1 intra-op
+#: thread on the 2-core class); the gate runs at gate.GATE_THREADS instead
+DEFAULT_THREADS = 1
 
 
 class BenchInputError(ValueError):
@@ -42,11 +43,13 @@ def add_bench_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--teacher", type=Path, default=None,
                    help="teacher.pt (default: teacher.pt beside the student checkpoint, if present)")
     p.add_argument("--threads", type=int, default=None,
-                   help="intra-op threads for every engine (default 2; with --check: the baseline's, 1 for the "
+                   help="intra-op threads for every engine (default 1, the runtime's measured default; with --check: the baseline's, 1 for the "
                         "committed one; pdckd-bench noise: 1)")
     p.add_argument("--quick", action="store_true", help="CI mode: 200 timed runs per backend instead of 1000")
     p.add_argument("--runs", type=int, default=None, help="timed batch-1 runs per backend (overrides the mode)")
     p.add_argument("--no-teacher-onnx", action="store_true", help="do not export and time the teacher in onnxruntime")
+    p.add_argument("--no-gateway", action="store_true",
+                   help="skip the gateway sections (multi-wearer throughput at N=1,8,32,128; per-sample path)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -177,6 +180,12 @@ def run_bench(args, *, progress=None) -> tuple[dict, dict]:
         doc["latency"]["teacher.ort_fp32"]["artifact"] = "(temporary export)"
         doc["artifacts"]["teacher_onnx"]["file"] = "(temporary export)"
     doc["model"]["notes"] = notes
+    if not getattr(args, "no_gateway", False):
+        from . import multi
+
+        mcfg = multi.MultiSettings.quick() if args.quick else multi.MultiSettings()
+        doc["per_sample"] = multi.per_sample(model, mcfg, progress)
+        doc["multi_wearer"] = multi.multi_wearer(model, mcfg, progress)
     doc["targets"] = targets.evaluate(doc)
     doc["gate"] = None
     return doc, res.samples_ns
@@ -232,6 +241,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.png:
         plot.latency_png(doc, samples, args.png)
         print(f"wrote {args.png}")
+        if "multi_wearer" in doc:
+            gp = plot.gateway_png(doc, args.png.with_name(f"{args.png.stem}_gateway.png"))
+            print(f"wrote {gp}")
     if args.write_baseline:
         th = args.threshold if args.threshold is not None else gate.DEFAULT_THRESHOLD
         try:

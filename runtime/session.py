@@ -1,9 +1,11 @@
 """onnxruntime session settings, chosen by measurement (``python -m pdckd.runtime.tune DIR``).
 
 A gateway runs the estimator next to other work (radio stack, app logic) on a small CPU and calls
-it at batch 1: once per gait cycle (~1 s), or once per phase step (~11 ms) in per-sample mode.
+it at batch 1: once per gait cycle (~1 s), and in per-sample mode once per radio packet (the
+steps model, pdckd.runtime.steps; MultiStreamEstimator batches many wearers into one call).
 Measured on the 2-core development machine (shared, load average 3-5; interleaved rounds, median
-of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from the default):
+of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from the default of
+that time, 2 intra-op threads):
 
     setting (batch 1, whole cycle)   median ms   CPU ms/call
     default                          0.38        0.38
@@ -17,9 +19,15 @@ of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from 
     (load ~1) 2 threads were ~20 % faster than 1 at batch 32. Step model: ~0.02 ms for every
     setting except parallel (0.04 ms).
 
-* ``intra_op_num_threads``: the caller's ``threads``. A second thread never helped at batch 1
-  (the GRU parallelises only its small per-step gate matmuls) and hurts badly when the CPU is
-  shared; it helps large batches on an idle CPU only. The streaming runtime uses 1.
+* ``intra_op_num_threads`` = 1 by default (issue 14, re-measured 2026-12-15 with
+  ``python -m pdckd.runtime.tune``, load average ~3.8 on the 2 shared cores; JSON and table in
+  docs/results/2026-12-15_gateway.md / 2026-12-15_tune_*.json). Median ms, 1 vs 2 threads:
+  whole cycle batch 1 0.303 vs 0.308; batch 32 9.3 vs 31.4; steps model, 32 rows x 5 steps 0.45
+  vs 16.0. Isolated, issue 14 measured 437 (1) vs 495 us (2) at batch 1. A second thread never
+  helped at batch 1 (the GRU parallelises only its small per-step gate matmuls) and costs badly
+  when the CPU is shared, which a gateway's always is (radio stack, app).
+  Retune on your device: ``python -m pdckd.runtime.tune MODEL_DIR [--batch N] [--variant steps]``,
+  then pass ``threads=`` (or ``settings=``) to the estimators.
 * ``inter_op_num_threads = 1`` with ``ORT_SEQUENTIAL``: the graph is a chain (normalise -> GRU ->
   head); the parallel executor only added a thread pool (2x slower).
 * ``session.intra_op.allow_spinning = 0``: spinning doubled the CPU time per call and did not
@@ -31,11 +39,11 @@ of 9; exported hidden-128 student, onnxruntime 1.32; single-factor changes from 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import onnxruntime as ort
 
 from .errors import ModelLoadError
+from .manifest import ModelFile
 
 _OPT = {
     "disable": ort.GraphOptimizationLevel.ORT_DISABLE_ALL,
@@ -48,7 +56,7 @@ _MODE = {"sequential": ort.ExecutionMode.ORT_SEQUENTIAL, "parallel": ort.Executi
 
 @dataclass(frozen=True)
 class SessionSettings:
-    intra_op_threads: int = 2
+    intra_op_threads: int = 1  # measured: see the module docstring
     inter_op_threads: int = 1
     allow_spinning: bool = False
     graph_optimization: str = "all"  # one of _OPT
@@ -79,10 +87,15 @@ class SessionSettings:
 DEFAULT = SessionSettings()
 
 
-def make_session(path: Path, settings: SessionSettings) -> ort.InferenceSession:
-    """One CPU InferenceSession; any onnxruntime failure to load becomes a ModelLoadError."""
+def make_session(model: ModelFile, settings: SessionSettings) -> ort.InferenceSession:
+    """One CPU InferenceSession built from ``model.data``, the bytes whose sha256 the manifest
+    check verified (never by reopening the path: the file could change in between); any
+    onnxruntime failure to load becomes a ModelLoadError naming the file."""
+    path = model.path
+    if not model.data:
+        raise ModelLoadError(f"{path}: no verified model bytes; load model files through read_manifest()/resolve()")
     try:
-        return ort.InferenceSession(str(path), sess_options=settings.options(), providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(model.data, sess_options=settings.options(), providers=["CPUExecutionProvider"])
     except Exception as e:  # onnxruntime raises its own Fail/InvalidProtobuf/... types
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise ModelLoadError(f"{path}: onnxruntime cannot load the model (corrupt or not ONNX?): {msg}") from e
