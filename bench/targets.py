@@ -38,18 +38,7 @@ def evaluate(doc: dict) -> list[dict]:
     r = None if fp32 is None or eager is None else eager / fp32
     out.append(_target("ort fp32 vs PyTorch eager", "eager p50 / ort p50 >= 4", r, "x",
                        None if r is None else r >= 4.0, _why(doc, "student.ort_fp32", "student.torch_eager")))
-    # the teacher in its fastest engine that ran: the student must beat the best the teacher can do
-    t_best = [(p, b) for b in ("teacher.ort_fp32", "teacher.torch_eager") if (p := _p50(doc, b)) is not None]
-    if fp32 is not None and t_best:
-        p, b = min(t_best)
-        out.append(_target("student ort fp32 vs teacher", "teacher p50 / student p50 >= 2", p / fp32, "x",
-                           p / fp32 >= 2.0, f"teacher's fastest backend: {b}"))
-    else:
-        out.append(_target("student ort fp32 vs teacher", "teacher p50 / student p50 >= 2", None, "x", None,
-                           _why(doc, "student.ort_fp32", "teacher.torch_eager")))
-    if eager is not None and (te := _p50(doc, "teacher.torch_eager")) is not None:
-        out.append(_target("student vs teacher, both PyTorch eager", "teacher p50 / student p50 >= 2", te / eager,
-                           "x", te / eager >= 2.0, "same engine on both sides: the architecture alone"))
+    out += _reduction_targets(doc, fp32, eager)
     step = _p50(doc, "student.ort_step")
     out.append(_target("step model p50", "<= 30 us per sample", step, "us", None if step is None else step <= 30.0,
                        _why(doc, "student.ort_step") if step is None else f"{step / 30.0:.2f}x the target"))
@@ -72,4 +61,30 @@ def evaluate(doc: dict) -> list[dict]:
                        None if cold is None else cold <= 100.0,
                        f"{cold_b}, median of {doc['latency'][cold_b]['cold_start']['repeats']}" if cold_b
                        else _why(doc, "student.ort_fp32")))
+    return out
+
+
+def _reduction_targets(doc: dict, fp32: float | None, eager: float | None) -> list[dict]:
+    """Distillation's claim (issue 11): ≥ 10× fewer parameters, ≥ 5× fewer FLOPs and ≥ 3× faster in
+    the same engine, PyTorch eager and onnxruntime both (a ratio across engines would credit the engine)."""
+    out = []
+    c = doc.get("costs", {})
+    t, s = c.get("teacher", {}), c.get("student", {})
+    ok = c.get("status") == "ok" and t.get("status") == "ok" and s.get("status") == "ok"
+    for name, key, goal in (("params", "params", 10.0), ("FLOPs", "flops", 5.0)):
+        if ok:
+            tv = t[key] if key == "params" else t[key]["flop_counter"]
+            sv = s[key] if key == "params" else s[key]["flop_counter"]
+            out.append(_target(f"teacher / student {name}", f">= {goal:g}x fewer", tv / sv, "x", tv / sv >= goal,
+                               f"teacher {tv:,.0f}, student {sv:,.0f} (before the adapter fold)"))
+        else:
+            out.append(_target(f"teacher / student {name}", f">= {goal:g}x fewer", None, "x", None,
+                               f"costs not measured ({c.get('reason') or t.get('reason') or 'no teacher checkpoint'})"))
+    for engine, stu, teach in (("PyTorch eager", eager, "teacher.torch_eager"), ("onnxruntime fp32", fp32, "teacher.ort_fp32")):
+        tp = _p50(doc, teach)
+        r = None if stu is None or tp is None else tp / stu
+        out.append(_target(f"student vs teacher, both {engine}", "teacher p50 / student p50 >= 3", r, "x",
+                           None if r is None else r >= 3.0,
+                           "same engine on both sides: the architecture alone" if r is not None
+                           else _why(doc, teach)))
     return out

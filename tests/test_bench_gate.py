@@ -196,17 +196,47 @@ def test_noise_needs_a_measured_metric():
 # ---------------------------------------------------------------- targets
 
 
+def _costs(t_params: int, s_params: int, t_flops: int, s_flops: int) -> dict:
+    one = lambda p, f: {"status": "ok", "params": p, "flops": {"flop_counter": f}}  # noqa: E731
+    return {"status": "ok", "teacher": one(t_params, t_flops), "student": one(s_params, s_flops)}
+
+
+def test_reduction_targets_need_ten_times_fewer_params_and_five_times_fewer_flops():
+    doc = make_doc(scale={"teacher.torch_eager": 0.6})  # eager teacher 5400 µs vs student 1500: 3.6x
+    doc["latency"]["teacher.ort_fp32"] = {**doc["latency"]["student.ort_fp32"],
+                                          "batch1": {**doc["latency"]["student.ort_fp32"]["batch1"], "p50_us": 990.0}}
+    doc["costs"] = _costs(2_033_283, 92_931, 590_600_000, 18_560_000)
+    t = {x["name"]: x for x in targets.evaluate(doc)}
+    assert t["teacher / student params"]["measured"] == pytest.approx(2_033_283 / 92_931, rel=1e-12, abs=0)
+    assert t["teacher / student params"]["met"] and t["teacher / student FLOPs"]["met"]
+    assert t["student vs teacher, both PyTorch eager"]["measured"] == pytest.approx(3.6, rel=1e-12, abs=0)
+    assert t["student vs teacher, both onnxruntime fp32"]["measured"] == pytest.approx(3.0, rel=1e-12, abs=0)
+    doc["latency"]["teacher.torch_eager"]["batch1"]["p50_us"] = 2.9 * 1650.0  # below 3x: not met
+    assert {x["name"]: x for x in targets.evaluate(doc)}["student vs teacher, both PyTorch eager"]["met"] is False
+    # the shipped default teacher of before: 79,747 params vs 92,931 fails both size targets
+    doc["costs"] = _costs(79_747, 92_931, 44_810_000, 18_560_000)
+    t = {x["name"]: x for x in targets.evaluate(doc)}
+    assert t["teacher / student params"]["met"] is False and t["teacher / student FLOPs"]["met"] is False
+    doc["costs"] = {"status": "partial", "teacher": {"status": "skipped", "reason": "no teacher checkpoint"},
+                    "student": {"status": "ok"}}
+    assert {x["name"]: x for x in targets.evaluate(doc)}["teacher / student params"]["met"] is None
+
+
 def test_targets_are_computed_from_the_run():
     t = {x["name"]: x for x in targets.evaluate(make_doc())}
     assert t["student ort fp32 p50"]["met"] is True  # 330 µs <= 500
     assert t["student ort fp32 p50"]["measured"] == pytest.approx(330.0, rel=1e-12, abs=0)
     assert t["ort fp32 faster than OpenVINO f32"]["met"] is True
     assert t["ort fp32 vs PyTorch eager"]["measured"] == pytest.approx(5.0, rel=1e-12, abs=0)
-    assert t["student ort fp32 vs teacher"]["met"] is True
+    # same engine on both sides (issue 11: >= 3x): eager 9000 / 1500 = 6x; no teacher.ort_fp32 in this doc
+    assert t["student vs teacher, both PyTorch eager"]["measured"] == pytest.approx(6.0, rel=1e-12, abs=0)
+    assert t["student vs teacher, both PyTorch eager"]["met"] is True
+    assert t["student vs teacher, both onnxruntime fp32"]["met"] is None
     assert t["step model p50"]["met"] is True  # 17 * 1.1 = 18.7 µs <= 30
     slow = {x["name"]: x for x in targets.evaluate(make_doc(scale={"student.ort_step": 2.0, "student.openvino_f32": 0.5},
                                                             skip=("teacher.torch_eager",)))}
     assert slow["step model p50"]["met"] is False and "1.25x the target" in slow["step model p50"]["note"]
     assert slow["ort fp32 faster than OpenVINO f32"]["met"] is False
-    assert slow["student ort fp32 vs teacher"]["met"] is None and "skipped" in slow["student ort fp32 vs teacher"]["note"]
+    eager = slow["student vs teacher, both PyTorch eager"]
+    assert eager["met"] is None and "skipped" in eager["note"]
     assert t["cold start"]["met"] is True and "student.runtime" in t["cold start"]["note"]
