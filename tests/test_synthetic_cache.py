@@ -54,7 +54,8 @@ def test_seed_and_config_change_the_key():
     assert S.SynthConfig(**{**TINY.__dict__}).key() == TINY.key()
 
 
-@pytest.mark.parametrize("damage", ["truncate", "flip_byte", "no_manifest", "foreign_manifest", "garbage"])
+@pytest.mark.parametrize("damage", ["truncate", "flip_byte", "no_manifest", "foreign_manifest", "garbage",
+                                    "other_generator_code"])
 def test_damaged_cache_is_regenerated_not_loaded(tmp_path, damage):
     good, _ = C.load_or_generate("quick", 0, tmp_path, progress=False)
     npz, man = C.cache_paths(TINY, "quick", tmp_path)
@@ -71,6 +72,10 @@ def test_damaged_cache_is_regenerated_not_loaded(tmp_path, damage):
         meta = json.loads(man.read_text())
         meta["key"] = "0" * 16
         man.write_text(json.dumps(meta))
+    elif damage == "other_generator_code":  # same config and version, written by edited generator code
+        meta = json.loads(man.read_text())
+        meta["generator_source"] = "0" * 16
+        man.write_text(json.dumps(meta))
     else:
         man.write_text("{not json")
     with pytest.raises(DataError):
@@ -79,6 +84,25 @@ def test_damaged_cache_is_regenerated_not_loaded(tmp_path, damage):
     assert not hit
     _same(good, again)
     C.load_synthetic(npz, man, TINY)  # rewritten cache is complete and verified
+
+
+def test_generator_source_digest_follows_the_generator_files(monkeypatch, tmp_path):
+    """An edit of a generator module changes the digest; the digest ignores line endings."""
+    import shutil
+    from pathlib import Path
+
+    fake = tmp_path / "pdckd" / "data"
+    fake.mkdir(parents=True)
+    for m in C._GENERATOR_MODULES:
+        shutil.copy(Path(C.__file__).with_name(f"{m}.py"), fake / f"{m}.py")
+    shutil.copy(Path(C.__file__).parent.parent / "schema.py", fake.parent / "schema.py")
+    monkeypatch.setattr(C, "__file__", str(fake / "cache.py"))
+    before = C.generator_source_digest()
+    p = fake / "imu_sim.py"
+    p.write_bytes(p.read_bytes().replace(b"\n", b"\r\n"))
+    assert C.generator_source_digest() == before
+    p.write_bytes(p.read_bytes() + b"\n# an edit\n")
+    assert C.generator_source_digest() != before
 
 
 def test_interrupted_write_leaves_nothing_loadable(tmp_path, monkeypatch):

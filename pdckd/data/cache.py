@@ -7,7 +7,11 @@ Cache layout, in ``$PDCKD_CACHE`` or ``~/.cache/pdckd`` (or ``cache_dir``):
 * ``synthetic-<size>-<key>.json`` — the manifest: config, generator version, key, size in bytes
   and sha256 of the ``.npz``.
 
-``key`` hashes the config and :data:`~pdckd.data.synthetic.GENERATOR_VERSION`. Both files are
+``key`` hashes the config and :data:`~pdckd.data.synthetic.GENERATOR_VERSION`. The manifest also
+records :func:`generator_source_digest`, the hash of the generator's source files: a cache written
+by other generator code (an edit without a version bump, another worktree's work in progress
+sharing ``~/.cache/pdckd``) is regenerated, never loaded — the models shipped before 2026-12-15
+were trained on such a stale cache. Both files are
 written to a temporary name, flushed to disk and renamed, the manifest last: an interrupted
 generation leaves no manifest (or an old one whose hash does not match), so it is never loaded as
 complete. On load the manifest's key and the file's size and sha256 are checked before any array
@@ -115,12 +119,30 @@ def _from_arrays(z, cfg: SynthConfig, seconds: float) -> SyntheticData:
     return data
 
 
+#: modules whose source decides the synthetic arrays
+_GENERATOR_MODULES = ("synthetic", "gait_patterns", "dynamics", "imu_sim", "dataset")
+
+
+def generator_source_digest() -> str:
+    """sha256 of the generator's source files (plus pdckd/schema.py), line endings normalised.
+
+    Guards the cache only: the data identity itself stays the config and GENERATOR_VERSION, which
+    ``tests/test_synthetic_golden.py`` pins to the generated values."""
+    h = hashlib.sha256()
+    here = Path(__file__).resolve().parent
+    for p in [here / f"{m}.py" for m in _GENERATOR_MODULES] + [here.parent / "schema.py"]:
+        h.update(p.name.encode())
+        h.update(p.read_bytes().replace(b"\r\n", b"\n"))
+    return h.hexdigest()[:16]
+
+
 def save_synthetic(data: SyntheticData, npz_path: Path, manifest_path: Path, size: str) -> None:
     """Write data then manifest, each atomically (module docstring)."""
     arrays = _to_arrays(data)
     _atomic_write(npz_path, lambda f: np.savez(f, **arrays))
     manifest = {
         "format": "pdckd-synthetic", "generator_version": GENERATOR_VERSION, "key": data.config.key(),
+        "generator_source": generator_source_digest(),
         "size": size, "config": asdict(data.config), "npz": npz_path.name,
         "bytes": npz_path.stat().st_size, "sha256": _sha256(npz_path),
         "n_cycles": len(data.cycles), "n_streams": len(data.streams),
@@ -139,6 +161,9 @@ def load_synthetic(npz_path: Path, manifest_path: Path, cfg: SynthConfig) -> Syn
         raise DataError(f"{manifest_path}: unreadable manifest: {e}") from e
     if manifest.get("key") != cfg.key() or manifest.get("generator_version") != GENERATOR_VERSION:
         raise DataError(f"{manifest_path}: written for another config or generator version")
+    if manifest.get("generator_source") != generator_source_digest():
+        raise DataError(f"{manifest_path}: written by other generator code (source {manifest.get('generator_source')}, "
+                        f"this code {generator_source_digest()})")
     if not npz_path.is_file():
         raise DataError(f"{npz_path}: data file missing")
     if npz_path.stat().st_size != manifest.get("bytes"):
