@@ -75,12 +75,14 @@ class TrainConfig:
 LARGER_STUDENT = StudentConfig(hidden=244, layers=2)
 
 # ``default`` is sized for the 20-minute budget on 2 CPU cores: a shorter schedule than the
-# paper's 200 epochs, so a higher peak lr (2e-3) and a proportionally shorter warm-up.
+# paper's 200 epochs, so a higher peak lr (2e-3) and a proportionally shorter warm-up. Its teacher
+# is the 2.0 M-parameter ``large`` preset (21.9x the student's parameters, 31.8x its FLOPs): trained
+# once (about 50 min on 2 cores), shipped as models/teacher_large.pt and reused by the main job.
 PRESETS: dict[str, TrainConfig] = {
     "quick": TrainConfig(preset="quick", data_size="quick", teacher_preset="quick",
                          student=StudentConfig(hidden=32), teacher_epochs=3, student_epochs=4,
                          batch_size=32, lr=2e-3, warmup_epochs=1, subspace_k=8),
-    "default": TrainConfig(preset="default", data_size="default", teacher_preset="default",
+    "default": TrainConfig(preset="default", data_size="default", teacher_preset="large",
                            student=StudentConfig(hidden=128), teacher_epochs=25, student_epochs=40,
                            batch_size=64, lr=2e-3, warmup_epochs=4),
     "paper": TrainConfig(preset="paper", data_size="default", teacher_preset="paper",

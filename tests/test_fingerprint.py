@@ -59,7 +59,7 @@ def test_shipped_teacher_is_reused_for_the_default_preset_on_any_machine():
     config's fingerprint. No data are generated, so no CPU-dependent bit enters the decision."""
     cfg = make_config("default")
     fp = synthetic_fingerprint(syn.SIZES["default"].key())
-    t, why = _load_teacher(SHIPPED_MODELS / "teacher_default.pt", cfg.teacher_key(), fp)
+    t, why = _load_teacher(SHIPPED_MODELS / "teacher_large.pt", cfg.teacher_key(), fp)
     assert t is not None, why
 
 
@@ -74,9 +74,9 @@ def test_teacher_key_covers_the_architecture(monkeypatch):
 
 def test_reuse_decision_names_the_mismatch(tmp_path):
     cfg = make_config("default")
-    t, why = _load_teacher(SHIPPED_MODELS / "teacher_default.pt", cfg.teacher_key(), "syn-0000")
+    t, why = _load_teacher(SHIPPED_MODELS / "teacher_large.pt", cfg.teacher_key(), "syn-0000")
     assert t is None and "syn-0000" in why and "trained on data" in why
-    t, why = _load_teacher(SHIPPED_MODELS / "teacher_default.pt", "feedbeef", "x")
+    t, why = _load_teacher(SHIPPED_MODELS / "teacher_large.pt", "feedbeef", "x")
     assert t is None and "teacher key" in why
     t, why = _load_teacher(tmp_path / "none.pt", "k", "x")
     assert t is None and "no such file" in why
