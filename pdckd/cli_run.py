@@ -37,7 +37,8 @@ def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str,
     for j, name in enumerate(JOINTS):
         L.append(f"| {name} | {t['r2'][j]:.3f} | {s['r2'][j]:.3f} | {t['rmse'][j]:.3f} | {s['rmse'][j]:.3f} | "
                  f"{s['pce'][j]:.3f} | {s['peak_error_mean'][j]:.3f} |")
-    L += ["", teacher_line(metrics.get("teacher", {"reused": None, "train_seconds": float("nan")}))]
+    if "teacher" in metrics:  # train.run always records it: reused or trained, and why
+        L += ["", teacher_line(metrics["teacher"])]
     c = bench.get("costs", {})
     if c.get("status") == "ok":
         L += ["", "### Size and compute (one 101-step cycle)", "",

@@ -181,9 +181,9 @@ def stage_data(data, out: Path, desc: dict | None = None) -> tuple[Path, str]:
     return path, data_fingerprint(data, desc)
 
 
-def _load_data(path: str, fingerprint: str):
-    """The staged cycles, checked against the values hash in their file name (``fingerprint`` is
-    the identity recorded by the runs and is not re-derivable from the arrays)."""
+def _load_data(path: str):
+    """The staged cycles, checked against the values hash in their file name (the identity the
+    runs record is the loader's fingerprint, which the arrays alone cannot re-derive)."""
     from .data.dataset import GaitCycles
     from .data.fingerprint import values_fingerprint
     from .errors import DataError
@@ -274,7 +274,7 @@ def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str) -> dict:
     from .train import get_teacher, predict
 
     d = Path(tdir)
-    data = _load_data(data_path, fp)
+    data = _load_data(data_path)
     t0 = time.perf_counter()
     teacher, tinfo = get_teacher(cfg, data, d, progress=False, fp=fp)
     if tinfo.get("reused") and Path(tinfo["reused"]) != d / "teacher.pt":  # shipped teacher: share a copy
@@ -296,7 +296,7 @@ def _run_job(cfg: TrainConfig, data_path: str, fp: str, rdir: str, tdir: str, de
     from . import train
 
     d = Path(rdir)
-    data = _load_data(data_path, fp)
+    data = _load_data(data_path)
     trained = False
     if not (d / "metrics.json").is_file():
         t_teacher = Path(tdir) / "teacher.pt"
@@ -353,7 +353,7 @@ def _costs_job(student_ckpt: str, teacher_ckpt: str, data_path: str, fp: str, cd
             from .export.errors import ParityError
             from .export.pipeline import ExportConfig, run_export
 
-            data = _load_data(data_path, fp)
+            data = _load_data(data_path)
             for quant in ("dynamic", "none"):
                 ecfg = ExportConfig(quantize=quant, threads=threads, plot=False, force=True, max_val_cycles=64,
                                     latency_runs=max(10, bench["runs"] // 10), latency_warmup=3)

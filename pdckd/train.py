@@ -21,7 +21,6 @@ identical to one process) and only rank 0 writes files.
 from __future__ import annotations
 
 import copy
-import hashlib
 import json
 import logging
 import math
