@@ -12,8 +12,9 @@ Two modes:
   when quoting). One teacher per seed (its key holds the seed), trained in that seed's first run
   directory and copied to the others. Runs are resumable and finished ones are reused (``--out``).
   Output: both fronts (test R² against onnxruntime latency, 95 % intervals on both axes), the
-  table "KD gain vs student size" (pdckd.report_tables.kd_gain_by_size, paired over seeds) and the
-  deployable size chosen by :func:`choose_deployable` from the PDC-KD front.
+  table "KD gain vs student size" (pdckd.report_tables.kd_gain_by_size, paired over seeds), the
+  table "Teacher vs labels-only student" (teacher − M0 per size, paired over seeds: does the teacher
+  earn its place) and the deployable size chosen by :func:`choose_deployable` from the PDC-KD front.
 * ``--checkpoints``: one student per size trained elsewhere; accuracy is the test R² stored in
   each checkpoint (``metrics.test.student.r2``); recommendation: the smallest size whose mean test
   R² is within ``--tolerance`` of the best size's.
@@ -261,13 +262,33 @@ def fronts(dirs: dict[tuple, Path], threads: int, runs: int, tolerance: float, l
     cells = {h: {v: {s: t for (v2, h2, s), t in tests.items() if v2 == v and h2 == h} for v in ("M0", "M3")}
              for h in hiddens}
     kd, kd_md = rt.kd_gain_by_size(cells)
+    tg, tg_md = rt.teacher_gain_by_size(_teachers_by_seed(dirs), {h: c["M0"] for h, c in cells.items() if c["M0"]})
     front = [r for r in rows if r["variant"] == kd_variant]
     try:
         rec = choose_deployable(front, tolerance, latency_budget_us)
     except ParetoError as e:
         rec = {"hidden": None, "error": str(e)}
-    return {"fronts": rows, "kd_gain_by_size": kd, "kd_gain_markdown": kd_md, "recommendation": rec,
-            "front_variant": kd_variant}
+    return {"fronts": rows, "kd_gain_by_size": kd, "kd_gain_markdown": kd_md, "teacher_gain_by_size": tg,
+            "teacher_gain_markdown": tg_md, "recommendation": rec, "front_variant": kd_variant}
+
+
+def _teachers_by_seed(dirs: dict[tuple, Path]) -> dict[int, dict]:
+    """{seed: the seed's teacher test metrics}, as every run of the seed recorded them.
+
+    All runs of a seed share one teacher and one test split, so their records must agree; a run
+    that disagrees used another teacher (or data) and would make the paired table meaningless.
+
+    Raises:
+        ParetoError: two runs of one seed report different teacher test R².
+    """
+    out: dict[int, dict] = {}
+    for (v, h, s), d in sorted(dirs.items()):
+        t = json.loads((d / "metrics.json").read_text())["test"]["teacher"]
+        if s in out and not np.allclose(out[s]["r2"], t["r2"], rtol=0, atol=1e-9):  # same weights, same data
+            raise ParetoError(f"{d}: its teacher's test R² {t['r2']} differs from seed {s}'s other runs "
+                              f"{out[s]['r2']}: not the seed's shared teacher")
+        out.setdefault(s, t)
+    return out
 
 
 def render_fronts(doc: dict) -> str:
@@ -281,7 +302,8 @@ def render_fronts(doc: dict) -> str:
     rec = doc["recommendation"]
     tail = (f"deployable: hidden {rec['hidden']} ({rec['rule']})" if rec.get("hidden") is not None
             else f"deployable: none ({rec.get('error')})")
-    return "\n".join(lines) + "\n\n## KD gain vs student size\n\n" + doc["kd_gain_markdown"] + "\n\n" + tail + "\n"
+    return ("\n".join(lines) + "\n\n## KD gain vs student size\n\n" + doc["kd_gain_markdown"]
+            + "\n\n## Teacher vs labels-only student\n\n" + doc["teacher_gain_markdown"] + "\n\n" + tail + "\n")
 
 
 def render(doc: dict) -> str:

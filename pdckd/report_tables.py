@@ -714,6 +714,40 @@ def kd_gain_by_size(cells: dict[int, dict[str, dict[int, dict]]], C: Claims | No
     return out, "\n\n".join(md)
 
 
+TEACHER_GAIN_METRICS = (("r2", "ΔR²", +1), ("rmse", "ΔRMSE", -1))
+TEACHER_GAIN_TITLE = "Teacher vs labels-only student"
+
+
+def teacher_gain_by_size(teachers: dict[int, dict], m0: dict[int, dict[int, dict]]) -> tuple[dict, str]:
+    """The table "Teacher vs labels-only student": teacher minus M0, paired by seed, per student size
+    and joint, for R² and RMSE (issue 11: the teacher earns its place only where it beats the
+    labels-only student on both, every joint, with a 95 % CI that excludes 0).
+
+    Args:
+        teachers: {seed: the seed's teacher test metrics} (one teacher per seed, every size shares it).
+        m0: {hidden: {seed: the M0 student's test metrics}}, same test split as the teachers'.
+
+    Returns ``({"h<H>/<joint>": {"r2": paired, "rmse": paired, "teacher_better": bool}}, markdown)``;
+    ``teacher_better`` is True only when both intervals exclude 0 on the teacher's side.
+    """
+    out, rows = {}, []
+    for h in sorted(m0):
+        for j, jn in enumerate(JOINTS):
+            get = lambda key: (lambda t: t[key][j])
+            cell = {key: paired(by_seed(teachers, get(key)), by_seed(m0[h], get(key))) for key, _, _ in TEACHER_GAIN_METRICS}
+            better = all(verdict_better(cell[key], sign) == "supported" for key, _, sign in TEACHER_GAIN_METRICS)
+            out[f"h{h}/{jn}"] = {"hidden": h, "joint": jn, **cell, "teacher_better": better}
+            rows.append([str(h) if j == 0 else "", jn, f(cell["r2"]["a_mean"], 4), f(cell["r2"]["b_mean"], 4),
+                         *(fd(cell[key], METRIC_DIGITS[key]) for key, _, _ in TEACHER_GAIN_METRICS),
+                         "yes" if better else "no"])
+    n = sorted({c["r2"]["n"] for c in out.values()})
+    md = [f"Test split; teacher − M0 paired by seed, ± = 95 % CI half-width (t, n − 1 d.o.f.), * = CI excludes 0; "
+          f"seeds per cell: {', '.join(map(str, n)) or '0'}. \"beats\" = ΔR² > 0 and ΔRMSE < 0, both resolved.",
+          md_table(["M0 hidden", "joint", "teacher R²", "M0 R²", *(lab for _, lab, _ in TEACHER_GAIN_METRICS), "beats"],
+                   rows)]
+    return out, "\n\n".join(md)
+
+
 # ================================================================================= Table A4
 
 

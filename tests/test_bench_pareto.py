@@ -2,6 +2,8 @@
 
 import json
 
+import numpy as np
+
 import pytest
 
 from pdckd.bench import pareto
@@ -87,8 +89,6 @@ def test_deployable_rule_refuses_when_nothing_fits():
 
 
 def test_median_ci95_covers_the_median_95_percent_of_the_time():
-    import numpy as np
-
     assert pareto.median_ci95(np.arange(1, 101)) == (41.0, 61.0)  # ranks 50 ∓ 9.8 of 1..100, by hand
     rng = np.random.default_rng(0)
     true_median = np.log(2)  # of Exp(1), skewed like latencies
@@ -98,8 +98,6 @@ def test_median_ci95_covers_the_median_95_percent_of_the_time():
 
 
 def test_fronts_by_training_quick_preset(tmp_path, capsys):
-    import numpy as np
-
     rc, out = _main(["--hidden", "8", "16", "--variants", "M0", "M3", "--seeds", "2", "--preset", "quick",
                      "--epochs", "1", "--teacher-epochs", "1", "--out", str(tmp_path / "runs"), "--runs", "20",
                      "--threads", "1", "--json", str(tmp_path / "f.json"), "--png", str(tmp_path / "f.png")], capsys)
@@ -120,7 +118,15 @@ def test_fronts_by_training_quick_preset(tmp_path, capsys):
              for s in (0, 1)]
         cell = doc["kd_gain_by_size"][f"h{h}/knee"]["rmse"]
         assert cell["n"] == 2 and cell["delta"] == pytest.approx(np.mean(d), rel=1e-12)
+    # teacher − M0, paired by seed, from the runs' own records (the teacher's are in every run of a seed)
+    for h in (8, 16):
+        m = {s: json.loads((runs / f"seed{s}" / "M0" / f"h{h}" / "metrics.json").read_text())["test"] for s in (0, 1)}
+        cell = doc["teacher_gain_by_size"][f"h{h}/ankle"]
+        want = np.mean([m[s]["teacher"]["r2"][2] - m[s]["student"]["r2"][2] for s in (0, 1)])
+        assert cell["r2"]["n"] == 2 and cell["r2"]["delta"] == pytest.approx(want, rel=1e-12)
+        assert isinstance(cell["teacher_better"], bool)
     assert doc["recommendation"]["hidden"] in (8, 16)
+    assert "Teacher vs labels-only student" in out.out
     assert "KD gain vs student size" in out.out and "deployable: hidden" in out.out
     assert (tmp_path / "f.png").read_bytes()[:4] == b"\x89PNG"
     # one teacher per seed: seed 1's runs share seed 1's teacher, which is not seed 0's
@@ -128,3 +134,26 @@ def test_fronts_by_training_quick_preset(tmp_path, capsys):
          for s in (0, 1) for v in ("M0", "M3") for h in (8, 16)}
     assert len({t[k] for k in t if k[0] == 0}) == 1 and len({t[k] for k in t if k[0] == 1}) == 1
     assert t[(0, "M0", 8)] != t[(1, "M0", 8)]
+
+
+def _tm(r2, rmse):
+    return {"r2": list(r2), "rmse": list(rmse)}
+
+
+def test_teacher_gain_table_pairs_by_seed_and_needs_both_metrics_resolved():
+    """teacher − M0 per seed: +0.010/+0.012/+0.011 R² on the hip (t(0.975, 2) = 4.303: CI half-width
+    4.303·0.001/√3 = 0.0025, resolved); the knee's ΔR² is resolved but its ΔRMSE straddles 0, so the
+    teacher does not "beat" M0 there; the ankle's deltas change sign (not resolved)."""
+    from pdckd.report_tables import teacher_gain_by_size
+
+    teachers = {s: _tm((0.91 + d, 0.95 + d, 0.99), (0.20, 0.11 + e, 0.04 + 0.002 * (-1) ** s))
+                for s, (d, e) in enumerate(((0.0, 0.01), (0.002, -0.02), (0.001, 0.0)))}
+    m0 = {128: {s: _tm((0.90, 0.94, 0.99 + 0.001 * (-1) ** s), (0.21, 0.12, 0.04)) for s in range(3)}}
+    out, md = teacher_gain_by_size(teachers, m0)
+    hip, knee, ankle = (out[f"h128/{j}"] for j in ("hip", "knee", "ankle"))
+    assert hip["r2"]["n"] == 3 and hip["r2"]["delta"] == pytest.approx(0.011, abs=1e-12)
+    assert hip["r2"]["ci95"] == pytest.approx(4.302653 * 0.001 / np.sqrt(3), rel=1e-5)
+    assert hip["rmse"]["delta"] == pytest.approx(-0.01, abs=1e-12) and hip["teacher_better"] is True
+    assert knee["r2"]["delta"] == pytest.approx(0.011, abs=1e-12) and knee["teacher_better"] is False
+    assert ankle["teacher_better"] is False
+    assert "| 128 | hip |" in md and md.count("| yes |") == 1
