@@ -231,14 +231,19 @@ def load_student_module(checkpoint: Path):
     return model
 
 
-def load_teacher_module(checkpoint: Path):
+def load_teacher(checkpoint: Path):
+    """(teacher module in eval mode, the checkpoint dict) from one read of the file."""
     from ..checkpoint import read_checkpoint
     from ..teacher import Teacher, TeacherConfig
 
     ck = read_checkpoint(checkpoint, expect_format="pdckd-teacher")
     t = Teacher(TeacherConfig(**ck["config"]))
     t.load_state_dict(ck["state_dict"])
-    return t.eval()
+    return t.eval(), ck
+
+
+def load_teacher_module(checkpoint: Path):
+    return load_teacher(checkpoint)[0]
 
 
 def export_teacher_onnx(module, out: Path) -> Path:

@@ -153,7 +153,8 @@ def atomic_write_text(path: Path, text: str) -> None:
 def run_bench(args, *, progress=None) -> tuple[dict, dict]:
     """The whole single-run bench: returns (document, batch-1 samples). No gate, no output files."""
     from . import costs, harness, targets
-    from .backends import load_student_module, load_teacher_module
+    from ..checkpoint import load_student
+    from .backends import load_teacher
 
     model, ckpt, teacher, notes = resolve_inputs(args.model, args.checkpoint, args.teacher)
     for n in notes:
@@ -168,9 +169,10 @@ def run_bench(args, *, progress=None) -> tuple[dict, dict]:
                           with_teacher_onnx=not args.no_teacher_onnx)
         doc = res.doc
         fp32 = doc["latency"]["student.ort_fp32"]
-        student = load_student_module(ckpt) if ckpt else None
-        tmod = load_teacher_module(teacher) if teacher else None
+        student, sck = load_student(ckpt) if ckpt else (None, None)
+        tmod, tck = load_teacher(teacher) if teacher else (None, None)
         doc["costs"] = costs.model_costs(student, tmod, Path(fp32["artifact"]) if fp32.get("artifact") else None)
+        doc["accuracy"] = costs.stored_accuracy(sck, tck)
         t_onnx = doc["latency"].get("teacher.ort_fp32", {}).get("artifact")
         doc["artifacts"] = costs.artifact_records(
             json.loads((model / "manifest.json").read_text()), model,

@@ -108,3 +108,35 @@ def model_costs(student, teacher, fp32_onnx: Path | None) -> dict:
 
 def relative_diff(a: float, b: float) -> float:
     return float(abs(a - b) / max(abs(a), abs(b), np.finfo(float).tiny))
+
+
+def stored_accuracy(student_ck: dict | None, teacher_ck: dict | None) -> dict:
+    """Teacher vs student test accuracy as the student's training recorded them (same test split).
+
+    ``pdckd.train.run`` evaluates the teacher it distilled from and the student on one test split
+    and stores both in the student checkpoint's ``metrics``; the bench does not re-evaluate (it has
+    no data). The record only counts for the benched teacher when that teacher is the student's:
+    its ``teacher_key`` must equal the key of the student's training config and its data
+    fingerprint the student's, else ``status`` is ``"mismatch"`` with the reason.
+    """
+    from ..config import teacher_key_of
+
+    if student_ck is None:
+        return {"status": "skipped", "reason": "no student checkpoint"}
+    m = student_ck.get("metrics") or {}
+    test = m.get("test") or {}
+    if not {"teacher", "student"} <= set(test):
+        return {"status": "skipped", "reason": "the student checkpoint stores no teacher/student test metrics"}
+    keep = ("r2", "rmse")
+    rec = {"status": "ok", "source": "student checkpoint metrics.test (pdckd.train.run, test split)",
+           "joints": list(test["student"]["joints"]), "data_fingerprint": m.get("data_fingerprint"),
+           "student": {k: list(test["student"][k]) for k in keep}, "teacher": {k: list(test["teacher"][k]) for k in keep}}
+    if teacher_ck is None:
+        return {**rec, "status": "mismatch", "reason": "no teacher checkpoint to tie the record to"}
+    want = teacher_key_of(m["config"]) if m.get("config") else None
+    rec["teacher_key"] = teacher_ck.get("teacher_key")
+    if want != teacher_ck.get("teacher_key") or teacher_ck.get("data") != m.get("data_fingerprint"):
+        return {**rec, "status": "mismatch",
+                "reason": f"benched teacher has key {teacher_ck.get('teacher_key')} on data {teacher_ck.get('data')}; "
+                          f"the student was distilled from key {want} on {m.get('data_fingerprint')}"}
+    return rec

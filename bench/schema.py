@@ -21,6 +21,8 @@ Top level (all keys required; ``null`` where stated)::
     gate              null, or {baseline, threshold, threshold_basis, passed, metrics: [...]}
     per_sample        (optional; absent with --no-gateway) one wearer's per-sample path, old vs new (bench/multi.py)
     multi_wearer      (optional) N = 1, 8, 32, 128 wearers: model calls and end to end, batched vs separate
+    accuracy          (optional) teacher vs student test R²/RMSE stored in the student checkpoint,
+                      {status "ok"|"skipped"|"mismatch", reason?, joints, student, teacher} (costs.stored_accuracy)
 
 A latency entry::
 
@@ -154,6 +156,12 @@ def validate(doc) -> None:
     for i, t in enumerate(doc["targets"]):
         _need(t, f"$.targets[{i}]", ("name", "target", "measured", "unit", "met", "note"))
         _check(t["met"] in (True, False, None), f"$.targets[{i}].met", "true|false|null", t["met"])
+    if "accuracy" in doc:
+        a = doc["accuracy"]
+        _need(a, "$.accuracy", ("status",))
+        _check(a["status"] in ("ok", "skipped", "mismatch"), "$.accuracy.status", "ok|skipped|mismatch", a["status"])
+        if a["status"] == "ok":
+            _need(a, "$.accuracy", ("joints", "student", "teacher"))
     if "per_sample" in doc:
         _need(doc["per_sample"], "$.per_sample", ("tick_samples", "phase_grid", "step_every_sample", "one_step_call_us"))
     if "multi_wearer" in doc:

@@ -88,7 +88,8 @@ def targets_table(doc: dict) -> str:
     rows = ["### Targets (issue 6)", "", "| target | goal | measured | met | note |", "|---|---|---:|---|---|"]
     for t in doc["targets"]:
         met = {True: "yes", False: "**no**", None: "n/a"}[t["met"]]
-        meas = "–" if t["measured"] is None else f"{t['measured']:.2f} {t['unit']}"
+        fmt = "+.4f" if t["unit"] == "ΔR²" else ".2f"  # R² margins are ~0.01: two decimals would read 0.01 or 0.00
+        meas = "–" if t["measured"] is None else f"{t['measured']:{fmt}} {t['unit']}"
         rows.append(f"| {t['name']} | {t['target']} | {meas} | {met} | {t['note']} |")
     return "\n".join(rows)
 

@@ -39,6 +39,7 @@ def evaluate(doc: dict) -> list[dict]:
     out.append(_target("ort fp32 vs PyTorch eager", "eager p50 / ort p50 >= 4", r, "x",
                        None if r is None else r >= 4.0, _why(doc, "student.ort_fp32", "student.torch_eager")))
     out += _reduction_targets(doc, fp32, eager)
+    out.append(_accuracy_target(doc.get("accuracy")))
     step = _p50(doc, "student.ort_step")
     out.append(_target("step model p50", "<= 30 us per sample", step, "us", None if step is None else step <= 30.0,
                        _why(doc, "student.ort_step") if step is None else f"{step / 30.0:.2f}x the target"))
@@ -88,3 +89,19 @@ def _reduction_targets(doc: dict, fp32: float | None, eager: float | None) -> li
                            "same engine on both sides: the architecture alone" if r is not None
                            else _why(doc, teach)))
     return out
+
+
+def _accuracy_target(acc: dict | None) -> dict:
+    """The teacher earns its place (issue 11): more accurate than the student it distils, test R²
+    higher and RMSE lower on every joint. Measured is the smallest per-joint R² margin; the record
+    is the student's own (one seed); the paired 3-seed interval against the labels-only student is
+    ``pdckd-bench pareto``'s table "Teacher vs labels-only student"."""
+    name, goal = "teacher more accurate than student", "R² higher and RMSE lower, every joint (test split)"
+    if not acc or acc.get("status") != "ok":
+        return _target(name, goal, None, "ΔR²", None, f"not evaluated: {(acc or {}).get('reason', 'no record')}")
+    t, s, joints = acc["teacher"], acc["student"], acc["joints"]
+    dr2 = [a - b for a, b in zip(t["r2"], s["r2"])]
+    drmse = [a - b for a, b in zip(t["rmse"], s["rmse"])]
+    met = all(d > 0 for d in dr2) and all(d < 0 for d in drmse)
+    note = "; ".join(f"{j} ΔR² {a:+.4f}, ΔRMSE {b:+.4f}" for j, a, b in zip(joints, dr2, drmse))
+    return _target(name, goal, min(dr2), "ΔR²", met, f"teacher − student, stored test metrics (one seed): {note}")

@@ -58,16 +58,22 @@ class TrainConfig:
         It covers the teacher's architecture (the preset's ``TeacherConfig``), not only its name:
         editing ``TEACHER_PRESETS`` must retrain the teacher, never reuse one of another shape.
         """
-        from .teacher import TEACHER_PRESETS  # torch is already loaded by .student
-
-        arch = asdict(TEACHER_PRESETS[self.teacher_preset])
-        blob = json.dumps({"t": self.teacher_preset, "arch": arch, "e": self.teacher_epochs, "b": self.batch_size,
-                           "lr": self.lr, "wd": self.weight_decay, "seed": self.seed,
-                           "aug": asdict(self.augment)}, sort_keys=True, default=list)
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+        return teacher_key_of(self.to_dict())
 
     def run_key(self) -> str:
         return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def teacher_key_of(config: dict) -> str:
+    """:meth:`TrainConfig.teacher_key` of a stored ``TrainConfig.to_dict()`` (e.g. a checkpoint's
+    ``config``), so a reader can tell which teacher a student was distilled from without the class."""
+    from .teacher import TEACHER_PRESETS  # torch is already loaded by .student
+
+    arch = asdict(TEACHER_PRESETS[config["teacher_preset"]])
+    blob = json.dumps({"t": config["teacher_preset"], "arch": arch, "e": config["teacher_epochs"],
+                       "b": config["batch_size"], "lr": config["lr"], "wd": config["weight_decay"],
+                       "seed": config["seed"], "aug": config["augment"]}, sort_keys=True, default=list)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 #: 0.620 M parameters (2-layer GRU, hidden 244, with adapter and head): the paper's "Larger

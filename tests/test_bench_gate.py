@@ -240,3 +240,41 @@ def test_targets_are_computed_from_the_run():
     eager = slow["student vs teacher, both PyTorch eager"]
     assert eager["met"] is None and "skipped" in eager["note"]
     assert t["cold start"]["met"] is True and "student.runtime" in t["cold start"]["note"]
+
+
+def _acc_record(t_r2, s_r2, t_rmse, s_rmse) -> dict:
+    return {"status": "ok", "joints": ["hip", "knee", "ankle"], "teacher": {"r2": t_r2, "rmse": t_rmse},
+            "student": {"r2": s_r2, "rmse": s_rmse}}
+
+
+def test_accuracy_target_needs_every_joint_better_on_r2_and_rmse():
+    doc = make_doc()
+    doc["accuracy"] = _acc_record([0.912, 0.957, 0.991], [0.889, 0.940, 0.984], [0.199, 0.113, 0.043], [0.223, 0.133, 0.056])
+    t = {x["name"]: x for x in targets.evaluate(doc)}["teacher more accurate than student"]
+    assert t["met"] is True and t["measured"] == pytest.approx(0.991 - 0.984, rel=1e-9)  # the smallest margin
+    assert "ankle ΔR² +0.0070" in t["note"]
+    doc["accuracy"]["teacher"]["rmse"][2] = 0.057  # ankle RMSE worse: not met even with every R² higher
+    assert {x["name"]: x for x in targets.evaluate(doc)}["teacher more accurate than student"]["met"] is False
+    doc["accuracy"] = {"status": "mismatch", "reason": "benched teacher has key a"}
+    t = {x["name"]: x for x in targets.evaluate(doc)}["teacher more accurate than student"]
+    assert t["met"] is None and "key a" in t["note"]
+    del doc["accuracy"]
+    assert {x["name"]: x for x in targets.evaluate(doc)}["teacher more accurate than student"]["met"] is None
+
+
+def test_stored_accuracy_ties_the_record_to_the_benched_teacher():
+    from pdckd.bench.costs import stored_accuracy
+    from pdckd.config import make_config
+
+    cfg = make_config("quick", seed=3)
+    test = {"teacher": {"joints": ["hip", "knee", "ankle"], "r2": [0.9] * 3, "rmse": [0.1] * 3},
+            "student": {"joints": ["hip", "knee", "ankle"], "r2": [0.8] * 3, "rmse": [0.2] * 3}}
+    sck = {"metrics": {"config": cfg.to_dict(), "data_fingerprint": "syn-x", "test": test}}
+    ok = stored_accuracy(sck, {"teacher_key": cfg.teacher_key(), "data": "syn-x"})
+    assert ok["status"] == "ok" and ok["teacher"]["r2"] == [0.9] * 3 and ok["student"]["rmse"] == [0.2] * 3
+    other_seed = make_config("quick", seed=4).teacher_key()  # the key of another seed's teacher
+    bad = stored_accuracy(sck, {"teacher_key": other_seed, "data": "syn-x"})
+    assert bad["status"] == "mismatch" and other_seed in bad["reason"]
+    assert stored_accuracy(sck, {"teacher_key": cfg.teacher_key(), "data": "syn-y"})["status"] == "mismatch"
+    assert stored_accuracy(None, None)["status"] == "skipped"
+    assert stored_accuracy({"metrics": {}}, None)["status"] == "skipped"

@@ -63,6 +63,21 @@ def test_shipped_teacher_is_reused_for_the_default_preset_on_any_machine():
     assert t is not None, why
 
 
+def test_shipped_student_names_the_shipped_teacher_and_the_bench_ties_them():
+    """The student's stored training config (after a torch save/load round trip) hashes to the
+    shipped teacher's key, so the bench can tell that its stored teacher metrics are this teacher's."""
+    from pdckd.bench.backends import load_teacher
+    from pdckd.bench.costs import stored_accuracy
+    from pdckd.checkpoint import load_student
+    from pdckd.config import teacher_key_of
+
+    _, sck = load_student(SHIPPED_MODELS / "student.pt")
+    _, tck = load_teacher(SHIPPED_MODELS / "teacher_large.pt")
+    assert teacher_key_of(sck["metrics"]["config"]) == tck["teacher_key"] == make_config("default").teacher_key()
+    acc = stored_accuracy(sck, tck)
+    assert acc["status"] == "ok", acc.get("reason")
+
+
 def test_teacher_key_covers_the_architecture(monkeypatch):
     from pdckd import teacher as T
 
