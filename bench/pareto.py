@@ -1,15 +1,16 @@
 """``pdckd-bench pareto``: student hidden size vs latency and accuracy, to justify the default size.
 
     pdckd-bench pareto [--hidden 16 32 64 128] [--variants M0 M3] [--seeds 3] [--preset default]
-                       [--epochs 20] [--out runs/pareto] [--latency-budget-us 1000] [--json P] [--png P]
+                       [--epochs E] [--out runs/pareto] [--latency-budget-us 1000] [--json P] [--png P]
     pdckd-bench pareto --checkpoints runs/h32/student.pt runs/h64/student.pt ...
 
 Two modes:
 
 * fronts (default): ``pdckd.train.run`` for every variant × hidden size × seed — by default
   labels only (M0) and full PDC-KD (M3), sizes 16/32/64/128, seeds 0-2 — with the preset's data,
-  teacher and loss weights and one student epoch budget for all (``--epochs``, default 20; state it
-  when quoting). One teacher per seed (its key holds the seed), trained in that seed's first run
+  teacher and loss weights and one student epoch budget for all (``--epochs``, default the preset's:
+  40 for ``default``, so its M3 run at the preset's size is the main job's student; state it when
+  quoting). One teacher per seed (its key holds the seed), trained in that seed's first run
   directory and copied to the others. Runs are resumable and finished ones are reused (``--out``).
   Output: both fronts (test R² against onnxruntime latency, 95 % intervals on both axes), the
   table "KD gain vs student size" (pdckd.report_tables.kd_gain_by_size, paired over seeds), the
@@ -328,7 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per variant and size (default 3)")
     p.add_argument("--preset", default="default", choices=("quick", "default", "paper"))
     p.add_argument("--teacher-preset", default=None, help="teacher architecture (default: the preset's; e.g. large)")
-    p.add_argument("--epochs", type=int, default=20, help="student epochs per run when training (default 20)")
+    p.add_argument("--epochs", type=int, default=None,
+                   help="student epochs per run when training (default: the preset's, 40 for default)")
     p.add_argument("--teacher-epochs", type=int, default=None, help="teacher epochs (default: the preset's)")
     p.add_argument("--data", default="synthetic", help="'synthetic', a GaitCycles .npz or a Camargo folder")
     p.add_argument("--out", type=Path, default=Path("runs/pareto"), help="training runs go here (resumable)")
@@ -348,6 +350,10 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from ..errors import PdckdError
 
+    if a.epochs is None:
+        from ..config import make_config
+
+        a.epochs = make_config(a.preset).student_epochs
     if not a.checkpoints and (min(a.hidden) < 1 or a.epochs < 1 or a.seeds < 1):
         p.error("--hidden sizes, --epochs and --seeds must be >= 1")
     try:
