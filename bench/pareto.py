@@ -30,9 +30,11 @@ joint-mean test R² ± t(0.975, n−1)·sd/√n.
 Deployable-size rule (:func:`choose_deployable`, tested on synthetic fronts): among the sizes whose
 onnxruntime p99 latency at batch 1 is within the budget (default 1000 µs, the gateway's ~1 ms per
 cycle), take the best mean test R² of the PDC-KD front; the deployable size is the smallest size
-whose mean R² is within ``--tolerance`` (default 0.01) of it. Smaller is preferred because latency,
-memory and energy on the gateway grow with size while an R² difference below the tolerance is
-within the run-to-run spread of these trainings.
+shown to be no more than ``--tolerance`` (default 0.01) worse: the lower 95 % bound of its deficit,
+paired by seed, is ≥ −tolerance (a point estimate decides only where there is one seed). Smaller is
+preferred because latency, memory and energy on the gateway grow with size; "shown", not merely
+"not shown worse", because with 3 seeds a mean within the tolerance can hide a deficit twice its
+size.
 """
 
 from __future__ import annotations
@@ -158,13 +160,35 @@ def choose_deployable(front: list[dict], tolerance: float = 0.01, latency_budget
         raise ParetoError(f"no student size meets the latency budget of {latency_budget_us:g} µs p99 "
                           f"(fastest: hidden {fastest['hidden']} at {fastest['p99_us']:.0f} µs)")
     best = max(ok, key=lambda r: r["r2_mean"])
-    pick = min((r for r in ok if r["r2_mean"] >= best["r2_mean"] - tolerance), key=lambda r: (r["params"], r["hidden"]))
+    checks = {r["hidden"]: _non_inferior(r, best, tolerance) for r in ok}
+    pick = min((r for r in ok if checks[r["hidden"]]["ok"]), key=lambda r: (r["params"], r["hidden"]))
     budget = "no latency budget" if latency_budget_us is None else f"p99 ≤ {latency_budget_us:g} µs"
     return {"hidden": pick["hidden"], "tolerance": tolerance, "latency_budget_us": latency_budget_us,
             "best_hidden": best["hidden"], "best_r2_mean": best["r2_mean"], "r2_mean": pick["r2_mean"],
             "excluded_by_latency": sorted(r["hidden"] for r in front if r not in ok),
-            "rule": f"among sizes with {budget}, the smallest whose mean test R² is within {tolerance:g} of the "
-                    f"best such size's (hidden {best['hidden']}, {best['r2_mean']:.4f})"}
+            "checks": {str(h): c for h, c in checks.items()},
+            "rule": f"among sizes with {budget}, the smallest not worse than the best such size (hidden "
+                    f"{best['hidden']}, {best['r2_mean']:.4f}) by more than {tolerance:g} mean test R²: the lower "
+                    "95 % bound of its paired deficit when seeds are paired, else the point estimate"}
+
+
+def _non_inferior(row: dict, best: dict, tolerance: float) -> dict:
+    """Is ``row`` within ``tolerance`` of ``best``? With ≥ 2 seeds shared by both (``r2_by_seed``),
+    the test is non-inferiority: the lower 95 % bound of the paired mean difference (t, n − 1 d.o.f.)
+    must be ≥ −tolerance, so that a size is shown not worse rather than merely not shown worse
+    (with 3 seeds a point estimate inside the tolerance can hide a deficit twice its size).
+    Otherwise (one seed, or none recorded) the point estimate decides and ``basis`` says so."""
+    from ..report_tables import paired
+
+    a, b = row.get("r2_by_seed") or {}, best.get("r2_by_seed") or {}
+    p = paired(a, b) if a and b else {"n": 0}
+    if row is best:
+        return {"ok": True, "basis": "best", "delta": 0.0, "lower95": 0.0}
+    if p["n"] >= 2 and p["ci95"] is not None:
+        lower = p["delta"] - p["ci95"]
+        return {"ok": lower >= -tolerance, "basis": f"paired over {p['n']} seeds", "delta": p["delta"], "lower95": lower}
+    d = row["r2_mean"] - best["r2_mean"]
+    return {"ok": d >= -tolerance, "basis": "point estimate", "delta": d, "lower95": None}
 
 
 def median_ci95(samples) -> tuple[float, float]:

@@ -157,3 +157,22 @@ def test_teacher_gain_table_pairs_by_seed_and_needs_both_metrics_resolved():
     assert knee["r2"]["delta"] == pytest.approx(0.011, abs=1e-12) and knee["teacher_better"] is False
     assert ankle["teacher_better"] is False
     assert "| 128 | hip |" in md and md.count("| yes |") == 1
+
+
+def test_deployable_rule_with_seeds_needs_the_paired_lower_bound_inside_the_tolerance():
+    """Per-seed R² present: non-inferiority, not the point estimate. hidden 64's mean deficit is
+    0.008 (< 0.01) but its paired deficits 0.002/0.008/0.014 have sd 0.006, so the lower bound is
+    −0.008 − 4.303·0.006/√3 = −0.0229 < −0.01: not shown within the tolerance; hidden 128 stays.
+    With deficits 0.007/0.008/0.009 (sd 0.001: lower bound −0.0105) it is still refused, and with
+    0.004/0.005/0.006 (lower bound −0.0075) hidden 64 is chosen."""
+    def row(h, by_seed, params):
+        return {"hidden": h, "r2_by_seed": dict(enumerate(by_seed)), "r2_mean": float(np.mean(by_seed)),
+                "p99_us": 100.0 + h, "params": params}
+
+    best = [0.94, 0.945, 0.95]
+    for deficits, want in (((0.002, 0.008, 0.014), 128), ((0.007, 0.008, 0.009), 128), ((0.004, 0.005, 0.006), 64)):
+        front = [row(64, [b - d for b, d in zip(best, deficits)], 30_000), row(128, best, 93_000)]
+        rec = pareto.choose_deployable(front, 0.01, 1000)
+        assert rec["hidden"] == want, (deficits, rec["checks"])
+        assert rec["checks"]["64"]["basis"] == "paired over 3 seeds"
+    assert rec["checks"]["64"]["lower95"] == pytest.approx(-0.005 - 4.302653 * 0.001 / np.sqrt(3), rel=1e-5)
