@@ -133,7 +133,10 @@ def stored_accuracy(student_ck: dict | None, teacher_ck: dict | None) -> dict:
            "student": {k: list(test["student"][k]) for k in keep}, "teacher": {k: list(test["teacher"][k]) for k in keep}}
     if teacher_ck is None:
         return {**rec, "status": "mismatch", "reason": "no teacher checkpoint to tie the record to"}
-    want = teacher_key_of(m["config"]) if m.get("config") else None
+    try:
+        want = teacher_key_of(m["config"]) if m.get("config") else None
+    except KeyError as e:  # a config of another version (no such key or teacher preset): cannot tie
+        return {**rec, "status": "mismatch", "reason": f"the student's stored config cannot name its teacher: missing {e}"}
     rec["teacher_key"] = teacher_ck.get("teacher_key")
     if want != teacher_ck.get("teacher_key") or teacher_ck.get("data") != m.get("data_fingerprint"):
         return {**rec, "status": "mismatch",

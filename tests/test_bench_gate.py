@@ -276,5 +276,7 @@ def test_stored_accuracy_ties_the_record_to_the_benched_teacher():
     bad = stored_accuracy(sck, {"teacher_key": other_seed, "data": "syn-x"})
     assert bad["status"] == "mismatch" and other_seed in bad["reason"]
     assert stored_accuracy(sck, {"teacher_key": cfg.teacher_key(), "data": "syn-y"})["status"] == "mismatch"
+    old = {"metrics": {**sck["metrics"], "config": {"teacher_preset": "gone"}}}  # another version's config
+    assert stored_accuracy(old, {"teacher_key": cfg.teacher_key(), "data": "syn-x"})["status"] == "mismatch"
     assert stored_accuracy(None, None)["status"] == "skipped"
     assert stored_accuracy({"metrics": {}}, None)["status"] == "skipped"
