@@ -180,10 +180,10 @@ def _non_inferior(row: dict, best: dict, tolerance: float) -> dict:
     Otherwise (one seed, or none recorded) the point estimate decides and ``basis`` says so."""
     from ..report_tables import paired
 
-    a, b = row.get("r2_by_seed") or {}, best.get("r2_by_seed") or {}
-    p = paired(a, b) if a and b else {"n": 0}
     if row is best:
         return {"ok": True, "basis": "best", "delta": 0.0, "lower95": 0.0}
+    a, b = row.get("r2_by_seed") or {}, best.get("r2_by_seed") or {}
+    p = paired(a, b) if a and b else {"n": 0}
     if p["n"] >= 2 and p["ci95"] is not None:
         lower = p["delta"] - p["ci95"]
         return {"ok": lower >= -tolerance, "basis": f"paired over {p['n']} seeds", "delta": p["delta"], "lower95": lower}
@@ -266,7 +266,8 @@ def fronts(dirs: dict[tuple, Path], threads: int, runs: int, tolerance: float, l
     from ..flops import model_cost
 
     torch.set_num_threads(threads)
-    tests = {k: json.loads((d / "metrics.json").read_text())["test"]["student"] for k, d in dirs.items()}
+    recs = {k: json.loads((d / "metrics.json").read_text())["test"] for k, d in dirs.items()}  # read once
+    tests = {k: r["student"] for k, r in recs.items()}
     hiddens = sorted({h for _, h, _ in dirs})
     students = {f"h{h}": load_student(next(d for (v, h2, s), d in sorted(dirs.items()) if h2 == h) / "student.pt")[0]
                 for h in hiddens}
@@ -287,7 +288,7 @@ def fronts(dirs: dict[tuple, Path], threads: int, runs: int, tolerance: float, l
     cells = {h: {v: {s: t for (v2, h2, s), t in tests.items() if v2 == v and h2 == h} for v in ("M0", "M3")}
              for h in hiddens}
     kd, kd_md = rt.kd_gain_by_size(cells)
-    tg, tg_md = rt.teacher_gain_by_size(_teachers_by_seed(dirs), {h: c["M0"] for h, c in cells.items() if c["M0"]})
+    tg, tg_md = rt.teacher_gain_by_size(_teachers_by_seed(recs, dirs), {h: c["M0"] for h, c in cells.items() if c["M0"]})
     front = [r for r in rows if r["variant"] == kd_variant]
     try:
         rec = choose_deployable(front, tolerance, latency_budget_us)
@@ -297,8 +298,9 @@ def fronts(dirs: dict[tuple, Path], threads: int, runs: int, tolerance: float, l
             "teacher_gain_markdown": tg_md, "recommendation": rec, "front_variant": kd_variant}
 
 
-def _teachers_by_seed(dirs: dict[tuple, Path]) -> dict[int, dict]:
-    """{seed: the seed's teacher test metrics}, as every run of the seed recorded them.
+def _teachers_by_seed(recs: dict[tuple, dict], dirs: dict[tuple, Path]) -> dict[int, dict]:
+    """{seed: the seed's teacher test metrics}, as every run of the seed recorded them (``recs``:
+    {(variant, hidden, seed): the run's ``metrics.json["test"]``}; ``dirs`` names a run in errors).
 
     All runs of a seed share one teacher and one test split, so their records must agree; a run
     that disagrees used another teacher (or data) and would make the paired table meaningless.
@@ -307,10 +309,10 @@ def _teachers_by_seed(dirs: dict[tuple, Path]) -> dict[int, dict]:
         ParetoError: two runs of one seed report different teacher test R².
     """
     out: dict[int, dict] = {}
-    for (v, h, s), d in sorted(dirs.items()):
-        t = json.loads((d / "metrics.json").read_text())["test"]["teacher"]
+    for (v, h, s), rec in sorted(recs.items()):
+        t = rec["teacher"]
         if s in out and not np.allclose(out[s]["r2"], t["r2"], rtol=0, atol=1e-9):  # same weights, same data
-            raise ParetoError(f"{d}: its teacher's test R² {t['r2']} differs from seed {s}'s other runs "
+            raise ParetoError(f"{dirs[(v, h, s)]}: its teacher's test R² {t['r2']} differs from seed {s}'s other runs "
                               f"{out[s]['r2']}: not the seed's shared teacher")
         out.setdefault(s, t)
     return out
@@ -327,8 +329,10 @@ def render_fronts(doc: dict) -> str:
     rec = doc["recommendation"]
     tail = (f"deployable: hidden {rec['hidden']} ({rec['rule']})" if rec.get("hidden") is not None
             else f"deployable: none ({rec.get('error')})")
-    return ("\n".join(lines) + "\n\n## KD gain vs student size\n\n" + doc["kd_gain_markdown"]
-            + "\n\n## Teacher vs labels-only student\n\n" + doc["teacher_gain_markdown"] + "\n\n" + tail + "\n")
+    from ..report_tables import KD_SIZE_TITLE, TEACHER_GAIN_TITLE
+
+    return ("\n".join(lines) + f"\n\n## {KD_SIZE_TITLE}\n\n" + doc["kd_gain_markdown"]
+            + f"\n\n## {TEACHER_GAIN_TITLE}\n\n" + doc["teacher_gain_markdown"] + "\n\n" + tail + "\n")
 
 
 def render(doc: dict) -> str:

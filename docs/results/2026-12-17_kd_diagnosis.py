@@ -77,12 +77,16 @@ doc["teacher_train_split"] = {"r2": et["r2"], "rmse": et["rmse"], "n_cycles": in
 
 hist = json.loads((runs["M3 h128"] / "student_history.json").read_text())
 w = LossWeights()
+
+
+def weighted(loss: dict) -> dict:
+    """Each logged term times its weight in the total (TERM_WEIGHT; the data term has none)."""
+    return {k: v * (1.0 if TERM_WEIGHT.get(k) is None else getattr(w, TERM_WEIGHT[k])) for k, v in loss.items() if k != "total"}
+
+
 last = hist[-1]["loss"]
-doc["m3_last_epoch_weighted_terms"] = {k: v * (1.0 if TERM_WEIGHT.get(k) is None else getattr(w, TERM_WEIGHT[k]))
-                                       for k, v in last.items() if k != "total"}
-first = hist[0]["loss"]
-doc["m3_first_epoch_weighted_terms"] = {k: v * (1.0 if TERM_WEIGHT.get(k) is None else getattr(w, TERM_WEIGHT[k]))
-                                        for k, v in first.items() if k != "total"}
+doc["m3_last_epoch_weighted_terms"] = weighted(last)
+doc["m3_first_epoch_weighted_terms"] = weighted(hist[0]["loss"])
 # L_subspace is logged literally (eq. 6): it includes the G_S-independent floor ‖G_T − P_T G_T P_T‖²_F
 # (pdckd.losses.subspace_floor), so only its excess over the floor pulls on the student.
 from pdckd import losses as L

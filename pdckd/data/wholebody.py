@@ -122,7 +122,8 @@ def share_grf(f_total: np.ndarray, t_right: np.ndarray, t_left: np.ndarray, *, w
             i = int(np.argmax(pull))
             raise DataError(f"{what}: the motion needs the ground to pull at sample {i} (total vertical force "
                             f"{f_total[i, 1]:.1f} N < 0): the kinematics are wrong")
-    w = ty_r / np.maximum(support, 1e-12)  # checked: support > 0 (hundreds of N), so the floor never binds
+    # checked, support > 0 (hundreds of N) and the floor never binds; it keeps unchecked solver steps finite
+    w = ty_r / np.maximum(support, 1e-12)
     fx = t_right[:, 0] + w * (f_total[:, 0] - t_right[:, 0] - t_left[:, 0])
     return np.column_stack([fx, w * f_total[:, 1]])
 
