@@ -44,11 +44,11 @@ def _run(prog: str, module: str, extra: str) -> int:
 
 
 def pdckd_data() -> int:
-    return _run("pdckd-data", "pdckd.cli_data", "train")
+    return _run("pdckd-data", "pdckd.cli.data", "train")
 
 
 def pdckd_train() -> int:
-    return _run("pdckd-train", "pdckd.cli_train", "train")
+    return _run("pdckd-train", "pdckd.cli.train", "train")
 
 
 def pdckd_export() -> int:
@@ -56,12 +56,12 @@ def pdckd_export() -> int:
 
 
 def pdckd_bench() -> int:
-    return _run("pdckd-bench", "pdckd.bench.cli", "bench")
+    return _run("pdckd-bench", "pdckd.cli.bench", "bench")
 
 
 def pdckd_report() -> int:
-    return _run("pdckd-report", "pdckd.report", "all")
+    return _run("pdckd-report", "pdckd.report.cli", "all")
 
 
 def pdckd_run() -> int:
-    return _run("pdckd-run", "pdckd.cli_run", "all")
+    return _run("pdckd-run", "pdckd.cli.run", "all")

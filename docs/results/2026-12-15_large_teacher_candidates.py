@@ -4,7 +4,7 @@
 
 Steps of the candidates are interleaved round-robin (rotating order), as pdckd.bench times its
 backends, so load from other processes on a shared CPU is spread over all candidates alike.
-A step = forward + backward + clip + AdamW of 64 random cycles (pdckd.flops.train_step_rate's
+A step = forward + backward + clip + AdamW of 64 random cycles (pdckd.core.flops.train_step_rate's
 step); FLOPs counted by FlopCounterMode (forward + backward).
 """
 
@@ -15,8 +15,8 @@ import time
 
 import torch
 
-from pdckd.flops import model_cost, train_step_rate
-from pdckd.teacher import TEACHER_PRESETS, Teacher, TeacherConfig, _cwt
+from pdckd.core.flops import model_cost, train_step_rate
+from pdckd.core.teacher import TEACHER_PRESETS, Teacher, TeacherConfig, _cwt
 
 CANDIDATES = {
     "A_attn (32 sc, 32/64, d192 x3)": TeacherConfig(cwt=_cwt(32), stem_width=32, widths=(32, 64), d_model=192,

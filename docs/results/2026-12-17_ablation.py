@@ -10,7 +10,7 @@ import json
 import sys
 from pathlib import Path
 
-from pdckd.report_tables import fd, fs, md_table, paired, stat
+from pdckd.report.tables import fd, fs, md_table, paired, stat
 from pdckd.schema import JOINTS
 
 root = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/pareto")

@@ -3,8 +3,8 @@
     python docs/results/2026-12-17_kd_diagnosis.py runs/pareto > docs/results/2026-12-17_kd_diagnosis.json
 
 1. The physics operator's reach. L_phy pulls the student towards τ_dyn = e_zᵀ(Iω̇ + ω×Iω) + gᵀĝ of
-   the distal segment's IMU (pdckd.physics). Fit that rigid body to the TRUE moments by least
-   squares (the best any learned I, g can do, pdckd.metrics' PCE fit) and report the share of the
+   the distal segment's IMU (pdckd.core.physics). Fit that rigid body to the TRUE moments by least
+   squares (the best any learned I, g can do, pdckd.core.metrics' PCE fit) and report the share of the
    labels' variance it explains: over the whole cycle, in early stance (5–55 % of the cycle) and in
    late swing (70–95 %). A loss whose best case explains little of the label pulls away from it.
 2. Who is more "physical" than the truth. PCE of each model's test predictions against the labels'
@@ -22,13 +22,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from pdckd.checkpoint import load_student, read_checkpoint
+from pdckd.core.checkpoint import load_student, read_checkpoint
 from pdckd.data.source import load_cycles
-from pdckd.losses import TERM_WEIGHT, LossWeights
-from pdckd.metrics import _design, evaluate
+from pdckd.core.losses import TERM_WEIGHT, LossWeights
+from pdckd.core.metrics import _design, evaluate
 from pdckd.schema import JOINTS
-from pdckd.teacher import Teacher, TeacherConfig
-from pdckd.train import predict
+from pdckd.core.teacher import Teacher, TeacherConfig
+from pdckd.core.train import predict
 
 torch.set_num_threads(1)
 root = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/pareto")
@@ -88,9 +88,9 @@ last = hist[-1]["loss"]
 doc["m3_last_epoch_weighted_terms"] = weighted(last)
 doc["m3_first_epoch_weighted_terms"] = weighted(hist[0]["loss"])
 # L_subspace is logged literally (eq. 6): it includes the G_S-independent floor ‖G_T − P_T G_T P_T‖²_F
-# (pdckd.losses.subspace_floor), so only its excess over the floor pulls on the student.
-from pdckd import losses as L
-from pdckd.config import make_config
+# (pdckd.core.losses.subspace_floor), so only its excess over the floor pulls on the student.
+from pdckd.core import losses as L
+from pdckd.core.config import make_config
 
 G_T = L.gram(teacher.proj.weight.detach().float())
 P_T = L.subspace_projector(G_T, make_config("default").subspace_k)

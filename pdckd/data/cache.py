@@ -11,7 +11,7 @@ Cache layout, in ``$PDCKD_CACHE`` or ``~/.cache/pdckd`` (or ``cache_dir``):
 records :func:`generator_source_digest`, the hash of the generator's source files: a cache written
 by other generator code (an edit without a version bump, another worktree's work in progress
 sharing ``~/.cache/pdckd``) is regenerated, never loaded — the models shipped before 2026-12-15
-were trained on such a stale cache. Both files are
+were trained on such a stale cache (docs/results/2026-12-12_stale_cache/README.md). Both files are
 written to a temporary name, flushed to disk and renamed, the manifest last: an interrupted
 generation leaves no manifest (or an old one whose hash does not match), so it is never loaded as
 complete. On load the manifest's key and the file's size and sha256 are checked before any array
@@ -24,7 +24,6 @@ import hashlib
 import json
 import logging
 import os
-import tempfile
 import time
 import zipfile
 from dataclasses import asdict, fields, replace
@@ -32,9 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError
+from pdckd.errors import DataError
+from pdckd.io import atomic_savez, atomic_write_bytes
+
 from .dataset import CONDITIONS, GaitCycles, GaitStream
-from .synthetic import GENERATOR_VERSION, SIZES, StreamTruth, SynthConfig, SyntheticData, generate
+from .synthetic import (
+    GENERATOR_VERSION,
+    SIZES,
+    StreamTruth,
+    SynthConfig,
+    SyntheticData,
+    generate,
+)
 
 log = logging.getLogger(__name__)
 
@@ -59,21 +67,6 @@ def _sha256(path: Path) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def _atomic_write(path: Path, write) -> None:
-    """``write(file_object)`` into a temporary file beside ``path``, fsync, then rename over it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _to_arrays(data: SyntheticData) -> dict[str, np.ndarray]:
@@ -141,7 +134,7 @@ def generator_source_digest() -> str:
 def save_synthetic(data: SyntheticData, npz_path: Path, manifest_path: Path, size: str) -> None:
     """Write data then manifest, each atomically (module docstring)."""
     arrays = _to_arrays(data)
-    _atomic_write(npz_path, lambda f: np.savez(f, **arrays))
+    atomic_savez(npz_path, **arrays)
     manifest = {
         "format": "pdckd-synthetic", "generator_version": GENERATOR_VERSION, "key": data.config.key(),
         "generator_source": generator_source_digest(),
@@ -150,7 +143,7 @@ def save_synthetic(data: SyntheticData, npz_path: Path, manifest_path: Path, siz
         "n_cycles": len(data.cycles), "n_streams": len(data.streams),
         "generation_seconds": data.generation_seconds, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    _atomic_write(manifest_path, lambda f: f.write(json.dumps(manifest, indent=1).encode()))
+    atomic_write_bytes(manifest_path, json.dumps(manifest, indent=1).encode())
 
 
 def load_synthetic(npz_path: Path, manifest_path: Path, cfg: SynthConfig) -> SyntheticData:

@@ -43,7 +43,7 @@ one), plus the cycle duration in seconds. Heel-strike times are taken from the r
 precision (the ramp is linear in time, so its zero crossing is extrapolated from the first two
 samples of each new cycle).
 
-Channels: the trunk IMU takes pelvis's slot (design §3), then thigh, shank, foot; acc then gyro;
+Channels: the trunk IMU takes pelvis's slot (docs/design.md §3), then thigh, shank, foot; acc then gyro;
 x, y, z. Sensor axes are passed through unchanged: the contract says "each IMU's own frame". The
 report says which gyro axis carries most of the variance per segment (in gait that is the sagittal
 axis), because the physics loss assumes ``schema.SAGITTAL_AXIS`` (z) and real sensors may differ.
@@ -72,7 +72,7 @@ dorsiflexion and +1 where it increases with extension or plantarflexion:
 
 One wrong sign silently inverts a training target, so after loading, per subject, the mapped
 level-ground/treadmill mean curves are checked against features every walking moment curve has
-(Winter's data, design §3): ankle positive on average over 0-60 % of the cycle with a peak between
+(Winter's data, docs/design.md §3): ankle positive on average over 0-60 % of the cycle with a peak between
 0.3 and 5 N*m/kg (the latter also catches moments already divided by mass, or a wrong mass); knee
 positive on average over 5-25 % (loading-response extensor moment); hip higher over 0-15 % than over
 40-60 % (extensor at heel strike, flexor in late stance). A failed check is a ``DataError``; a
@@ -122,8 +122,9 @@ from typing import Iterable, Mapping
 import numpy as np
 from tqdm import tqdm
 
-from ..errors import DataError
-from ..schema import CHANNELS, JOINTS
+from pdckd.errors import DataError
+from pdckd.schema import CHANNELS, JOINTS
+
 from .colmap import ColumnMap, Source, builtin_map, load_map
 from .dataset import GaitCycles
 from .mapped import (  # noqa: F401  (re-exported: the loader's public names before the column maps)
@@ -148,7 +149,7 @@ CAMARGO_MAP = builtin_map("camargo2021")
 _SUFFIXES = (".mat", ".csv")  # the release's format first
 SUBJECT_INFO = "SubjectInfo"
 
-#: pdckd segment -> Camargo sensor name (the trunk IMU takes the pelvis slot, design §3)
+#: pdckd segment -> Camargo sensor name (the trunk IMU takes the pelvis slot, docs/design.md §3)
 SENSOR_OF_SEGMENT = {"pelvis": "trunk", "thigh": "thigh", "shank": "shank", "foot": "foot"}
 
 

@@ -34,8 +34,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import PchipInterpolator
 
-from ..errors import DataError
-from ..schema import ACTIVITIES
+from pdckd.errors import DataError
+from pdckd.schema import ACTIVITIES
+
 from . import gait_patterns as gp
 
 log = logging.getLogger(__name__)
@@ -53,11 +54,12 @@ REF_HEIGHT_M = 1.75
 
 # ----------------------------------------------------------------------------- reference conditions
 #: speed the level/treadmill templates stand for: the speed the generator's kinematics reach with them
-#: at their own cadence (stride 1.10 s; measured 1.02 m/s for the mean subject). The generator sets a
+#: at their own cadence (stride 1.10 s; the mean subject's measured speed rounds to this value:
+#: docs/results/2026-12-17_docstring_measurements.md#pdckddataconditions). The generator sets a
 #: trial's stride time from its target speed and the stride length its kinematics make, so anchoring
-#: here keeps the reference condition at the template's cadence. Known gap: that stride (1.12 m) is
-#: ~11 % shorter than the walk ratio of Murakami & Otaka (2017) gives at 1.0 m/s, so cadence is ~11 %
-#: high for the speed (measured in docs/results).
+#: here keeps the reference condition at the template's cadence. Known gap: that stride is shorter
+#: than the walk ratio of Murakami & Otaka (2017) gives at 1.0 m/s, so cadence is high for the speed
+#: (measured: docs/results/2026-12-17_generator_v3.md, "Conditions").
 LEVEL_REF_SPEED_MPS = 1.0
 RAMP_REF_INCLINE_DEG = 10.0  # McIntosh et al. 2006 / Lay et al. 2006 ramp templates
 #: stair templates (Riener et al. 2002 middle staircase, ~30 deg): step 0.17 m on an assumed 0.29 m tread

@@ -7,33 +7,19 @@ write never leaves a file that later loads as complete.
 from __future__ import annotations
 
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError
-from ..schema import ACTIVITIES, N_CHANNELS, N_JOINTS, SEQ_LEN
+from pdckd.errors import DataError
+from pdckd.io import atomic_savez
+from pdckd.schema import ACTIVITIES, N_CHANNELS, N_JOINTS, SEQ_LEN
 
 SPLITS = ("train", "val", "test")
 #: optional per-cycle walking conditions (float32 (N,) or None): not every recording states them
 CONDITIONS = ("speed", "incline_deg", "step_height_m")
-
-
-def atomic_savez(path: str | os.PathLike, **arrays: np.ndarray) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 @dataclass(frozen=True)

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DataError
-from ..schema import GRAVITY
+from pdckd.errors import DataError
+from pdckd.schema import GRAVITY
 
 #: Winter: (mass fraction, COM from proximal / length, radius of gyration about COM / length)
 WINTER_SEGMENTS = {

@@ -31,8 +31,8 @@ from functools import lru_cache
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
-from ..errors import DataError
-from ..schema import ACTIVITIES
+from pdckd.errors import DataError
+from pdckd.schema import ACTIVITIES
 
 N_HARMONICS = 8  # joint-angle templates: enough for the knee's swing peak, smooth beyond
 N_STANCE_TERMS = 14  # GRF sine series on the stance phase

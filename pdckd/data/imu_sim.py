@@ -58,9 +58,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from ..errors import DataError
-from ..runtime.plausibility import DEFAULT_ACC_G, DEFAULT_GYRO_DPS, FullScale
-from ..schema import GRAVITY
+from pdckd.errors import DataError
+from pdckd.runtime.plausibility import DEFAULT_ACC_G, DEFAULT_GYRO_DPS, FullScale
+from pdckd.schema import GRAVITY
 
 log = logging.getLogger(__name__)
 

@@ -40,8 +40,18 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..errors import DataError
-from ..schema import ACTIVITIES, CHANNELS, GRAVITY, JOINTS, SAGITTAL_AXIS, SAMPLE_RATE_HZ, SEGMENTS, SEQ_LEN
+from pdckd.errors import DataError
+from pdckd.schema import (
+    ACTIVITIES,
+    CHANNELS,
+    GRAVITY,
+    JOINTS,
+    SAGITTAL_AXIS,
+    SAMPLE_RATE_HZ,
+    SEGMENTS,
+    SEQ_LEN,
+)
+
 from .colmap import ColumnMap, Source, load_map
 from .dataset import SPLITS, GaitCycles
 from .tables import SUFFIXES, read_table
@@ -397,7 +407,7 @@ def heel_strikes_from_detector(t: np.ndarray, rate: np.ndarray) -> np.ndarray:
     (so imported cycles are cut where the device will cut them); a heel strike it later replaces
     (a false start on a stance bump) is removed. NaN samples reset it, as in the runtime.
     """
-    from ..runtime.segmentation import HeelStrikeDetector
+    from pdckd.runtime.segmentation import HeelStrikeDetector
 
     det = HeelStrikeDetector()
     out: list[float] = []
@@ -594,7 +604,7 @@ def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.nda
 
 def _calibrate(path: Path, t: np.ndarray, x: np.ndarray, windows) -> tuple[np.ndarray, dict[str, float]]:
     """Fit a Calibration on the trial's own standing and walking windows and apply it to ``x`` (M, 24)."""
-    from ..runtime.calibration import Calibration, CalibrationError
+    from pdckd.runtime.calibration import Calibration, CalibrationError
 
     (s0, s1), (w0, w1) = windows
     rel = t - t[0]

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from ..errors import DataError
-from ..schema import JOINTS
+from pdckd.errors import DataError
+from pdckd.schema import JOINTS
 
 log = logging.getLogger(__name__)
 
@@ -82,7 +82,7 @@ def fit_oracle(x: np.ndarray, y: np.ndarray, split: np.ndarray, keep: np.ndarray
     import torch
     from torch import nn
 
-    from ..metrics import r2
+    from pdckd.core.metrics import r2
 
     torch.manual_seed(seed)
     xs = x[..., keep].reshape(-1, int(keep.sum()))
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     res = ceiling(load_default(args.size), epochs=args.epochs)
     print(format_table(res))
     if args.out:
-        from ..train import atomic_write_json
+        from pdckd.io import atomic_write_json
 
         atomic_write_json(args.out / "oracle.json", res)
         print(f"wrote {args.out / 'oracle.json'}, {plot(res, args.out / 'oracle.png')}")

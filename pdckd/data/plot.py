@@ -13,7 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..schema import ACTIVITIES, CHANNELS, JOINTS, SEQ_LEN
+from pdckd.io import atomic_savefig
+from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS, SEQ_LEN
+
 from .synthetic import REFERENCES, SyntheticData
 
 IMU_COLUMNS = ("pelvis_acc_y", "thigh_gyro_z", "shank_gyro_z", "foot_acc_x")
@@ -29,12 +31,7 @@ def _pyplot():
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    os.replace(tmp, path)
-    return path
+    return atomic_savefig(fig, path, dpi=100)
 
 
 def _band(ax, pct, curves, color, label=None):

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import DataError
+from pdckd.errors import DataError
+
 from .dataset import GaitCycles
 
 
@@ -32,5 +33,5 @@ def load_cycles(spec: str, *, size: str = "default", seed: int = 0) -> tuple[Gai
 
         cycles, report = load_camargo(path, seed=seed)
         return cycles, {"source": "camargo", "path": str(path), "report": getattr(report, "summary", lambda: str(report))()}
-    raise DataError(f"--data {spec!r}: expected 'synthetic', a .npz file of GaitCycles (pdckd-data import MAP ROOT --out "
+    raise DataError(f"data {spec!r}: expected 'synthetic', a .npz file of GaitCycles (pdckd-data import MAP ROOT --out "
                     "cycles.npz for other layouts), or a Camargo .mat/CSV folder")

@@ -50,12 +50,20 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from scipy.interpolate import CubicSpline, make_interp_spline
 
-from ..errors import DataError
-from ..schema import ACTIVITIES, CHANNELS, GRAVITY, N_CHANNELS, SAMPLE_RATE_HZ, SEGMENTS, SEQ_LEN
+from pdckd.errors import DataError
+from pdckd.schema import (
+    ACTIVITIES,
+    CHANNELS,
+    GRAVITY,
+    N_CHANNELS,
+    SAMPLE_RATE_HZ,
+    SEGMENTS,
+    SEQ_LEN,
+)
+
+from . import conditions, imu_sim
 from . import dynamics as dyn
 from . import gait_patterns as gp
-from . import conditions
-from . import imu_sim
 from . import wholebody as wb
 from .dataset import CONDITIONS, SPLITS, GaitCycles, GaitStream
 

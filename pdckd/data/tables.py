@@ -32,7 +32,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import DataError
+from pdckd.errors import DataError
 
 #: file suffixes read_table understands (lower case)
 SUFFIXES = (".csv", ".mat", ".sto", ".mot")

@@ -31,8 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import DataError
-from ..schema import GRAVITY
+from pdckd.errors import DataError
+from pdckd.schema import GRAVITY
+
 from . import dynamics as dyn
 
 HAT_MASS_FRACTION = 0.678

@@ -1,0 +1,183 @@
+"""``pdckd-data``: generate (or load from cache) the embedded synthetic gait dataset, print its summary
+and write ``dataset_summary.json`` plus PNG figures to ``--out``.
+
+``pdckd-data import MAP ROOT --out cycles.npz``: cut the recordings under ROOT that the column map MAP
+describes (a TOML file, or a shipped map's name: camargo2021, scherpereel2023) into a GaitCycles file,
+plus ``cycles.report.json``: per file, the cycles kept per activity and dropped per reason."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pdckd.errors import PdckdError
+from pdckd.io import atomic_write_json
+from pdckd.schema import ACTIVITIES, JOINTS, TORQUE_UNITS
+
+
+def _conditions(c, acts: list[int]) -> dict:
+    """Per activity: speed range (m/s) and the inclines (deg) / step heights (m) present, as simulated."""
+    if c.speed is None:
+        return {}
+    out = {}
+    for a in acts:
+        sel = c.activity == a
+        out[ACTIVITIES[a]] = {"speed_mps": [round(float(c.speed[sel].min()), 2), round(float(c.speed[sel].max()), 2)],
+                              "inclines_deg": sorted({round(float(x), 1) for x in c.incline_deg[sel] if x > 0}),
+                              "step_heights_m": sorted({round(float(x), 3) for x in c.step_height_m[sel] if x > 0})}
+    return out
+
+
+def summarize(data, wall_seconds: float, from_cache: bool) -> dict:
+    """Everything the summary prints, as a JSON-able dict."""
+    from pdckd.data.dataset import SPLITS
+    from pdckd.data.synthetic import measure_agreement, toe_off_pct
+
+    c = data.cycles
+    acts = sorted(int(a) for a in np.unique(c.activity))
+    table = {SPLITS[s]: {ACTIVITIES[a]: int(((c.split == s) & (c.activity == a)).sum()) for a in acts}
+             for s in range(len(SPLITS))}
+    subjects = {SPLITS[s]: sorted(int(x) for x in np.unique(c.subject[c.split == s])) for s in range(len(SPLITS))}
+    torque = {j: {"min": float(c.y[:, :, i].min()), "max": float(c.y[:, :, i].max()),
+                  "p1": float(np.percentile(c.y[:, :, i], 1)), "p99": float(np.percentile(c.y[:, :, i], 99))}
+              for i, j in enumerate(JOINTS)}
+    per_act = {ACTIVITIES[a]: {j: [float(c.y[c.activity == a, :, i].mean(0).min()),
+                                   float(c.y[c.activity == a, :, i].mean(0).max())] for i, j in enumerate(JOINTS)}
+               for a in acts}
+    return {
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(data.config).items()},
+        "key": data.config.key(),
+        "n_cycles": len(c), "n_streams": len(data.streams), "n_subjects": int(np.unique(c.subject).size),
+        "stream_seconds": float(sum(s.t[-1] - s.t[0] for s in data.streams)),
+        "cycles_per_split_activity": table, "subjects_per_split": subjects,
+        "cycle_duration_s": {"min": float(c.duration.min()), "mean": float(c.duration.mean()),
+                             "max": float(c.duration.max())},
+        "torque_units": TORQUE_UNITS, "torque_range": torque, "mean_curve_range_per_activity": per_act,
+        "toe_off_pct": {ACTIVITIES[a]: round(toe_off_pct(data, ACTIVITIES[a]), 1) for a in acts},
+        "reference_agreement": measure_agreement(data),
+        "conditions": _conditions(c, acts),
+        "generation_seconds": data.generation_seconds, "from_cache": from_cache, "wall_seconds": wall_seconds,
+    }
+
+
+def _print_summary(s: dict, out: Path, plots: bool = True) -> None:
+    print(f"pdckd synthetic gait dataset  (key {s['key']}, seed {s['config']['seed']})")
+    print(f"  {s['n_subjects']} subjects, {s['n_streams']} streams ({s['stream_seconds']:.0f} s at "
+          f"{s['config']['fs']:.0f} Hz), {s['n_cycles']} cycles of 101 points")
+    acts = list(next(iter(s["cycles_per_split_activity"].values())))
+    print("\n  cycles per split and activity")
+    print("  " + f"{'split':<7}" + "".join(f"{a:>14}" for a in acts) + f"{'total':>8}   subjects")
+    for split, row in s["cycles_per_split_activity"].items():
+        subj = s["subjects_per_split"][split]
+        print("  " + f"{split:<7}" + "".join(f"{row[a]:>14}" for a in acts) + f"{sum(row.values()):>8}   {subj}")
+    d = s["cycle_duration_s"]
+    print(f"\n  cycle duration {d['min']:.3f} .. {d['max']:.3f} s (mean {d['mean']:.3f});  toe-off (% cycle) "
+          + ", ".join(f"{a} {v}" for a, v in s["toe_off_pct"].items()))
+    print(f"\n  joint moment ranges ({s['torque_units']}, extensor/plantarflexor +): min / p1 / p99 / max")
+    for j, r in s["torque_range"].items():
+        print(f"    {j:<6} {r['min']:+.2f} / {r['p1']:+.2f} / {r['p99']:+.2f} / {r['max']:+.2f}")
+    print("  mean-curve range per activity (hip, knee, ankle):")
+    for a, r in s["mean_curve_range_per_activity"].items():
+        print(f"    {a:<14} " + "  ".join(f"{j} [{v[0]:+.2f}, {v[1]:+.2f}]" for j, v in r.items()))
+    if s.get("conditions"):
+        print("\n  walking conditions as simulated (speed m/s; inclines deg; step heights m)")
+        for a, r in s["conditions"].items():
+            extra = r["inclines_deg"] or r["step_heights_m"]
+            print(f"    {a:<14} {r['speed_mps'][0]:.2f}-{r['speed_mps'][1]:.2f}" + (f"   {extra}" if extra else ""))
+    print("\n  reference agreement (mean curves)           reference        synthetic")
+    for r in s["reference_agreement"]:
+        name = f"{r['activity']} {r['quantity']} {r['joint']} {r['kind']}"
+        print(f"    {name:<40} {r['ref_value']:+7.2f} @{r['ref_pct']:>4.0f}%   {r['value']:+7.2f} @{r['pct']:>3d}%")
+    how = "loaded from cache" if s["from_cache"] else "generated"
+    print(f"\n  {how} in {s['wall_seconds']:.2f} s (generation took {s['generation_seconds']:.2f} s)")
+    print(f"  wrote {out / 'dataset_summary.json'}" + ("" if not plots else
+          f", {out / 'dataset_curves.png'}, {out / 'dataset_reference.png'}"))
+
+
+def report_json(report) -> dict:
+    """The import report as JSON: per trial the files read, cycles kept and dropped (with reasons)."""
+    return {
+        "source": report.source, "root": report.root, "n_kept": report.n_kept, "n_dropped": report.n_dropped,
+        "dropped_by_reason": report.dropped_by_reason(), "splits": {k: list(v) for k, v in report.splits.items()},
+        "sign_checks": report.sign_checks, "ignored": list(report.ignored), "unconfirmed": list(report.unconfirmed),
+        "trials": [{"trial": t.trial, "subject": t.subject, "files": list(t.files), "heel_strikes": t.heel_strikes,
+                    "kept": t.kept, "dropped": {f"{g}:{r}": n for (g, r), n in t.dropped.items()},
+                    "acc_units": t.acc_units, "gyro_units": t.gyro_units, "calibration_deg": t.calibration_deg}
+                   for t in report.trials],
+    }
+
+
+def import_main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="pdckd-data import", description="Cut recordings described by a column "
+                                "map into a GaitCycles .npz and a per-file report (pdckd.data.colmap).")
+    p.add_argument("map", help="column map (.toml) or a shipped map's name (camargo2021, scherpereel2023)")
+    p.add_argument("root", type=Path, help="the data directory")
+    p.add_argument("--out", type=Path, required=True, help="GaitCycles file to write (.npz)")
+    p.add_argument("--seed", type=int, default=0, help="subject split seed")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.out.suffix != ".npz":
+        p.error("--out must end in .npz")
+    from pdckd.data.mapped import import_directory
+
+    try:
+        cycles, report = import_directory(args.map, args.root, seed=args.seed, progress=not args.quiet)
+        rep = args.out.with_suffix(".report.json")
+        atomic_write_json(rep, report_json(report))  # the report first: a .npz never exists without its report
+        cycles.save(args.out)
+    except (PdckdError, OSError) as e:
+        print(f"pdckd-data import: error: {e}", file=sys.stderr)
+        return 1
+    print(report.summary())
+    for t in report.trials:
+        drops = ", ".join(f"{r} {n}" for (_, r), n in t.dropped.items()) or "none"
+        print(f"  {t.trial}: kept {sum(t.kept.values())}, dropped {sum(t.dropped.values())} ({drops})")
+    print(f"wrote {args.out} ({len(cycles)} cycles) and {rep}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "import":
+        return import_main(argv[1:])
+    p = argparse.ArgumentParser(prog="pdckd-data", description=__doc__)
+    p.add_argument("--size", choices=("default", "quick"), default="default")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=Path("runs/data"), help="folder for the summary and figures")
+    p.add_argument("--no-cache", action="store_true", help="generate afresh; neither read nor write the cache")
+    p.add_argument("--cache-dir", type=Path, default=None, help="cache folder (default $PDCKD_CACHE or ~/.cache/pdckd)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures (summary only)")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.seed < 0:
+        p.error("--seed must be >= 0")
+
+    from pdckd.data.cache import load_or_generate
+    from pdckd.data.plot import plot_curves, plot_reference
+
+    try:
+        t0 = time.perf_counter()
+        data, from_cache = load_or_generate(args.size, args.seed, args.cache_dir, use_cache=not args.no_cache,
+                                            progress=not args.quiet)
+        wall = time.perf_counter() - t0
+        summary = summarize(data, wall, from_cache)
+        atomic_write_json(args.out / "dataset_summary.json", summary, indent=1)
+        if not args.no_plots:
+            plot_curves(data, args.out / "dataset_curves.png")
+            plot_reference(data, args.out / "dataset_reference.png")
+    except (PdckdError, OSError) as e:
+        print(f"pdckd-data: error: {e}", file=sys.stderr)
+        return 1
+    _print_summary(summary, args.out, plots=not args.no_plots)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,116 @@
+"""``pdckd-run``: the whole chain on the embedded default data, ending in one summary table.
+
+    data (generate/cache + summary + plots) -> teacher (reused from models/ when it matches)
+    -> PDC-KD student -> pdckd-export (fold, ONNX, int8, parity) -> pdckd-bench -> summary.md
+
+Each stage is the same code path as its own CLI, called in-process, so this command proves the
+commands a user runs one by one work together.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from pdckd.io import atomic_write_text
+from pdckd.schema import JOINTS
+
+
+def _stage(name: str, fn, argv: list[str]) -> float:
+    print(f"\n=== {name}: {' '.join(argv)}", flush=True)
+    t0 = time.perf_counter()
+    rc = fn(argv)
+    if rc != 0:
+        raise SystemExit(f"pdckd-run: stage {name!r} failed with exit code {rc}")
+    return time.perf_counter() - t0
+
+
+def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str, float]) -> str:
+    L = ["## pdckd main job summary", "", "### Accuracy on the synthetic test split (N·m/kg)", "",
+         "| joint | teacher R² | student R² | teacher RMSE | student RMSE | student PCE | student peak err |",
+         "|---|---|---|---|---|---|---|"]
+    from .train import teacher_line
+
+    t, s = metrics["test"]["teacher"], metrics["test"]["student"]
+    for j, name in enumerate(JOINTS):
+        L.append(f"| {name} | {t['r2'][j]:.3f} | {s['r2'][j]:.3f} | {t['rmse'][j]:.3f} | {s['rmse'][j]:.3f} | "
+                 f"{s['pce'][j]:.3f} | {s['peak_error_mean'][j]:.3f} |")
+    if "teacher" in metrics:  # train.run always records it: reused or trained, and why
+        L += ["", teacher_line(metrics["teacher"])]
+    c = bench.get("costs", {})
+    if c.get("status") == "ok":
+        L += ["", "### Size and compute (one 101-step cycle)", "",
+              "| model | params | params deployed | MFLOPs |", "|---|---|---|---|"]
+        for name in ("teacher", "student"):
+            r = c.get(name, {})
+            if r.get("status") == "ok":
+                dep = r.get("params_deployed")
+                L.append(f"| {name} | {r['params']:,} | {f'{dep:,}' if dep else '–'} | "
+                         f"{r['flops']['flop_counter'] / 1e6:.2f} |")
+        red = c.get("reduction_pct", {})
+        L.append("\nreduction teacher -> student: " + ", ".join(f"{k} {v:.1f} %" for k, v in red.items() if v is not None))
+    L += ["", f"### Latency, batch 1, {bench['settings'].get('threads')} thread(s), "
+              f"{bench['settings'].get('runs')} timed runs (µs)", "",
+          "| backend | p50 | p99 | min |", "|---|---|---|---|"]
+    for name, r in bench["latency"].items():
+        if name.startswith("reference."):
+            continue
+        b = r.get("batch1")
+        if r.get("status") == "ok" and b:
+            L.append(f"| {name} | {b['p50_us']:.0f} | {b['p99_us']:.0f} | {b['min_us']:.0f} |")
+        else:
+            L.append(f"| {name} | {r.get('status')}: {r.get('reason', '')} | | |")
+    par = manifest.get("parity", {})
+    L += ["", "### Parity (verified at export; worst joint)", "", "| check | value |", "|---|---|"]
+    for path, r in par.get("fp32_vs_pytorch_unfolded", {}).items():
+        L.append(f"| fp32 {path} vs PyTorch, {r['cycles']} cycles | max abs {max(r['max_abs']):.2e} N·m/kg |")
+    q = par.get("int8")
+    if q:
+        L.append(f"| int8 vs fp32 | RMSE +{100 * max(q['rmse_increase_rel']):.2f} % rel., R² drop "
+                 f"{max(q['r2_drop']):.4f}, {q['compression']:.2f}x smaller |")
+    L.append(f"| verification | {'passed' if par.get('passed') else 'FAILED'} |")
+    L += ["", "### Stage wall times (s)", "", " · ".join(f"{k} {v:.0f}" for k, v in stage_s.items())]
+    return "\n".join(L) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="pdckd-run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("runs/main"))
+    p.add_argument("--preset", default="default", choices=("quick", "default", "paper"))
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--quick-bench", action="store_true", help="fewer timed runs (quick bench)")
+    args = p.parse_args(argv)
+
+    from pdckd.bench import cli as bench_cli
+    from pdckd.core.config import make_config
+    from pdckd.export import cli as export_cli
+
+    from . import data as cli_data
+    from . import train as cli_train
+
+    out = args.out
+    cfg = make_config(args.preset)
+    stage_s: dict[str, float] = {}
+    stage_s["data"] = _stage("data", cli_data.main, ["--size", cfg.data_size, "--out", str(out / "data")])
+    stage_s["train"] = _stage("train", cli_train.main, ["--preset", args.preset, "--out", str(out / "train"),
+                                                        "--threads", str(args.threads)])
+    ckpt = out / "train" / "student.pt"
+    metrics = json.loads((out / "train" / "metrics.json").read_text())
+    teacher = Path(metrics["teacher"]["reused"] or (out / "train" / "teacher.pt"))
+    stage_s["export"] = _stage("export", export_cli.main, [str(ckpt), "--out", str(out / "export"), "--force"])
+    bench_argv = ["--model", str(out / "export"), "--checkpoint", str(ckpt), "--teacher", str(teacher),
+                  "--threads", str(args.threads), "--json", str(out / "bench.json"), "--png", str(out / "bench.png")]
+    stage_s["bench"] = _stage("bench", bench_cli.main, bench_argv + (["--quick"] if args.quick_bench else []))
+    text = summary_table(metrics, json.loads((out / "bench.json").read_text()),
+                         json.loads((out / "export" / "manifest.json").read_text()), stage_s)
+    atomic_write_text(out / "summary.md", text)
+    print("\n" + text)
+    print(f"wrote {out / 'summary.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

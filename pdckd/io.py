@@ -1,0 +1,116 @@
+"""Atomic file writes: the one way pdckd writes a file. Importing it imports the standard library only.
+
+Contract: a file written through this module is either the complete new content or absent/the
+previous content — never a truncated mix, even when the process is killed mid-write or the disk
+fills. Each writer creates a temporary file *in the destination's folder* (a rename is atomic only
+within one file system), writes, flushes and fsyncs it (so the rename cannot reach the disk before
+the bytes after a power loss), then ``os.replace``-s it over the destination. On any exception the
+temporary file is removed and the exception propagates. Parent folders are created.
+
+Writers for numpy archives, torch checkpoints and matplotlib figures take the object and call its own
+save method on the open temporary file; numpy and torch are imported inside those functions only, so
+the torch-free runtime can use this module.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import IO, Any, Callable
+
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_copy",
+           "atomic_savez", "atomic_torch_save", "atomic_savefig"]
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> Path:
+    """Call ``write(f)`` with a binary file open on a temporary file beside ``path``, then rename it there.
+
+    Args:
+        path: the destination; its parent folders are created.
+        write: writes the whole content to the binary file object it is given.
+
+    Returns:
+        ``path`` as a Path.
+
+    Raises:
+        OSError: the folder is not writable or the disk is full (no temporary file is left behind);
+            whatever ``write`` raises, likewise.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
+    return atomic_write(path, lambda f: f.write(data))
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` as UTF-8 to ``path`` atomically; newlines are written as given (no translation)."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any, *, indent: int | None = 2) -> Path:
+    """Write ``obj`` as JSON (UTF-8, ``indent``, a final newline) to ``path`` atomically.
+
+    Arrays and scalars of numpy and torch are written as lists and numbers (their ``tolist()``),
+    so results need no conversion pass; NaN and inf are written as JSON's NaN/Infinity extension.
+
+    Raises:
+        TypeError: ``obj`` holds something else json cannot write (nothing is written).
+    """
+    text = json.dumps(obj, indent=indent, default=_plain) + "\n"  # serialise first: a bad obj writes nothing
+    return atomic_write_text(path, text)
+
+
+def _plain(o: Any) -> Any:
+    """numpy/torch arrays and scalars -> Python lists/numbers, duck-typed (no numpy or torch import)."""
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def atomic_copy(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+    """Copy the bytes of ``src`` to ``dst`` atomically (not its timestamps or mode)."""
+    src = Path(src)
+    return atomic_write(dst, lambda f: _copy_into(src, f))
+
+
+def _copy_into(src: Path, f: IO[bytes]) -> None:
+    with open(src, "rb") as s:
+        shutil.copyfileobj(s, f)
+
+
+def atomic_savez(path: str | os.PathLike, **arrays: Any) -> Path:
+    """``numpy.savez`` to ``path`` atomically (uncompressed, so loading memory-maps nothing extra)."""
+    import numpy as np  # here, not at the top: the module stays stdlib-only at import time
+
+    return atomic_write(path, lambda f: np.savez(f, **arrays))
+
+
+def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
+    """``torch.save(obj)`` to ``path`` atomically (a checkpoint is never seen half-written)."""
+    import torch
+
+    return atomic_write(path, lambda f: torch.save(obj, f))
+
+
+def atomic_savefig(fig: Any, path: str | os.PathLike, **savefig_kw: Any) -> Path:
+    """``fig.savefig`` (a matplotlib Figure) to ``path`` atomically; the format follows the suffix."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    return atomic_write(path, lambda f: fig.savefig(f, format=fmt, **savefig_kw))

@@ -1,0 +1,592 @@
+"""The runs behind ``pdckd-report``: the paper's protocol as configurations, a cache keyed by config
+hash, and a process pool in which one crashing run cannot take the others down.
+
+Protocol (paper §4.3–4.4): for every seed, seven configurations that share data, epochs, loss
+weights and seed — only the part under test differs, nothing is tuned per variant:
+
+    M0, M1, M2, M3            ablation (Table 3); M3 is the full PDC-KD student (Tables 1, 2, A3, A4)
+    M3-naive                  M3 with an unconstrained inertia (Table 4)
+    larger, fitnets           baselines (Table 6); "Student (no KD)" of Table 6 is M0
+
+One teacher per seed is trained first (its key depends on the seed) and shared by the seven runs
+of that seed through a hard link, so no run trains its own.
+
+Layout of the output directory::
+
+    data/cycles-<fingerprint>.npz   the one GaitCycles file every run reads
+    teachers/<teacher_key>/         teacher.pt, info.json (test metrics overall and per activity)
+    runs/<run_key>/                 pdckd.core.train.run's files (metrics.json, student.pt, student_history.json),
+                                    extras.json (per activity, noise sensitivity, physics, curves),
+                                    resources.json (peak RSS of the training process)
+    costs/<key>/                    costs.json (params, FLOPs, latency), bench.json, models/ (export)
+    every job dir also holds job.json (outcome of the last attempt) and log.txt (its output)
+
+A run is done when ``runs/<run_key>/metrics.json`` exists (it is written last, atomically, by
+``pdckd.core.train.run``): reruns never retrain it. Each job runs in its own process, forked from a
+forkserver that has torch imported but never ran a torch op (fork after OpenMP threads exist can
+hang): a fresh process per job also makes its peak RSS (``getrusage``) that job's own figure.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import resource
+import signal
+import sys
+import time
+import traceback
+from collections import deque
+from dataclasses import dataclass, field
+from multiprocessing.connection import wait as mp_wait
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from pdckd.core.config import TrainConfig, make_config
+from pdckd.io import atomic_copy, atomic_write_json
+from pdckd.schema import ACTIVITIES
+
+from .errors import ReportError
+
+log = logging.getLogger(__name__)
+
+#: configuration groups of the protocol, in report order, as make_config overrides
+GROUPS: dict[str, dict[str, Any]] = {
+    "M0": {"variant": "M0"},
+    "M1": {"variant": "M1"},
+    "M2": {"variant": "M2"},
+    "M3": {"variant": "M3"},
+    "M3-naive": {"variant": "M3", "physics": "naive"},
+    # the baselines ignore the variant (train.py); it is set to what they do, so configs read truly
+    "larger": {"variant": "M0", "baseline": "larger"},
+    "fitnets": {"variant": "M1", "baseline": "fitnets"},
+}
+
+#: Table A4: Gaussian input noise, in units of each channel's training-split std (paper App. D)
+NOISE_SIGMAS = (0.0, 0.1, 0.2, 0.5, 1.0)
+NOISE_SEED = 12345  # one draw, shared by every run and σ (common random numbers: smoother curves)
+EXTRAS_VERSION = 2
+
+
+# ----------------------------------------------------------------------------------- the plan
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    group: str
+    seed: int
+    cfg: TrainConfig
+
+    @property
+    def name(self) -> str:
+        return f"{self.group}/seed{self.seed}"
+
+    @property
+    def key(self) -> str:
+        return self.cfg.run_key()
+
+
+#: the variants trained at every extra student size of ``pdckd-report --sizes`` (KD gain vs size)
+SIZE_VARIANTS = ("M0", "M3")
+
+
+def protocol(preset: str, seeds: list[int], *, student_epochs: int | None = None,
+             teacher_epochs: int | None = None, groups: tuple[str, ...] = tuple(GROUPS),
+             sizes: tuple[int, ...] = (), teacher_preset: str | None = None) -> list[RunSpec]:
+    """Every run of the protocol. Epoch overrides apply to every group alike (never per variant).
+
+    ``sizes``: extra student hidden sizes; each adds an M0 and an M3 group ``M0-h<H>``/``M3-h<H>``
+    (report_tables.size_group) with the same teacher, data and schedule. The preset's own size is
+    already the protocol's M0/M3 groups and adds nothing."""
+    from dataclasses import replace
+
+    from .tables import size_group
+
+    unknown = [g for g in groups if g not in GROUPS]
+    if unknown:
+        raise ReportError(f"unknown run groups {unknown}; expected some of {list(GROUPS)}")
+    if any(int(h) < 1 for h in sizes):
+        raise ReportError(f"student sizes (--sizes) must be >= 1, got {list(sizes)}")
+    mk = lambda s, g: make_config(preset, seed=s, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
+                                  teacher_preset=teacher_preset, **GROUPS[g])
+    specs = [RunSpec(g, s, mk(s, g)) for s in seeds for g in groups]
+    base = make_config(preset).student.hidden
+    for s in seeds:
+        for h in sorted({int(h) for h in sizes} - {base}):
+            for v in SIZE_VARIANTS:
+                cfg = mk(s, v)
+                specs.append(RunSpec(size_group(v, h), s, replace(cfg, student=replace(cfg.student, hidden=h))))
+    return specs
+
+
+def run_dir(out: Path, spec: RunSpec) -> Path:
+    return out / "runs" / spec.key
+
+
+def teacher_dir(out: Path, cfg: TrainConfig) -> Path:
+    return out / "teachers" / cfg.teacher_key()
+
+
+def read_json(path: Path) -> Any:
+    import json
+
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)
+
+
+def run_done(out: Path, spec: RunSpec, fingerprint: str) -> bool:
+    """metrics.json present ⇒ trained. Raises if it was trained on other data than this report's."""
+    m = run_dir(out, spec) / "metrics.json"
+    if not m.is_file():
+        return False
+    fp = read_json(m).get("data_fingerprint")
+    if fp != fingerprint:
+        raise ReportError(f"{m}: run {spec.name} was trained on data {fp}, this report uses {fingerprint}; "
+                          "use another --out for other data")
+    return True
+
+
+def extras_done(out: Path, spec: RunSpec) -> bool:
+    p = run_dir(out, spec) / "extras.json"
+    return p.is_file() and read_json(p).get("version") == EXTRAS_VERSION
+
+
+def teacher_done(out: Path, cfg: TrainConfig, fingerprint: str) -> bool:
+    d = teacher_dir(out, cfg)
+    info = d / "info.json"
+    return (d / "teacher.pt").is_file() and info.is_file() and read_json(info).get("data_fingerprint") == fingerprint
+
+
+# ----------------------------------------------------------------------------------- data
+
+
+def stage_data(data, out: Path, desc: dict | None = None) -> tuple[Path, str]:
+    """Write the cycles once as ``data/cycles-<values hash>.npz`` (atomic); every job reads that file.
+
+    Returns (path, fp): fp is the data identity the runs record (the loader's machine-independent
+    fingerprint where it gave one, so the shipped teacher is shared); the file name carries the
+    rounded-values hash that every job checks the file against.
+    """
+    from pdckd.data.fingerprint import data_fingerprint, values_fingerprint
+
+    path = out / "data" / f"cycles-{values_fingerprint(data)}.npz"
+    if not path.is_file():
+        data.save(path)
+    return path, data_fingerprint(data, desc)
+
+
+def _load_data(path: str):
+    """The staged cycles, checked against the values hash in their file name (the identity the
+    runs record is the loader's fingerprint, which the arrays alone cannot re-derive)."""
+    from pdckd.data.dataset import GaitCycles
+    from pdckd.data.fingerprint import values_fingerprint
+    from pdckd.errors import DataError
+
+    data = GaitCycles.load(path)
+    want = Path(path).stem.removeprefix("cycles-")
+    got = values_fingerprint(data)
+    if got != want:
+        raise DataError(f"{path}: data values hash {got}, expected {want} (file changed under the report?)")
+    return data
+
+
+# ----------------------------------------------------------------------------------- measurements
+
+
+def rss_mb() -> float | None:
+    """Current resident set size of this process, MB (Linux /proc; None elsewhere)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process so far, MB (Linux reports ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def curve_indices(activity: np.ndarray) -> list[tuple[str, int]]:
+    """Test cycles shown as torque curves: the first test cycle of each activity present."""
+    out = []
+    for a, name in enumerate(ACTIVITIES):
+        idx = np.flatnonzero(activity == a)
+        if idx.size:
+            out.append((name, int(idx[0])))
+    return out
+
+
+def per_activity(pred: np.ndarray, cycles) -> dict[str, dict]:
+    """``evaluate`` on each activity's test cycles (PCE's rigid body fitted per activity subset)."""
+    from pdckd.core.metrics import evaluate
+
+    res = {}
+    for a, name in enumerate(ACTIVITIES):
+        m = cycles.activity == a
+        if m.any():
+            res[name] = {"n_cycles": int(m.sum()),
+                         **evaluate(pred[m], cycles.y[m], x=cycles.x[m], duration=cycles.duration[m])}
+    return res
+
+
+def noise_sensitivity(student, cycles, sigmas=NOISE_SIGMAS, seed: int = NOISE_SEED) -> dict:
+    """Table A4: x + σ·std_c·ε at inference, ε ~ N(0, 1) per sample and channel, std_c the student's
+    training-split std of channel c (its normalisation), so σ is in normalised units.
+
+    PCE uses the design Φ of the CLEAN IMU: it then changes only through the prediction, the way
+    RMSE does (a noisy Φ would mix the noise of the check into the quantity checked).
+    """
+    import torch
+
+    from pdckd.core.metrics import evaluate
+    from pdckd.core.train import predict
+
+    std = student.in_std.detach().numpy().astype(np.float64)  # (24,)
+    eps = np.random.default_rng(seed).standard_normal(cycles.x.shape)  # (N, T, 24)
+    rows = []
+    for s in sigmas:
+        xn = (cycles.x + s * eps * std).astype(np.float32)
+        pred = predict(student, torch.from_numpy(xn)).numpy()
+        m = evaluate(pred, cycles.y, x=cycles.x, duration=cycles.duration)
+        rows.append({"sigma": float(s), **{k: m[k] for k in ("r2", "rmse", "pce", "peak_error_mean")}})
+    return {"sigmas": [float(s) for s in sigmas], "seed": seed, "rows": rows,
+            "pce_design": "clean IMU (noise enters through the prediction only)"}
+
+
+# ----------------------------------------------------------------------------------- job bodies
+
+
+def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str) -> dict:
+    import torch
+
+    from pdckd.core.flops import count_params
+    from pdckd.core.metrics import evaluate
+    from pdckd.core.train import get_teacher, predict
+
+    d = Path(tdir)
+    data = _load_data(data_path)
+    t0 = time.perf_counter()
+    teacher, tinfo = get_teacher(cfg, data, d, progress=False, fp=fp)
+    if tinfo.get("reused") and Path(tinfo["reused"]) != d / "teacher.pt":  # shipped teacher: share a copy
+        atomic_copy(Path(tinfo["reused"]), d / "teacher.pt")
+    te = data.select("test")
+    pred = predict(teacher, torch.from_numpy(te.x)).numpy()  # (N, T, J)
+    idx = curve_indices(te.activity)
+    info = {"teacher_key": cfg.teacher_key(), "data_fingerprint": fp, "seed": cfg.seed,
+            "teacher_preset": cfg.teacher_preset, "teacher_epochs": cfg.teacher_epochs,
+            "train_seconds": tinfo["train_seconds"], "reused": tinfo["reused"], "params": count_params(teacher),
+            "test": evaluate(pred, te.y, x=te.x, duration=te.duration), "per_activity": per_activity(pred, te),
+            "curves": {"cycles": [{"activity": a, "index": i, "pred": pred[i]} for a, i in idx]},
+            "wall_seconds": time.perf_counter() - t0, "peak_rss_mb": peak_rss_mb()}
+    atomic_write_json(d / "info.json", info)
+    return {"trained": tinfo["reused"] is None}
+
+
+def _run_job(cfg: TrainConfig, data_path: str, fp: str, rdir: str, tdir: str, desc: dict, start_rss: float | None) -> dict:
+    from pdckd.core import train
+
+    d = Path(rdir)
+    data = _load_data(data_path)
+    trained = False
+    if not (d / "metrics.json").is_file():
+        t_teacher = Path(tdir) / "teacher.pt"
+        if t_teacher.is_file() and not (d / "teacher.pt").exists():
+            _link(t_teacher, d / "teacher.pt")
+        t0 = time.perf_counter()
+        metrics = train.run(cfg, data, d, data_desc=desc, progress=False)
+        atomic_write_json(d / "resources.json", {"peak_rss_mb": peak_rss_mb(), "start_rss_mb": start_rss,
+                                           "wall_seconds": time.perf_counter() - t0, "pid": os.getpid(),
+                                           "torch_threads": _torch_threads()})
+        trained = True
+        if metrics["teacher"].get("reused") is None:
+            log.warning("run %s trained its own teacher (shared teacher missing or stale)", d.name)
+    atomic_write_json(d / "extras.json", compute_extras(data, d))
+    return {"trained": trained}
+
+
+def compute_extras(data, d: Path) -> dict:
+    """Evaluations beyond train.run's: per activity, noise sensitivity, learned physics, curves."""
+    import torch
+
+    from pdckd.core.checkpoint import load_student
+    from pdckd.core.train import predict
+
+    student, ck = load_student(d / "student.pt")
+    te = data.select("test")
+    pred = predict(student, torch.from_numpy(te.x)).numpy()  # (N, T, J)
+    phys = ck.get("physics") or {}
+    return {"version": EXTRAS_VERSION,
+            "per_activity": per_activity(pred, te),
+            "noise": noise_sensitivity(student, te),
+            "physics": {k: phys[k] for k in ("variant", "I", "L", "g", "inertia_scale", "eps") if k in phys},
+            "curves": {"cycles": [{"activity": a, "index": i, "pred": pred[i]} for a, i in curve_indices(te.activity)]}}
+
+
+def _costs_job(student_ckpt: str, teacher_ckpt: str, data_path: str, fp: str, cdir: str,
+               bench: dict | None, threads: int) -> dict:
+    """Table 2: params and FLOPs (two methods each, pdckd.core.flops), latency and FPS from pdckd.bench
+    on the exported student (onnxruntime) and on both models in PyTorch."""
+    from pdckd.bench.backends import load_teacher_module
+    from pdckd.core.checkpoint import load_student
+    from pdckd.core.flops import model_cost
+
+    d = Path(cdir)
+    student, _ = load_student(student_ckpt)
+    teacher = load_teacher_module(Path(teacher_ckpt))
+    res: dict[str, Any] = {"student_checkpoint": student_ckpt, "teacher_checkpoint": teacher_ckpt,
+                           "cost": {"teacher": model_cost(teacher, name="teacher").to_dict(),
+                                    "student": model_cost(student, name="student").to_dict()},
+                           "export_error": None, "bench_error": None, "latency": {}, "bench_settings": bench}
+    if bench is not None:
+        model_dir = None
+        try:
+            from pdckd.export.errors import ParityError
+            from pdckd.export.pipeline import ExportConfig, run_export
+
+            data = _load_data(data_path)
+            for quant in ("dynamic", "none"):
+                ecfg = ExportConfig(quantize=quant, threads=threads, plot=False, force=True, max_val_cycles=64,
+                                    latency_runs=max(10, bench["runs"] // 10), latency_warmup=3)
+                try:
+                    run_export(student_ckpt, d / "models", data, cfg=ecfg)
+                    res["export_quantize"] = quant
+                    break
+                except ParityError as e:
+                    # int8's accuracy budget is relative to fp32: an undertrained student can miss it, and
+                    # Table 2 needs the fp32 graph's latency anyway; say so and export fp32 only
+                    if quant == "none":
+                        raise
+                    res["export_note"] = f"int8 variant failed its parity budget, exported fp32 only: {_first_line(e)}"
+                    log.warning("%s", res["export_note"])
+            model_dir = d / "models"
+        except Exception as e:  # latency of the PyTorch models is still worth having: say why ONNX is missing
+            res["export_error"] = _first_line(e)
+            log.warning("export failed: %s", res["export_error"])
+        try:
+            from pdckd.bench import harness
+
+            out = harness.run(model_dir, Path(student_ckpt), Path(teacher_ckpt), harness.BenchSettings(**bench),
+                              workdir=d / "work")
+            atomic_write_json(d / "bench.json", out.doc)
+            for name, e in out.doc["latency"].items():
+                b1 = e.get("batch1") or {}
+                res["latency"][name] = {
+                    "model": e["model"], "engine": e["engine"], "unit": e["unit"], "status": e["status"],
+                    "reason": e.get("reason"), "n": b1.get("n"), "p10_us": b1.get("p10_us"), "p50_us": b1.get("p50_us"),
+                    "p90_us": b1.get("p90_us"), "p99_us": b1.get("p99_us"),
+                    "per_cycle_p50_us": b1.get("per_cycle_p50_us", b1.get("p50_us")),
+                    "throughput_items_per_s": (e.get("throughput") or {}).get("items_per_s")}
+            res["machine"] = out.doc.get("machine")
+        except Exception as e:
+            res["bench_error"] = _first_line(e)
+            log.warning("bench failed: %s", res["bench_error"])
+    atomic_write_json(d / "costs.json", res)
+    return {}
+
+
+_JOB_BODIES: dict[str, Callable[..., dict]] = {"teacher": _teacher_job, "run": _run_job, "costs": _costs_job}
+
+
+def child_main(kind: str, job_dir: str, args: tuple, threads: int) -> None:
+    """Entry point of a job's process: output to ``log.txt``, outcome to ``job.json``."""
+    d = Path(job_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    start_rss = rss_mb()
+    logf = open(d / "log.txt", "a", buffering=1)
+    os.dup2(logf.fileno(), 1)
+    os.dup2(logf.fileno(), 2)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                        stream=sys.stderr, force=True)
+    t0 = time.perf_counter()
+    try:
+        import torch
+
+        torch.set_num_threads(threads)
+        if kind == "run":
+            args = (*args, start_rss)
+        out = _JOB_BODIES[kind](*args)
+        status = {"status": "ok", **out}
+        code = 0
+    except BaseException as e:  # report every failure, KeyboardInterrupt included, then exit non-zero
+        traceback.print_exc()
+        status = {"status": "failed", "error": _first_line(e), "traceback": traceback.format_exc()}
+        code = 1
+    status.update(wall_seconds=time.perf_counter() - t0, peak_rss_mb=peak_rss_mb(), start_rss_mb=start_rss,
+                  pid=os.getpid(), threads=threads)
+    atomic_write_json(d / "job.json", status)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if code:
+        raise SystemExit(code)  # multiprocessing turns it into the exit code, after its own clean-up
+
+
+# ----------------------------------------------------------------------------------- the pool
+
+
+@dataclass
+class Job:
+    name: str
+    kind: str  # "teacher" | "run" | "costs"
+    dir: Path
+    args: tuple
+    estimate_s: float = 0.0  # for ordering: the longest jobs start first
+    target: Callable | None = None  # tests only: run this instead of child_main
+    target_args: tuple = ()
+    history: tuple[str, int] | None = None  # (history file in dir, total epochs): progress of a long job
+
+    def epochs_done(self) -> int | None:
+        if self.history is None:
+            return None
+        try:
+            return len(read_json(self.dir / self.history[0]))
+        except (OSError, ValueError):  # not written yet, or being replaced right now
+            return 0
+
+
+@dataclass
+class Outcome:
+    name: str
+    status: str  # "ok" | "failed"
+    error: str | None = None
+    wall_seconds: float | None = None
+    record: dict = field(default_factory=dict)
+
+
+#: BLAS pools of numpy/scipy: a multi-threaded OpenBLAS makes PCE's small lstsq fits far slower on a
+#: loaded 2-core machine (measured: docs/results/2026-12-17_docstring_measurements.md#pdckdreportruns),
+#: so the jobs get ``threads``
+BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _context(threads: int):
+    """The forkserver context. Started here, with the BLAS thread variables set for it (the jobs
+    inherit them); the caller's environment is restored afterwards. A server already running (an
+    earlier call in this process) keeps the settings it started with."""
+    from multiprocessing import forkserver
+
+    ctx = mp.get_context("forkserver")
+    # preloaded in the server: each job then forks with torch and pdckd imported (fast start) but
+    # with no torch thread pool created yet (safe to fork)
+    # (torch._dynamo: the first AdamW imports it, 2-3 s per process otherwise)
+    ctx.set_forkserver_preload(["torch", "torch._dynamo", "torch.optim", "scipy.signal", "scipy.stats", "pdckd.core.train",
+                                "pdckd.core.metrics", "pdckd.core.checkpoint", "pdckd.core.flops", "pdckd.report.runs"])
+    saved = {k: os.environ.get(k) for k in BLAS_ENV}
+    os.environ.update({k: str(threads) for k in BLAS_ENV})
+    try:
+        forkserver.ensure_running()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return ctx
+
+
+def _death_message(code: int | None) -> str:
+    if code is not None and code < 0:
+        try:
+            return f"worker process killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"worker process killed by signal {-code}"
+    return f"worker process exited with code {code} without reporting an outcome"
+
+
+def _log_tail(d: Path, n: int = 8) -> str:
+    try:
+        return "\n".join((d / "log.txt").read_text(errors="replace").splitlines()[-n:])
+    except OSError:
+        return ""
+
+
+def execute(jobs: list[Job], workers: int, threads: int, *, bar=None,
+            on_done: Callable[[Outcome], None] | None = None) -> dict[str, Outcome]:
+    """Run ``jobs``, at most ``workers`` at a time, each in its own process. A job that raises or
+    whose process dies is recorded as failed; the others go on. Ctrl-C stops every job it started."""
+    ctx = _context(threads)
+    pending = deque(sorted(jobs, key=lambda j: -j.estimate_s))
+    running: dict[int, tuple[Job, Any]] = {}
+    results: dict[str, Outcome] = {}
+    try:
+        while pending or running:
+            while pending and len(running) < max(1, workers):
+                job = pending.popleft()
+                job.dir.mkdir(parents=True, exist_ok=True)
+                (job.dir / "job.json").unlink(missing_ok=True)  # never read a previous attempt's outcome
+                target, targs = (job.target, job.target_args) if job.target else (child_main, (job.kind, str(job.dir), job.args, threads))
+                p = ctx.Process(target=target, args=targs, name=f"pdckd-report:{job.name}", daemon=True)
+                p.start()
+                running[p.sentinel] = (job, p)
+            ready = mp_wait(list(running), timeout=5.0)
+            if bar is not None and not ready:  # long jobs: show where each running one is
+                bar.set_postfix_str(", ".join(f"{j.name} {j.epochs_done()}/{j.history[1]} ep" if j.history else j.name
+                                              for j, _ in running.values()), refresh=True)
+            for s in ready:
+                job, p = running.pop(s)
+                p.join()
+                oc = _outcome(job, p.exitcode)
+                results[job.name] = oc
+                if oc.status != "ok":
+                    log.warning("%s failed: %s", job.name, oc.error)
+                if bar is not None:
+                    bar.update(1)
+                    bar.set_postfix_str(f"last: {job.name} {oc.status}", refresh=True)
+                if on_done is not None:
+                    on_done(oc)
+    except BaseException:
+        for job, p in running.values():
+            p.terminate()
+        for job, p in running.values():
+            p.join(5)
+        raise
+    return results
+
+
+def _outcome(job: Job, code: int | None) -> Outcome:
+    st = job.dir / "job.json"
+    if st.is_file():
+        try:
+            rec = read_json(st)
+        except ValueError:
+            rec = {"status": "failed", "error": f"{st}: unreadable outcome file"}
+        return Outcome(job.name, rec.get("status", "failed"), rec.get("error"), rec.get("wall_seconds"), rec)
+    tail = _log_tail(job.dir)
+    msg = _death_message(code)
+    if not (job.dir / "log.txt").is_file() and job.target is None:
+        # child_main never ran: the process died while unpickling the job or importing the caller's
+        # __main__ (forkserver re-imports it: a script must guard its work with if __name__ == "__main__")
+        msg += " (it died before the job started: is the calling script's __main__ import-safe?)"
+    return Outcome(job.name, "failed", msg, None, {"log_tail": tail, "exitcode": code})
+
+
+# ----------------------------------------------------------------------------------- helpers
+
+
+def _torch_threads() -> int:
+    import torch
+
+    return torch.get_num_threads()
+
+
+def _first_line(e: BaseException, limit: int = 400) -> str:
+    """``Type: message`` on one line (a multi-line message, e.g. ParityError's list, joined by '; ')."""
+    s = "; ".join(line.strip() for line in str(e).splitlines() if line.strip())
+    s = s if len(s) <= limit else s[:limit - 1] + "…"
+    return f"{type(e).__name__}: {s}" if s else type(e).__name__
+
+
+def _link(src: Path, dst: Path) -> None:
+    """Share the seed's teacher: a hard link (no copy of the weights), a copy where links fail.
+    Safe to share: training replaces files with os.replace (a new inode), never writes in place."""
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)
+    except OSError:
+        atomic_copy(src, dst)

@@ -1,0 +1,142 @@
+"""MultiStreamEstimator: many wearers on one gateway, one onnxruntime session, batched calls per tick.
+
+    push({wearer: (t (n,), x (n, 24)), ...}) -> {wearer: PushResult}
+
+A gateway serves several wearers (both legs, patients of a clinic). With one StreamingEstimator
+per wearer every completed cycle and every per-sample step is its own onnxruntime call, and on a
+2-core CPU most of a small call is per-call overhead (bench: ``multi_wearer`` section,
+docs/results/2026-12-15_gateway.md). Here each wearer keeps its own segmentation state (a
+StreamingEstimator that is never called directly), and one ``push`` per tick
+
+1. checks every wearer's packet (a malformed one raises before any wearer's state changes),
+2. segments every wearer's samples (cycles completed, per-sample grid steps recorded),
+3. predicts all cycles completed in this tick, of all wearers, in ONE call of the whole-cycle
+   model, and runs all per-sample grid steps of all wearers in ONE call of the steps model,
+4. hands each wearer its results, and fires callbacks (``on_cycle(wearer, cycle)``,
+   ``on_event(wearer, event)``).
+
+The results are exactly (bitwise) those of one StreamingEstimator per wearer fed the same
+packets: onnxruntime computes each batch row independently, so a cycle's torque does not depend
+on the cycles it shares a call with (tested with hypothesis against single streams).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Hashable, Iterable, Mapping
+from itertools import accumulate
+from typing import Callable
+
+import numpy as np
+
+from .errors import InvalidInputError
+from .estimator import TorqueEstimator
+from .steps import StepsModel, run_tapes
+from .streaming import Cycle, PushResult, StreamConfig, StreamEvent, StreamingEstimator
+
+DEFAULT_MAX_BATCH = 16  # cycles per whole-cycle call: fastest per cycle here (see MultiStreamEstimator)
+
+
+class MultiStreamEstimator:
+    """Serve many wearers with one shared session (see module docstring).
+
+    Args:
+        model: a model directory / .onnx path, or a TorqueEstimator to share.
+        wearers: the wearer ids (any hashable), or a count n for ids 0..n-1. More with ``add``.
+        config: StreamConfig for every wearer.
+        body_mass: kg, one value for all or a mapping wearer -> kg (adds ``Cycle.torque_nm``).
+        per_sample: also estimate a torque for every sample (the steps model, one call per tick).
+        on_cycle / on_event: callbacks ``f(wearer, cycle)`` / ``f(wearer, event)``.
+        threads: intra-op threads of the shared sessions when built from a path.
+        max_batch: cycles per whole-cycle call (more are split into calls of this size; results are
+            the same). The default 16 was the fastest per cycle on the 2-core machine; larger
+            batches got slower again (the GRU's input projections of a big batch leave the cache;
+            measured: docs/results/2026-12-15_gateway.md, "Many wearers on one session").
+
+    Raises ModelLoadError for an unusable model directory, InvalidInputError for bad wearer ids
+    or body masses. Not thread-safe: one ``push`` at a time (the gateway's tick).
+    """
+
+    def __init__(self, model: str | os.PathLike | TorqueEstimator, wearers: int | Iterable[Hashable], *,
+                 config: StreamConfig = StreamConfig(), body_mass: float | Mapping | None = None,
+                 per_sample: bool = False, on_cycle: Callable[[Hashable, Cycle], None] | None = None,
+                 on_event: Callable[[Hashable, StreamEvent], None] | None = None, threads: int = 1,
+                 variant: str | None = None, max_batch: int = DEFAULT_MAX_BATCH):
+        if not (isinstance(max_batch, int) and max_batch >= 1):
+            raise InvalidInputError(f"max_batch must be an integer >= 1, got {max_batch!r}")
+        self.max_batch = max_batch
+        self.estimator = model if isinstance(model, TorqueEstimator) else TorqueEstimator(model, threads=threads,
+                                                                                         variant=variant)
+        self.steps = StepsModel(self.estimator.manifest.directory, threads=threads) if per_sample else None
+        self.config, self._mass, self.on_cycle, self.on_event = config, body_mass, on_cycle, on_event
+        self.streams: dict[Hashable, StreamingEstimator] = {}
+        for w in (range(wearers) if isinstance(wearers, int) else wearers):
+            self.add(w)
+
+    @property
+    def wearers(self) -> list[Hashable]:
+        return list(self.streams)
+
+    def add(self, wearer: Hashable) -> StreamingEstimator:
+        """Start following a new wearer; returns its (internal) stream state, e.g. for ``counts``."""
+        if wearer in self.streams:
+            raise InvalidInputError(f"wearer {wearer!r} already present; expected a new id")
+        m = self._mass
+        mass = m.get(wearer) if isinstance(m, Mapping) else m
+        self.streams[wearer] = StreamingEstimator(
+            self.estimator, config=self.config, body_mass=mass, per_sample=self.steps or False,
+            on_cycle=None if self.on_cycle is None else (lambda c, w=wearer: self.on_cycle(w, c)),
+            on_event=None if self.on_event is None else (lambda e, w=wearer: self.on_event(w, e)))
+        return self.streams[wearer]
+
+    def remove(self, wearer: Hashable) -> None:
+        self._stream(wearer)
+        del self.streams[wearer]
+
+    def reset(self, wearer: Hashable) -> None:
+        """Forget one wearer's stream (a new recording starts)."""
+        self._stream(wearer).reset()
+
+    def _stream(self, wearer: Hashable) -> StreamingEstimator:
+        try:
+            return self.streams[wearer]
+        except (KeyError, TypeError):
+            raise InvalidInputError(f"unknown wearer {wearer!r}; expected one of {self.wearers[:8]}"
+                                    f"{' ...' if len(self.streams) > 8 else ''} (add it first)") from None
+
+    def push(self, packets: Mapping[Hashable, tuple]) -> dict[Hashable, PushResult]:
+        """One tick: ``packets`` maps wearer -> (timestamps (n,), samples (n, C)), as
+        StreamingEstimator.push takes them; wearers without a packet this tick are left out.
+        Returns wearer -> PushResult, equal to what that wearer's own StreamingEstimator returns.
+
+        Raises InvalidInputError naming the wearer for an unknown wearer or a malformed packet
+        (wrong shape/dtype, lengths that disagree); then no wearer's state has changed.
+        """
+        streams = []
+        for w, pkt in packets.items():
+            s = self._stream(w)
+            try:
+                t, x = s._validate(*pkt)
+            except InvalidInputError as e:
+                raise InvalidInputError(f"wearer {w!r}: {e}") from None
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
+            streams.append((w, s, t, x))
+        staged = [(w, s, s._ingest(t, x, validated=True)) for w, s, t, x in streams]
+        # all cycles of the tick in one call; split back by wearer in order
+        counts = [len(st.pending) for _, _, st in staged]
+        y_all = None
+        if sum(counts):
+            xb = np.concatenate([st.cycle_inputs() for _, _, st in staged if st.pending])  # (K, T, C)
+            mb = self.max_batch
+            y_all = np.concatenate([self.estimator.predict_checked(xb[i:i + mb]) for i in range(0, xb.shape[0], mb)])
+        offs = [0, *accumulate(counts)]  # plain ints: np.r_/cumsum cost more than a small tick's model call
+        # all per-sample grid steps of the tick in one call
+        y_steps = [None] * len(staged)
+        if self.steps is not None:
+            y_steps = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged])
+        out = {}
+        for i, (w, s, st) in enumerate(staged):
+            y = None if y_all is None or not counts[i] else y_all[offs[i]: offs[i + 1]]
+            out[w] = s._complete(st, y, y_steps[i])
+        return out
