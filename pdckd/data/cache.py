@@ -115,7 +115,8 @@ def _from_arrays(z, cfg: SynthConfig, seconds: float) -> SyntheticData:
 
 
 #: modules whose source decides the synthetic arrays
-_GENERATOR_MODULES = ("synthetic", "gait_patterns", "dynamics", "imu_sim", "dataset", "wholebody", "conditions")
+_GENERATOR_MODULES = ("synthetic", "gait_patterns", "dynamics", "imu_sim", "dataset", "wholebody", "conditions",
+                      "split")
 
 
 def generator_source_digest() -> str:

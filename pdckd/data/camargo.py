@@ -138,8 +138,8 @@ from .mapped import (  # noqa: F401  (re-exported: the loader's public names bef
     finish,
     heel_strikes_from_ramp,
     subject_mass,
-    subject_split,
 )
+from .split import subject_split  # noqa: F401  (re-exported)
 from .tables import read_table, table_columns
 
 logger = logging.getLogger(__name__)

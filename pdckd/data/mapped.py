@@ -54,6 +54,7 @@ from pdckd.schema import (
 
 from .colmap import ColumnMap, Source, load_map
 from .dataset import SPLITS, GaitCycles
+from .split import subject_split
 from .tables import SUFFIXES, read_table
 
 logger = logging.getLogger(__name__)
@@ -65,7 +66,6 @@ _ACC_G_BAND = (0.6, 1.6)  # median |acc| of a worn sensor during gait, in g
 _GYRO_RAD_BAND = (1.0, 25.0)  # p99 |omega| during gait, rad/s (segments reach ~5-10 rad/s)
 _GYRO_DEG_BAND = (60.0, 1500.0)  # the same in deg/s; 25..60 and <1 fit neither unit plausibly
 _RAMP_EPS = 1e-9  # HeelStrike values at or below this count as "zero" (flat zero before walking)
-_SPLIT_RATIO = (7, 2, 1)  # tenths
 _MASS_RANGE = (30.0, 200.0)  # kg, a plausible adult body mass
 _SHOW_IGNORED = 30  # ignored paths listed by LoadReport.summary()
 
@@ -769,34 +769,6 @@ def import_directory(cmap: ColumnMap | str | os.PathLike, root: str | os.PathLik
 
 # ----------------------------------------------------------------------------------------------
 # splits and sign checks
-
-
-def _split_counts(n: int) -> tuple[int, int, int]:
-    """Largest-remainder apportionment of n subjects in 7:2:1 (integer arithmetic: no float ties)."""
-    if n < 3:
-        return (n, 0, 0) if n < 2 else (1, 1, 0)
-    c = [max(n * r // 10, 1) for r in _SPLIT_RATIO]
-    while sum(c) > n:
-        c[c.index(max(c))] -= 1
-    while sum(c) < n:
-        deficit = [n * r - 10 * k for r, k in zip(_SPLIT_RATIO, c)]  # (exact - given) x 10
-        c[deficit.index(max(deficit))] += 1  # ties go to the earlier split (train first)
-    return c[0], c[1], c[2]
-
-
-def subject_split(subjects: Iterable[str], seed: int) -> dict[str, int]:
-    """Subject -> split index (0 train, 1 val, 2 test), 7:2:1 by subject, from a seeded permutation.
-
-    At least one subject per split once there are 3; the same seed and subject set give the same
-    split whatever order the subjects come in.
-    """
-    names = sorted(set(subjects))
-    n = len(names)
-    if n < 3:
-        logger.warning("only %d subject(s): a 7:2:1 subject split needs 3; val/test left short", n)
-    order = [names[i] for i in np.random.default_rng(seed).permutation(n)]
-    n_train, n_val, _ = _split_counts(n)
-    return {s: (0 if i < n_train else 1 if i < n_train + n_val else 2) for i, s in enumerate(order)}
 
 
 def _subject_ids(names: Sequence[str]) -> dict[str, int]:

@@ -66,12 +66,12 @@ from . import dynamics as dyn
 from . import gait_patterns as gp
 from . import wholebody as wb
 from .dataset import CONDITIONS, SPLITS, GaitCycles, GaitStream
+from .split import split_counts, split_labels
 
 log = logging.getLogger(__name__)
 
 #: bump when the generator's output changes for a given config (invalidates caches)
 GENERATOR_VERSION = 3
-SPLIT_FRACTIONS = (0.7, 0.2, 0.1)
 LEVEL_GROUND = ("level_walk", "treadmill")  # activities whose floor is level by construction
 
 
@@ -141,7 +141,10 @@ class SynthConfig:
 
     def key(self) -> str:
         """Hash of the config and the generator version (cache key)."""
-        blob = json.dumps({"config": asdict(self), "generator": GENERATOR_VERSION}, sort_keys=True)
+        ident = {"config": asdict(self), "generator": GENERATOR_VERSION}
+        if _float_split_counts(self.n_subjects) != split_counts(self.n_subjects):
+            ident["split_counts"] = split_counts(self.n_subjects)  # other arrays than before: another key
+        blob = json.dumps(ident, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -890,18 +893,21 @@ def resample_cycles(t: np.ndarray, signals: np.ndarray, heel_strikes: np.ndarray
 
 
 def split_subjects(n_subjects: int, seed: int) -> np.ndarray:
-    """(n_subjects,) int8 split per subject: 7:2:1 train/val/test by largest remainder, seeded."""
-    if n_subjects < 3:
-        raise DataError(f"need >= 3 subjects for a train/val/test split, got {n_subjects}")
-    exact = np.round(np.array(SPLIT_FRACTIONS) * n_subjects, 9)  # ties (22 -> 15.4/4.4/2.2) go to train
-    counts = np.floor(exact).astype(int)
-    counts = np.maximum(counts, 1)
-    while counts.sum() < n_subjects:
+    """(n_subjects,) int8 split per subject (pdckd.data.split, the rule every source uses)."""
+    return split_labels(n_subjects, seed)
+
+
+def _float_split_counts(n: int) -> tuple[int, ...]:
+    """The 7:2:1 counts of generator v3 before the split had one owner (2026-12-17): float remainders,
+    so a tie (n = 8: 5.6/1.6/0.8) could go to val by rounding noise. Used by :meth:`SynthConfig.key`
+    only: where it differs from pdckd.data.split, the arrays changed, so the key must."""
+    exact = np.round(np.array((0.7, 0.2, 0.1)) * n, 9)
+    counts = np.maximum(np.floor(exact).astype(int), 1)
+    while counts.sum() < n:
         counts[np.argmax(exact - counts)] += 1
-    while counts.sum() > n_subjects:
+    while counts.sum() > n:
         counts[np.argmax(counts)] -= 1
-    labels = np.repeat(np.arange(3, dtype=np.int8), counts)
-    return np.random.default_rng([seed, 3]).permutation(labels)
+    return tuple(int(c) for c in counts)
 
 
 def _trial_job(job: tuple[SynthConfig, int, int]):
