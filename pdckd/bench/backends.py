@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import logging
 import tempfile
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -98,26 +98,20 @@ def make_inputs(batch: int, seed: int = 0) -> np.ndarray:
 # onnxruntime
 
 
-def ort_session_options(threads: int):
-    """The runtime's measured session defaults (pdckd.runtime.session) with ``threads`` intra-op
-    threads: raw-session and ``TorqueEstimator`` figures then differ only by the runtime's checks."""
-    from pdckd.runtime.session import DEFAULT
-
-    return replace(DEFAULT, intra_op_threads=threads).options()
-
-
 def ort_session_settings(threads: int) -> dict:
+    """The runtime's session settings (pdckd.runtime.session) at ``threads`` intra-op threads, as
+    recorded in the bench document: raw-session and ``TorqueEstimator`` figures differ only by the
+    runtime's checks."""
     from pdckd.runtime.session import DEFAULT
 
-    return asdict(replace(DEFAULT, intra_op_threads=threads))
+    return asdict(DEFAULT.with_threads(threads))
 
 
 class OrtRunner:
     def __init__(self, model: str | Path | bytes, threads: int):
-        import onnxruntime as ort
+        from pdckd.runtime.session import DEFAULT, open_session
 
-        src = model if isinstance(model, bytes) else str(model)
-        self.sess = ort.InferenceSession(src, ort_session_options(threads), providers=["CPUExecutionProvider"])
+        self.sess = open_session(model, DEFAULT.with_threads(threads))
         self.input = self.sess.get_inputs()[0].name
         self.output = self.sess.get_outputs()[0].name
 
@@ -130,11 +124,10 @@ class OrtStepRunner:
     as a streaming user would at each heel strike."""
 
     def __init__(self, path: str | Path | bytes, threads: int, state: dict):
-        import onnxruntime as ort
+        from pdckd.runtime.session import DEFAULT, open_session
 
-        src = path if isinstance(path, bytes) else str(path)
+        self.sess = open_session(path, DEFAULT.with_threads(threads))
         path = "<in-memory model>" if isinstance(path, bytes) else path
-        self.sess = ort.InferenceSession(src, ort_session_options(threads), providers=["CPUExecutionProvider"])
         names = [i.name for i in self.sess.get_inputs()]
         self.state_name = state.get("name", "h_in")
         if self.state_name not in names or len(names) != 2:

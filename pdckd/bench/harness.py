@@ -23,7 +23,8 @@ from typing import Callable
 
 import numpy as np
 
-from . import timing
+from pdckd import timing
+
 from .backends import (
     Backend,
     OrtStepRunner,

@@ -29,7 +29,8 @@ from typing import Callable
 
 import numpy as np
 
-from . import timing
+from pdckd import timing
+
 from .machine import load_average
 
 RATE_HZ = 200.0

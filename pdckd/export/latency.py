@@ -1,25 +1,26 @@
 """Interleaved batch-1 latency of the exported variants, so the default deployable is chosen on measurement.
 
-Each round runs every variant once, in an order rotated per round, so drift (other processes,
-frequency changes) hits all variants alike. Sessions use the intra-op threads they are given (the
-export passes ``ExportConfig.threads``: 1, the runtime's default, pdckd.runtime.session) and one
-inter-op thread.
+Timed with pdckd.timing (the bench's timer) in one-call blocks, the order of the variants rotated
+every round, so drift (other processes, frequency changes) hits all variants alike. Sessions are
+built as the runtime builds them (pdckd.runtime.session), with the intra-op threads given (the
+export passes ``ExportConfig.threads``: 1, the runtime's default): the default variant is chosen
+under the settings it will run with.
 """
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
+from pdckd import timing
 from pdckd.io import atomic_savefig
 
 from .parity import session
 
 
 def measure(models: dict[str, tuple[Path, dict[str, np.ndarray]]], *, runs: int = 300, warmup: int = 30,
-            threads: int = 2) -> tuple[dict[str, dict], dict[str, np.ndarray]]:
+            threads: int = 1) -> tuple[dict[str, dict], dict[str, np.ndarray]]:
     """models: name -> (onnx path, feed).
 
     Returns (stats, samples): name -> {p50_ms, p90_ms, p99_ms, mean_ms, min_ms, runs, warmup, threads,
@@ -28,22 +29,14 @@ def measure(models: dict[str, tuple[Path, dict[str, np.ndarray]]], *, runs: int 
     if runs < 1:
         raise ValueError(f"latency runs must be >= 1, got {runs}")
     sessions = {k: (session(p, threads), feed) for k, (p, feed) in models.items()}
-    for sess, feed in sessions.values():
-        for _ in range(warmup):
-            sess.run(None, feed)
-    names = list(sessions)
-    times = {k: np.empty(runs) for k in names}
-    for i in range(runs):
-        for k in names[i % len(names):] + names[:i % len(names)]:
-            sess, feed = sessions[k]
-            t0 = time.perf_counter()
-            sess.run(None, feed)
-            times[k][i] = time.perf_counter() - t0
+    calls = {k: (lambda s=s, f=f: s.run(None, f)) for k, (s, f) in sessions.items()}
+    ns = timing.run_interleaved(calls, runs, rounds=runs, warmup=warmup)  # blocks of one call
     out, samples = {}, {}
-    for k, t in times.items():
-        ms = samples[k] = t * 1e3
-        out[k] = {"p50_ms": float(np.percentile(ms, 50)), "p90_ms": float(np.percentile(ms, 90)),
-                  "p99_ms": float(np.percentile(ms, 99)), "mean_ms": float(ms.mean()), "min_ms": float(ms.min()),
+    for k, t in ns.items():
+        st = timing.summarize(t)
+        samples[k] = t / 1e6
+        out[k] = {"p50_ms": st.p50_us / 1e3, "p90_ms": st.p90_us / 1e3, "p99_ms": st.p99_us / 1e3,
+                  "mean_ms": st.mean_us / 1e3, "min_ms": st.min_us / 1e3,
                   "runs": runs, "warmup": warmup, "threads": threads, "batch": 1}
     return out, samples
 

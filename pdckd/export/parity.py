@@ -21,6 +21,7 @@ import onnx
 import onnxruntime as ort
 import torch
 
+from pdckd.runtime.session import DEFAULT, open_session
 from pdckd.schema import JOINTS
 
 
@@ -35,11 +36,9 @@ class Budget:
 
 
 def session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = threads
-    so.inter_op_num_threads = 1
-    so.log_severity_level = 3  # errors only: onnxruntime's warnings about unused initializers are noise here
-    return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    """The session the runtime would build for this file (pdckd.runtime.session), ``threads`` intra-op
+    threads: parity and latency are checked under the settings the artifacts will run with."""
+    return open_session(path, DEFAULT.with_threads(threads))
 
 
 def run_sequence(sess: ort.InferenceSession, x: np.ndarray, batch: int = 256) -> np.ndarray:

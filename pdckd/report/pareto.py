@@ -51,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdckd.bench import timing
+from pdckd import timing
 from pdckd.bench.backends import OrtRunner, make_inputs
 from pdckd.bench.machine import load_average, machine_record
 

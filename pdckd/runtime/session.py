@@ -26,7 +26,8 @@ docs/results/2026-12-15_gateway.md ("Thread default") and docs/results/2026-12-1
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import os
+from dataclasses import dataclass, replace
 
 import onnxruntime as ort
 
@@ -72,6 +73,11 @@ class SessionSettings:
         return so
 
 
+    def with_threads(self, intra_op_threads: int) -> "SessionSettings":
+        """These settings with another intra-op thread count (the one knob callers vary)."""
+        return replace(self, intra_op_threads=intra_op_threads)
+
+
 DEFAULT = SessionSettings()
 
 
@@ -79,11 +85,27 @@ def make_session(model: ModelFile, settings: SessionSettings) -> ort.InferenceSe
     """One CPU InferenceSession built from ``model.data``, the bytes whose sha256 the manifest
     check verified (never by reopening the path: the file could change in between); any
     onnxruntime failure to load becomes a ModelLoadError naming the file."""
-    path = model.path
     if not model.data:
-        raise ModelLoadError(f"{path}: no verified model bytes; load model files through read_manifest()/resolve()")
+        raise ModelLoadError(f"{model.path}: no verified model bytes; load model files through read_manifest()/resolve()")
+    return open_session(model.data, settings, name=str(model.path))
+
+
+def open_session(source: bytes | str | os.PathLike, settings: SessionSettings = DEFAULT, *,
+                 name: str | None = None) -> ort.InferenceSession:
+    """A CPU InferenceSession under ``settings``: the one way pdckd builds sessions (runtime, the
+    export's parity and latency checks, the bench), so every figure is measured as the runtime runs.
+
+    Args:
+        source: model bytes, or a path (for files not yet in a manifest: the export's staging).
+        name: how errors name the model (default: the path, or "<in-memory model>").
+
+    Raises:
+        ModelLoadError: onnxruntime cannot load the model.
+    """
+    src = source if isinstance(source, bytes) else os.fspath(source)
+    name = name or ("<in-memory model>" if isinstance(source, bytes) else str(src))
     try:
-        return ort.InferenceSession(model.data, sess_options=settings.options(), providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(src, sess_options=settings.options(), providers=["CPUExecutionProvider"])
     except Exception as e:  # onnxruntime raises its own Fail/InvalidProtobuf/... types
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise ModelLoadError(f"{path}: onnxruntime cannot load the model (corrupt or not ONNX?): {msg}") from e
+        raise ModelLoadError(f"{name}: onnxruntime cannot load the model (corrupt or not ONNX?): {msg}") from e

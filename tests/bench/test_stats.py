@@ -1,9 +1,9 @@
-"""pdckd.bench.timing: statistics on known samples and the interleaving plan (no speed asserted)."""
+"""pdckd.timing: statistics on known samples and the interleaving plan (no speed asserted)."""
 
 import numpy as np
 import pytest
 
-from pdckd.bench import timing
+from pdckd import timing
 
 
 def test_summarize_known_samples():

@@ -1,4 +1,8 @@
-"""Interleaved wall-clock timing and latency statistics.
+"""The one latency timer: interleaved wall-clock timing and its statistics (numpy + stdlib only).
+
+Used by every figure pdckd reports: the bench (pdckd.bench.harness, multi), the export's choice of
+the default variant (pdckd.export.latency) and the size fronts (pdckd.report.pareto), so their
+numbers are measured and summarised the same way.
 
 Why interleave: on a shared or thermally throttling CPU the speed of the machine drifts during a
 benchmark. Timing backend A for 10 s and then backend B for 10 s charges that drift to one of them.
