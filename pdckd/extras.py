@@ -32,15 +32,14 @@ def extra_message(what: str, e: ModuleNotFoundError, extra: str | None = None) -
 
 
 def _run(prog: str, module: str, extra: str) -> int:
-    try:
-        main = importlib.import_module(module).main
+    try:  # a CLI may import its heavy dependencies lazily, inside main: both places are covered
+        return importlib.import_module(module).main()
     except ModuleNotFoundError as e:
         msg = extra_message(prog, e, extra)
         if msg is None:
             raise
         print(f"{prog}: error: {msg}", file=sys.stderr)
         return 2
-    return main()
 
 
 def pdckd_data() -> int:

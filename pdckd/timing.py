@@ -61,10 +61,14 @@ def summarize(samples_ns) -> LatencyStats:
                         std_us=float(us.std(ddof=1)) if us.size > 1 else 0.0)
 
 
+#: the clock of every latency figure (monotonic, ns); one-off timings outside run_interleaved use it too
+now_ns = time.perf_counter_ns
+
+
 def time_once_ns(fn: Callable[[], object]) -> int:
-    t0 = time.perf_counter_ns()
+    t0 = now_ns()
     fn()
-    return time.perf_counter_ns() - t0
+    return now_ns() - t0
 
 
 def run_interleaved(workloads: Mapping[str, Callable[[], object]], runs: Mapping[str, int] | int, *,
@@ -89,7 +93,7 @@ def run_interleaved(workloads: Mapping[str, Callable[[], object]], runs: Mapping
         raise ValueError(f"run_interleaved: rounds must be >= 1, got {rounds}")
     block = {n: math.ceil(want[n] / rounds) for n in names}
     out: dict[str, list[int]] = {n: [] for n in names}
-    clock = time.perf_counter_ns
+    clock = now_ns
     was_enabled = gc.isenabled()
     gc.collect()
     gc.disable()

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from pdckd.io import atomic_write_json
 from pdckd.paths import SHIPPED_MODELS
+from pdckd.runtime.manifest import MANIFEST_NAME
 
 from .errors import BenchInputError
 
@@ -99,17 +100,17 @@ def resolve_inputs(model: Path | None, checkpoint: Path | None, teacher: Path | 
     """(model_dir, checkpoint, teacher, notes): defaults filled in, explicit paths checked."""
     notes: list[str] = []
     if model is None:
-        if (SHIPPED_MODELS / "manifest.json").is_file():
+        if (SHIPPED_MODELS / MANIFEST_NAME).is_file():
             model = SHIPPED_MODELS
         else:
             raise BenchInputError(f"no --model given and no shipped model at {SHIPPED_MODELS}/manifest.json")
     model = Path(model)
-    if not (model / "manifest.json").is_file():
+    if not (model / MANIFEST_NAME).is_file():
         raise BenchInputError(f"{model}: no manifest.json; expected a directory written by pdckd-export")
     try:
-        manifest = json.loads((model / "manifest.json").read_text(encoding="utf-8"))
+        manifest = json.loads((model / MANIFEST_NAME).read_text(encoding="utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise BenchInputError(f"{model / 'manifest.json'}: not valid JSON: {e}") from e
+        raise BenchInputError(f"{model / MANIFEST_NAME}: not valid JSON: {e}") from e
     src = manifest.get("source_checkpoint") or {}
     want = src.get("sha256")
     if checkpoint is not None:
@@ -163,7 +164,7 @@ def run_bench(args, *, progress=None) -> tuple[dict, dict]:
         doc["accuracy"] = costs.stored_accuracy(sck, tck)
         t_onnx = doc["latency"].get("teacher.ort_fp32", {}).get("artifact")
         doc["artifacts"] = costs.artifact_records(
-            json.loads((model / "manifest.json").read_text()), model,
+            json.loads((model / MANIFEST_NAME).read_text()), model,
             {"student_checkpoint": ckpt, "teacher_checkpoint": teacher,
              "teacher_onnx": Path(t_onnx) if t_onnx else None})
     if t_onnx:  # the exported teacher lived in the temporary directory only

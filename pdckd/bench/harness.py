@@ -103,11 +103,11 @@ def cold_start(backend: Backend, x1: np.ndarray, repeats: int):
     sess_ms, first_ms, runner = [], [], None
     for _ in range(repeats):
         runner = None
-        t0 = time.perf_counter_ns()
+        t0 = timing.now_ns()
         runner = backend.make()
-        t1 = time.perf_counter_ns()
+        t1 = timing.now_ns()
         runner(feed)
-        t2 = time.perf_counter_ns()
+        t2 = timing.now_ns()
         sess_ms.append((t1 - t0) / 1e6)
         first_ms.append((t2 - t1) / 1e6)
     total = [a + b for a, b in zip(sess_ms, first_ms)]

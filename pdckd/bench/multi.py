@@ -22,7 +22,6 @@ inside one run, so they hold on a shared machine better than the absolute figure
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -145,13 +144,13 @@ def _end_to_end(model_dir: Path, n: int, cfg: MultiSettings) -> dict:
         for i in range(0, m, ts):
             packets = {k: (t[i:i + ts], x[i:i + ts]) for k, (t, x) in enumerate(data)}
             for o in ((0, 1) if (i // ts) % 2 else (1, 0)):  # alternate which goes first
-                t0 = time.perf_counter_ns()
+                t0 = timing.now_ns()
                 if o == 0:
                     rm = multi.push(packets)
-                    t_multi.append(time.perf_counter_ns() - t0)
+                    t_multi.append(timing.now_ns() - t0)
                 else:
                     rs = [s.push(*packets[k]) for k, s in enumerate(singles)]
-                    t_single.append(time.perf_counter_ns() - t0)
+                    t_single.append(timing.now_ns() - t0)
             for k in range(n):
                 a, b = rm[k], rs[k]
                 cycles += len(a.cycles)

@@ -35,6 +35,7 @@ import numpy as np
 from pdckd.io import atomic_write_text
 from pdckd.paths import SHIPPED_MODELS
 from pdckd.runtime import StreamConfig, StreamingEstimator, TorqueEstimator
+from pdckd.runtime.manifest import MANIFEST_NAME
 from pdckd.runtime.segmentation import match_heel_strikes
 
 log = logging.getLogger(__name__)
@@ -179,7 +180,7 @@ def _score(detected: list[float], truth: list[np.ndarray], faults: list[tuple[fl
 def default_model(workdir: Path) -> Path:
     """The shipped model (repo-root models/) or, without one, an untrained default-size student
     exported by pdckd.export: latency depends on the architecture, not on the weights."""
-    if (SHIPPED_MODELS / "manifest.json").is_file():
+    if (SHIPPED_MODELS / MANIFEST_NAME).is_file():
         return SHIPPED_MODELS
     import torch
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from pdckd.errors import PdckdError
 from pdckd.io import atomic_write_json
-from pdckd.schema import ACTIVITIES, JOINTS, TORQUE_UNITS
+from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS, SAMPLE_RATE_HZ, TORQUE_UNITS
 
 
 def _conditions(c, acts: list[int]) -> dict:
@@ -124,7 +124,7 @@ def import_main(argv: list[str]) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     if args.out.suffix != ".npz":
         p.error("--out must end in .npz")
-    from pdckd.data.mapped import import_directory
+    from pdckd.data.source import import_directory
 
     try:
         cycles, report = import_directory(args.map, args.root, seed=args.seed, progress=not args.quiet)
@@ -142,10 +142,39 @@ def import_main(argv: list[str]) -> int:
     return 0
 
 
+def stream_main(argv: list[str]) -> int:
+    """``pdckd-data stream OUT.csv``: one physics-based synthetic 200 Hz IMU stream as the replay CSV
+    (header ``t`` + the 24 channels), for ``python -m pdckd.runtime.replay OUT.csv``."""
+    p = argparse.ArgumentParser(prog="pdckd-data stream", description=stream_main.__doc__)
+    p.add_argument("out", type=Path, help="CSV to write")
+    p.add_argument("--seconds", type=float, default=30.0, help="length (s; at most the stream's own)")
+    p.add_argument("--stream", type=int, default=0, help="which stream of the set (wraps around)")
+    p.add_argument("--size", choices=("default", "quick"), default="quick")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    if not (args.seconds > 0) or args.stream < 0:
+        p.error("--seconds must be > 0 and --stream >= 0")
+    from pdckd.data.cache import load_or_generate
+    from pdckd.runtime.replay import write_csv
+
+    try:
+        streams = load_or_generate(args.size, args.seed, None, progress=False)[0].streams
+    except (PdckdError, OSError) as e:
+        print(f"pdckd-data stream: error: {e}", file=sys.stderr)
+        return 2
+    s = streams[args.stream % len(streams)]
+    n = min(s.t.shape[0], int(round(args.seconds * SAMPLE_RATE_HZ)))
+    write_csv(args.out, s.t[:n] - s.t[0], s.imu[:n], CHANNELS)
+    print(f"wrote {args.out} ({n} samples, {n / SAMPLE_RATE_HZ:.1f} s of stream {args.stream % len(streams)})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "import":
         return import_main(argv[1:])
+    if argv and argv[0] == "stream":
+        return stream_main(argv[1:])
     p = argparse.ArgumentParser(prog="pdckd-data", description=__doc__)
     p.add_argument("--size", choices=("default", "quick"), default="default")
     p.add_argument("--seed", type=int, default=0)

@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from pdckd.io import atomic_write_text
+from pdckd.runtime.manifest import MANIFEST_NAME
 from pdckd.schema import JOINTS
 
 
@@ -105,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
                   "--threads", str(args.threads), "--json", str(out / "bench.json"), "--png", str(out / "bench.png")]
     stage_s["bench"] = _stage("bench", bench_cli.main, bench_argv + (["--quick"] if args.quick_bench else []))
     text = summary_table(metrics, json.loads((out / "bench.json").read_text()),
-                         json.loads((out / "export" / "manifest.json").read_text()), stage_s)
+                         json.loads((out / "export" / MANIFEST_NAME).read_text()), stage_s)
     atomic_write_text(out / "summary.md", text)
     print("\n" + text)
     print(f"wrote {out / 'summary.md'}")

@@ -4,7 +4,7 @@ A map names, for CSV, ``.mat`` (MATLAB table) or OpenSim ``.sto``/``.mot`` files
 (:mod:`pdckd.data.tables`): which columns are the 24 IMU channels (with units and axis
 permutation/sign), where the three sagittal moments are (sign convention, per kg or not), where heel
 strikes come from, each subject's body mass and each trial's activity. ``pdckd-data import MAP ROOT
---out cycles.npz`` (:func:`pdckd.data.mapped.import_directory`) cuts the gait cycles. The shipped maps
+--out cycles.npz`` (:func:`pdckd.data.source.import_directory`) cuts the gait cycles. The shipped maps
 are in ``pdckd/data/maps/``: ``camargo2021.toml`` (the built-in Camargo loader reads its columns,
 signs and sources from it) and ``scherpereel2023.toml`` (Dataset B). Parsed with the standard
 library's ``tomllib`` (Python >= 3.11; ``tomli`` on 3.10).

@@ -52,7 +52,7 @@ from pdckd.schema import (
     SEQ_LEN,
 )
 
-from .colmap import ColumnMap, Source, load_map
+from .colmap import ColumnMap, Source
 from .dataset import SPLITS, GaitCycles
 from .split import subject_split
 from .tables import SUFFIXES, read_table
@@ -698,34 +698,13 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
     return cycles, report
 
 
-def import_directory(cmap: ColumnMap | str | os.PathLike, root: str | os.PathLike, *, seed: int = 0,
-                     options: ImportOptions | None = None, progress: bool = True) -> tuple[GaitCycles, LoadReport]:
-    """Cut every trial under ``root`` that the column map describes into gait cycles.
-
-    Args:
-        cmap: a ColumnMap, a map file, or a shipped map's name (``camargo2021``, ``scherpereel2023``).
-        root: the data directory. Layout ``camargo`` goes to :func:`pdckd.data.camargo.load_camargo`
-            (same cutter); layout ``pattern`` finds trials by the first ``[files]`` template.
-        seed: subject split seed. options: the cutter's checks.
-    Returns:
-        (cycles, report): ``report.trials`` per trial (files read, cycles kept per activity, dropped
-        per reason), ``report.ignored``: every data file under root that was not read, and why.
-    Raises:
-        DataError: an unparseable map, a bad file (naming file and column), no usable cycle.
-    """
+def import_pattern(cmap: ColumnMap, root: Path, *, seed: int = 0, options: "ImportOptions",
+                   progress: bool = True) -> tuple[GaitCycles, LoadReport]:
+    """The ``pattern`` layout of :func:`pdckd.data.source.import_directory`: trials found by the
+    first ``[files]`` template under ``root`` (an existing directory), cut with ``options``."""
     from tqdm import tqdm
 
-    if not isinstance(cmap, ColumnMap):
-        cmap = load_map(cmap)
-    root = Path(root)
-    if not root.is_dir():
-        raise DataError(f"{root}: not a directory")
-    opt = options or ImportOptions()
-    if cmap.layout == "camargo":
-        from .camargo import CamargoOptions, load_camargo
-
-        copt = CamargoOptions(**{f: getattr(opt, f) for f in ImportOptions.__dataclass_fields__})
-        return load_camargo(root, seed=seed, options=copt, progress=progress, colmap=cmap)
+    opt = options
     roles = list(cmap.files)
     rx, fields = _template_regex(cmap.files[roles[0]])
     if "subject" not in fields:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pdckd.errors import DataError
@@ -35,3 +36,36 @@ def load_cycles(spec: str, *, size: str = "default", seed: int = 0) -> tuple[Gai
         return cycles, {"source": "camargo", "path": str(path), "report": getattr(report, "summary", lambda: str(report))()}
     raise DataError(f"data {spec!r}: expected 'synthetic', a .npz file of GaitCycles (pdckd-data import MAP ROOT --out "
                     "cycles.npz for other layouts), or a Camargo .mat/CSV folder")
+
+
+def import_directory(cmap, root: str | os.PathLike, *, seed: int = 0, options=None,
+                     progress: bool = True) -> tuple[GaitCycles, object]:
+    """Cut every trial under ``root`` that the column map describes into gait cycles.
+
+    Args:
+        cmap: a ColumnMap, a map file, or a shipped map's name (``camargo2021``, ``scherpereel2023``).
+        root: the data directory. Layout ``camargo`` goes to :func:`pdckd.data.camargo.load_camargo`
+            (same cutter); layout ``pattern`` finds trials by the first ``[files]`` template
+            (:func:`pdckd.data.mapped.import_pattern`).
+        seed: subject split seed. options: the cutter's checks.
+    Returns:
+        (cycles, report): ``report.trials`` per trial (files read, cycles kept per activity, dropped
+        per reason), ``report.ignored``: every data file under root that was not read, and why.
+    Raises:
+        DataError: an unparseable map, a bad file (naming file and column), no usable cycle.
+    """
+    from .colmap import ColumnMap, load_map
+    from .mapped import ImportOptions, import_pattern
+
+    if not isinstance(cmap, ColumnMap):
+        cmap = load_map(cmap)
+    root = Path(root)
+    if not root.is_dir():
+        raise DataError(f"{root}: not a directory")
+    opt = options or ImportOptions()
+    if cmap.layout == "camargo":  # dispatched here, above both loaders: camargo imports mapped, not back
+        from .camargo import CamargoOptions, load_camargo
+
+        copt = CamargoOptions(**{f: getattr(opt, f) for f in ImportOptions.__dataclass_fields__})
+        return load_camargo(root, seed=seed, options=copt, progress=progress, colmap=cmap)
+    return import_pattern(cmap, root, seed=seed, options=opt, progress=progress)

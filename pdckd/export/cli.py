@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from pdckd.errors import PdckdError
+from pdckd.runtime.manifest import MANIFEST_NAME
 
 from .errors import ParityError
 from .parity import Budget
@@ -80,7 +81,7 @@ def render_table(manifest: dict, out: Path) -> str:
     entries = list(manifest["models"].values()) + list(manifest.get("reports", {}).values())
     for e in entries:
         lines.append(f"{e['file']:20s} {e['bytes']:9d}  {e['sha256'][:16]}")
-    lines.append(f"{'manifest.json':20s} {'':>9s}  (written last)")
+    lines.append(f"{MANIFEST_NAME:20s} {'':>9s}  (written last)")
     fp = par["fp32_vs_pytorch_unfolded"]
     lines += ["", f"fp32 parity vs PyTorch (unfolded): max |err| N*m/kg, budget {par['budget']['fp32_max_abs']:g}",
               f"{'path':26s} {'cycles':>6s} {'hip':>9s} {'knee':>9s} {'ankle':>9s}  ok"]

@@ -2,7 +2,7 @@
 
     python -m pdckd.runtime.replay stream.csv [--model DIR] [--speed 1.0] [--chunk 10] [--mass KG]
     python -m pdckd.runtime.replay --write-demo demo.csv [--seconds 30]   # numpy only (pdckd.runtime.demo)
-    python -m pdckd.runtime.replay --write-demo demo.csv --synthetic      # physics-based; needs pdckd[train]
+    pdckd-data stream demo.csv [--seconds 30]                             # physics-based; needs pdckd[train]
 
 The CSV has a header ``t`` plus the model's 24 channel names (any column order; extra columns are
 named and ignored) and one row per sample: ``t`` in seconds, accelerometers in m/s^2, gyroscopes
@@ -30,14 +30,15 @@ import numpy as np
 from pdckd.io import atomic_write_text
 from pdckd.paths import SHIPPED_MODELS
 
-from .errors import InvalidInputError, MissingExtraError, PdckdRuntimeError
+from .errors import InvalidInputError, PdckdRuntimeError
+from .manifest import MANIFEST_NAME
 from .streaming import Cycle, StreamEvent, StreamingEstimator
 
 
 def _default_model() -> Path:
     """``./models`` if it holds a manifest, else the repository's shipped ``models/`` (editable install)."""
     for root in (Path("models"), SHIPPED_MODELS):
-        if (root / "manifest.json").is_file():
+        if (root / MANIFEST_NAME).is_file():
             return root
     return Path("models")  # reported as missing by the estimator
 
@@ -90,30 +91,15 @@ def write_csv(path: Path, t: np.ndarray, x: np.ndarray, channels) -> Path:
     return atomic_write_text(path, buf.getvalue())
 
 
-def write_demo(path: Path, seconds: float, stream_index: int = 0, *, synthetic: bool = False) -> Path:
-    """A demo CSV: by default a numpy-only gait-like stream (pdckd.runtime.demo, works with the
-    base install); ``synthetic=True`` cuts it from pdckd's physics-based synthetic 200 Hz streams
-    (imports pdckd.data: raises MissingExtraError naming the ``train`` extra when absent)."""
+def write_demo(path: Path, seconds: float, stream_index: int = 0) -> Path:
+    """A demo CSV of numpy-only gait-like signals (pdckd.runtime.demo; works with the base install).
+    The physics-based synthetic streams are written by ``pdckd-data stream`` (the data layer's job)."""
     from pdckd.schema import CHANNELS
 
-    if not synthetic:
-        from .demo import demo_stream
+    from .demo import demo_stream
 
-        t, x = demo_stream(seconds, seed=stream_index)
-        return write_csv(path, t, x, CHANNELS)
-    try:
-        from pdckd.data.cache import load_default
-    except ModuleNotFoundError as e:
-        from pdckd.extras import extra_message
-
-        msg = extra_message("--write-demo --synthetic (pdckd.data's gait simulation)", e)
-        if msg is None:
-            raise
-        raise MissingExtraError(msg) from None
-    streams = load_default(size="quick", seed=0, progress=False).streams
-    s = streams[stream_index % len(streams)]
-    n = min(s.t.shape[0], int(round(seconds * 200.0)))
-    return write_csv(path, s.t[:n] - s.t[0], s.imu[:n], CHANNELS)
+    t, x = demo_stream(seconds, seed=stream_index)
+    return write_csv(path, t, x, CHANNELS)
 
 
 def _fmt_cycle(c: Cycle, mass: float | None, ood_max: float | None = None) -> str:
@@ -176,13 +162,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mass", type=float, default=None, help="body mass in kg: print peaks in N*m")
     ap.add_argument("--write-demo", type=Path, default=None, metavar="PATH",
                     help="write a demo CSV (numpy-only gait-like signals) and exit")
-    ap.add_argument("--synthetic", action="store_true",
-                    help="with --write-demo: cut the demo from pdckd's physics-based synthetic streams (needs pdckd[train])")
+    ap.add_argument("--synthetic", action="store_true", help=argparse.SUPPRESS)  # moved: pdckd-data stream
     ap.add_argument("--seconds", type=float, default=30.0, help="length of the demo CSV")
     a = ap.parse_args(argv)
+    if a.synthetic:  # the runtime never imports the data layer; the physics-based stream is its command's
+        print("error: --synthetic moved: the physics-based demo stream is written by "
+              "`pdckd-data stream PATH [--seconds S]` (needs pip install 'pdckd[train]'); "
+              "--write-demo alone writes the numpy-only demo", file=sys.stderr)
+        return 2
     if a.write_demo is not None:
         try:
-            p = write_demo(a.write_demo, a.seconds, synthetic=a.synthetic)
+            p = write_demo(a.write_demo, a.seconds)
         except (PdckdRuntimeError, OSError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from pdckd.paths import REPO_ROOT as ROOT
+from pdckd.paths import SHIPPED_MODELS
 
 
 def readme_block(marker: str, lang: str = "bash") -> str:
@@ -41,8 +42,7 @@ def gateway(tmp_path_factory):
     src = tmp / "src"
     src.mkdir()
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
-    for d in ("pdckd", "runtime", "export", "bench"):
-        shutil.copytree(ROOT / d, src / d, ignore=ignore)
+    shutil.copytree(ROOT / "pdckd", src / "pdckd", ignore=ignore)  # export, runtime, bench live inside it
     for f in ("pyproject.toml", "README.md"):
         shutil.copy2(ROOT / f, src / f)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
@@ -57,7 +57,7 @@ def gateway(tmp_path_factory):
     assert r.returncode == 0, r.stderr
     work = tmp / "work"
     (work / "models").mkdir(parents=True)
-    for p in (ROOT / "models").iterdir():
+    for p in SHIPPED_MODELS.iterdir():
         if p.suffix in (".onnx", ".json") and p.name != "metrics.json":
             shutil.copy2(p, work / "models" / p.name)
     return venv / "bin", work, {**env, "PATH": f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"}
@@ -94,6 +94,6 @@ def test_extra_features_name_their_extra(gateway):
     bindir, work, env = gateway
     r = _run([str(bindir / "pdckd-export"), "models/student.pt"], work, env)
     assert r.returncode == 2 and "pip install 'pdckd[export]'" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    r = _run([str(bindir / "python"), "-m", "pdckd.runtime.replay", "--write-demo", "x.csv", "--synthetic"], work, env)
+    r = _run([str(bindir / "pdckd-data"), "stream", "x.csv"], work, env)  # the physics-based demo stream
     assert r.returncode == 2 and "pip install 'pdckd[train]'" in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert not (work / "x.csv").exists()

@@ -1,0 +1,256 @@
+"""The architecture as checked rules (docs/design.md §2, §7): layers, no import cycles, one home per job.
+
+Every ``import`` statement of the package is read with ``ast`` — module-level and lazy (inside a
+function) alike, since a lazy upward import is still an upward dependency. A rule broken here is a
+design change: move the code to its layer instead of widening the table.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pdckd.paths import REPO_ROOT
+
+PKG = REPO_ROOT / "pdckd"
+
+#: layer of each top-level part; a module may import only its own layer and those below
+LAYER = {"base": 1, "runtime": 2, "data": 3, "core": 3, "export": 4, "bench": 5, "report": 6, "cli": 7}
+BASE = {"pdckd", "pdckd.errors", "pdckd.io", "pdckd.paths", "pdckd.schema", "pdckd.extras", "pdckd.timing"}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in sorted(PKG.rglob("*.py")):
+        parts = list(p.relative_to(REPO_ROOT).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = p
+    return out
+
+
+MODULES = _modules()
+
+
+def _part(mod: str) -> str:
+    if mod in BASE:
+        return "base"
+    part = mod.split(".")[1]
+    assert part in LAYER, f"{mod}: a new top-level part of pdckd must be given a layer in this test"
+    return part
+
+
+def _imports(mod: str, path: Path) -> set[str]:
+    """The pdckd modules ``mod`` imports: ``from X import name`` counts as importing X.name when that
+    is a module (a submodule import needs only the package's __init__ to have started), else X."""
+    is_pkg = path.name == "__init__.py"
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name.split(".")[0] == "pdckd")
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = mod.split(".") if is_pkg else mod.split(".")[:-1]
+                base = base[: len(base) - node.level + 1]
+                src = ".".join(base + ([node.module] if node.module else []))
+            else:
+                src = node.module or ""
+            if src.split(".")[0] != "pdckd":
+                continue
+            subs = [f"{src}.{a.name}" for a in node.names if f"{src}.{a.name}" in MODULES]
+            found.update(subs)
+            if len(subs) < len(node.names):
+                found.add(src)
+    found.discard(mod)
+    return found
+
+
+GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
+
+
+def test_every_import_points_down_or_sideways():
+    up = [f"{m} (layer {LAYER[_part(m)]}, {_part(m)}) imports {d} (layer {LAYER[_part(d)]}, {_part(d)})"
+          for m, deps in GRAPH.items() for d in sorted(deps) if d in MODULES and LAYER[_part(d)] > LAYER[_part(m)]]
+    assert up == []
+
+
+def test_every_import_resolves_to_a_module_of_the_package():
+    unknown = [f"{m} imports {d}" for m, deps in GRAPH.items() for d in sorted(deps) if d not in MODULES]
+    assert unknown == []
+
+
+def test_no_import_cycles():
+    """Tarjan's strongly connected components over the module graph: every component is one module."""
+    index, low, stack, on, sccs = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in GRAPH.get(v, ()):
+            if w not in MODULES:
+                continue
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            sccs.append(sorted(comp))
+
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10_000))
+    for v in MODULES:
+        if v not in index:
+            visit(v)
+    assert [c for c in sccs if len(c) > 1] == []
+
+
+def test_the_checker_sees_upward_and_circular_imports(tmp_path):
+    """The rule test on a tiny tree of its own: it must flag what it exists to flag."""
+    global MODULES, GRAPH
+    saved = MODULES, GRAPH
+    try:
+        MODULES = {"pdckd.runtime.a": tmp_path / "a.py", "pdckd.core.b": tmp_path / "b.py"}
+        (tmp_path / "a.py").write_text("def f():\n    from pdckd.core import b\n")  # lazy and upward
+        (tmp_path / "b.py").write_text("from pdckd.runtime import a\n")
+        GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
+        with pytest.raises(AssertionError, match="pdckd.runtime.a .* imports pdckd.core.b"):
+            test_every_import_points_down_or_sideways()
+        with pytest.raises(AssertionError, match=r"pdckd.core.b', 'pdckd.runtime.a"):
+            test_no_import_cycles()
+    finally:
+        MODULES, GRAPH = saved
+
+
+# ------------------------------------------------------------------------ one home per job
+
+#: (call pattern, the one module allowed to make it, why)
+WRITERS = {
+    "os.replace": "an atomic rename",
+    "tempfile.mkstemp": "a temporary file beside the destination",
+    ".write_text": "a non-atomic text write",
+    ".write_bytes": "a non-atomic byte write",
+    "torch.save": "a checkpoint write",
+    "np.savez": "an archive write",
+    ".savefig": "a figure write",
+    "open(w)": "a file opened for writing",
+}
+#: the staging directory of the export is a different job (whole-directory swap: pdckd.export.outdir)
+ALLOWED = {"pdckd/io.py": set(WRITERS), "pdckd/export/outdir.py": {"os.replace"},
+           # a job's log.txt grows while the job runs (it is read for the failure tail): a stream, not a result
+           "pdckd/report/jobs.py": {"open(w)"}}
+
+
+def _write_calls(path: Path):
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        if isinstance(f, ast.Attribute):
+            owner = f.value.id if isinstance(f.value, ast.Name) else None
+            if (owner, f.attr) in (("os", "replace"), ("tempfile", "mkstemp"), ("torch", "save"), ("np", "savez")):
+                yield f"{owner}.{f.attr}", node.lineno
+            elif f.attr in ("write_text", "write_bytes", "savefig"):
+                yield f".{f.attr}", node.lineno
+        elif isinstance(f, ast.Name) and f.id == "open":
+            mode = node.args[1] if len(node.args) > 1 else next((k.value for k in node.keywords if k.arg == "mode"), None)
+            if isinstance(mode, ast.Constant) and isinstance(mode.value, str) and set(mode.value) & set("wax"):
+                yield "open(w)", node.lineno
+
+
+def test_files_are_written_only_through_pdckd_io():
+    bad = []
+    for p in MODULES.values():
+        rel = p.relative_to(REPO_ROOT).as_posix()
+        for what, line in _write_calls(p):
+            if what not in ALLOWED.get(rel, set()):
+                bad.append(f"{rel}:{line}: {what} ({WRITERS[what]}): use pdckd.io")
+    assert bad == []
+
+
+def _literal_homes(text: str) -> list[str]:
+    return sorted(p.relative_to(REPO_ROOT).as_posix() for p in MODULES.values()
+                  if any(isinstance(n, ast.Constant) and n.value == text
+                         for n in ast.walk(ast.parse(p.read_text(encoding="utf-8")))))
+
+
+@pytest.mark.parametrize("literal, home", [
+    ("pdckd-teacher", "pdckd/core/checkpoint.py"),  # the teacher checkpoint format
+    ("pdckd-student", "pdckd/core/checkpoint.py"),  # the student checkpoint format
+    ("pdckd-onnx", "pdckd/runtime/manifest.py"),  # the manifest format (the exporter imports it)
+    ("manifest.json", "pdckd/runtime/manifest.py"),
+])
+def test_each_format_is_named_in_one_module(literal, home):
+    assert _literal_homes(literal) == [home]
+
+
+def _callers(name: str) -> list[str]:
+    out = []
+    for p in MODULES.values():
+        for n in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            if isinstance(n, ast.Call) and (getattr(n.func, "attr", None) == name or getattr(n.func, "id", None) == name):
+                out.append(p.relative_to(REPO_ROOT).as_posix())
+    return sorted(set(out))
+
+
+def _attribute_users(attr: str) -> list[str]:
+    return sorted(p.relative_to(REPO_ROOT).as_posix() for p in MODULES.values()
+                  if any(isinstance(n, ast.Attribute) and n.attr == attr
+                         for n in ast.walk(ast.parse(p.read_text(encoding="utf-8")))))
+
+
+def _definers(name: str) -> list[str]:
+    return sorted(p.relative_to(REPO_ROOT).as_posix() for p in MODULES.values()
+                  if any(isinstance(n, (ast.FunctionDef, ast.ClassDef)) and n.name == name
+                         for n in ast.walk(ast.parse(p.read_text(encoding="utf-8")))))
+
+
+def test_one_owner_for_sessions_timers_and_splits():
+    assert _callers("InferenceSession") == ["pdckd/runtime/session.py"]  # settings applied in one place
+    assert _callers("SessionOptions") == ["pdckd/runtime/session.py"]
+    assert _attribute_users("perf_counter_ns") == ["pdckd/timing.py"]  # the one latency clock
+    for fn in ("split_counts", "subject_split"):
+        assert _definers(fn) == ["pdckd/data/split.py"]
+
+
+# ------------------------------------------------------------------------ the torch-free runtime
+
+_BLOCK = """
+import importlib.abc, sys
+BLOCKED = {"torch", "scipy", "onnx", "onnxscript", "matplotlib", "tqdm"}
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ImportError(f"blocked in this test: {name}")
+sys.meta_path.insert(0, Block())
+"""
+
+
+def test_runtime_and_base_import_with_torch_scipy_onnx_blocked(tmp_path):
+    """Every module of pdckd.runtime (the replay example included) and of the base layer imports, and
+    the replay example runs its numpy-only demo, in an interpreter where those imports fail."""
+    mods = sorted(m for m in MODULES if _part(m) in ("runtime", "base"))
+    code = _BLOCK + f"""
+import importlib
+for m in {mods!r}:
+    importlib.import_module(m)
+from pdckd.runtime.replay import main
+assert main(["--write-demo", {str(tmp_path / 'demo.csv')!r}, "--seconds", "2"]) == 0
+assert not (BLOCKED & {{k.split(".")[0] for k in sys.modules}}), sorted(sys.modules)
+print("ok", len({mods!r}))
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-2:] == ["ok", str(len(mods))]
+    assert len((tmp_path / "demo.csv").read_text().splitlines()) == 1 + 400  # 2 s at 200 Hz
