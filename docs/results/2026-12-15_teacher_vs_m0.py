@@ -1,7 +1,7 @@
 """Teacher (large) vs labels-only student (M0, H128), paired by seed, on the committed generator's data."""
 import json
 import sys
-from pdckd.report.tables import paired
+from pdckd.report.stats import paired
 from pdckd.schema import JOINTS
 
 seeds = [int(s) for s in sys.argv[1:]] or [0, 1, 2]

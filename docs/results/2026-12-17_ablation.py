@@ -10,7 +10,8 @@ import json
 import sys
 from pathlib import Path
 
-from pdckd.report.tables import fd, fs, md_table, paired, stat
+from pdckd.report.format import fd, fs, md_table
+from pdckd.report.stats import paired, stat
 from pdckd.schema import JOINTS
 
 root = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/pareto")

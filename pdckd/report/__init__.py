@@ -4,8 +4,10 @@
     jobs.py         running them: one child process per job, resumable, with memory and time records
     paper.py        the paper's published values, quoted for comparison
     stats.py        seed statistics: means, t intervals, paired differences, verdicts
+    format.py       cell formatting of the markdown tables (values, mean ± sd, paired differences)
     tables.py       the report's tables and claims, built from collected runs
     figures.py      the report's figures (PNG)
+    document.py     report.md: the tables, figures and claims in reading order
     cli.py          ``pdckd-report``: plan, run, collect, write report.md / report.json
     pareto.py       ``pdckd-bench pareto``: student-size fronts, accuracy vs latency
     calibration_eval.py  sensor-to-segment calibration measured on re-mounted synthetic streams

@@ -4,11 +4,12 @@
                  [--data synthetic|CYCLES.npz|CAMARGO_DIR] [--student-epochs E] [--teacher-epochs E]
                  [--bench auto|full|quick|tiny|off] [--no-progress]
 
-Runs (pdckd.report.runs): one teacher per seed, then seven student configurations per seed (M0–M3,
-M3 with naïve physics, Larger Student, FitNets), in parallel processes; then one cost/latency job.
-Finished runs are cached under DIR/runs/<config hash>/ and never retrained; a failed run is
-reported and retried on the next invocation; the others always finish. Tables:
-pdckd.report.tables; figures: pdckd.report.figures.
+Runs (pdckd.report.protocol; run by pdckd.report.jobs): one teacher per seed, then seven student
+configurations per seed (M0–M3, M3 with naïve physics, Larger Student, FitNets), in parallel
+processes; then one cost/latency job. Finished runs are cached under DIR/runs/<config hash>/ and
+never retrained; a failed run is reported and retried on the next invocation; the others always
+finish. Tables: pdckd.report.tables; figures: pdckd.report.figures; report.md:
+pdckd.report.document.
 
 Exit status: 0 report written and every run finished; 1 report written but some runs failed;
 2 bad input (nothing run).
@@ -32,8 +33,21 @@ import numpy as np
 
 from pdckd.io import atomic_write_text
 
-from . import runs as rr
-from . import tables as rt
+from .document import build_report
+from .errors import ReportError
+from .jobs import Job, Outcome, execute, log_tail
+from .protocol import (
+    GROUPS,
+    RunSpec,
+    extras_done,
+    protocol,
+    read_json,
+    run_dir,
+    run_done,
+    stage_data,
+    teacher_dir,
+    teacher_done,
+)
 
 log = logging.getLogger(__name__)
 
@@ -74,38 +88,38 @@ def _history(d: Path) -> list[dict]:
     p = d / "student_history.json"
     if not p.is_file():
         return []
-    return [{k: h.get(k) for k in ("epoch", "seconds", "lr", "loss", "val")} for h in rr.read_json(p)]
+    return [{k: h.get(k) for k in ("epoch", "seconds", "lr", "loss", "val")} for h in read_json(p)]
 
 
-def _collect_run(out: Path, sp: rr.RunSpec, outcomes: dict, cached: set, blocked: dict[int, str]) -> dict:
-    d = rr.run_dir(out, sp)
+def _collect_run(out: Path, sp: RunSpec, outcomes: dict, cached: set, blocked: dict[int, str]) -> dict:
+    d = run_dir(out, sp)
     rec: dict[str, Any] = {"name": sp.name, "group": sp.group, "seed": sp.seed, "run_key": sp.key,
                            "dir": str(d.relative_to(out)), "cached": sp.name in cached, "config": sp.cfg.to_dict()}
-    if (d / "metrics.json").is_file() and rr.extras_done(out, sp):
-        m = rr.read_json(d / "metrics.json")
+    if (d / "metrics.json").is_file() and extras_done(out, sp):
+        m = read_json(d / "metrics.json")
         rec.update(status="ok", error=None, test=m["test"], timing=m["timing"], best_epoch=m.get("best_epoch"),
                    n_cycles=m.get("n_cycles"), teacher_reused=m.get("teacher", {}).get("reused"),
-                   extras=rr.read_json(d / "extras.json"),
-                   resources=rr.read_json(d / "resources.json") if (d / "resources.json").is_file() else None,
+                   extras=read_json(d / "extras.json"),
+                   resources=read_json(d / "resources.json") if (d / "resources.json").is_file() else None,
                    history=_history(d))
         return rec
     oc = outcomes.get(sp.name)
     if oc is not None:
-        rec.update(status="failed", error=oc.error, log_tail=oc.record.get("log_tail") or rr._log_tail(d))
+        rec.update(status="failed", error=oc.error, log_tail=oc.record.get("log_tail") or log_tail(d))
     else:
         rec.update(status="failed", error=blocked.get(sp.seed, "not run"))
     return rec
 
 
 def _collect_teacher(out: Path, cfg, fp: str, outcome) -> dict:
-    d = rr.teacher_dir(out, cfg)
-    if rr.teacher_done(out, cfg, fp):
-        return {"status": "ok", "dir": str(d.relative_to(out)), **rr.read_json(d / "info.json")}
+    d = teacher_dir(out, cfg)
+    if teacher_done(out, cfg, fp):
+        return {"status": "ok", "dir": str(d.relative_to(out)), **read_json(d / "info.json")}
     return {"status": "failed", "dir": str(d.relative_to(out)),
-            "error": outcome.error if outcome else "not run", "log_tail": rr._log_tail(d)}
+            "error": outcome.error if outcome else "not run", "log_tail": log_tail(d)}
 
 
-def _student_params(specs: list[rr.RunSpec]) -> dict[str, int]:
+def _student_params(specs: list[RunSpec]) -> dict[str, int]:
     from pdckd.core.flops import count_params
     from pdckd.core.student import Student
 
@@ -133,14 +147,14 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
 
     t_start = time.perf_counter()
     if seeds < 1:
-        raise rr.ReportError(f"--seeds must be >= 1, got {seeds}")
+        raise ReportError(f"--seeds must be >= 1, got {seeds}")
     if bench not in BENCH_MODES:
-        raise rr.ReportError(f"--bench {bench!r}: expected one of {BENCH_MODES}")
+        raise ReportError(f"--bench {bench!r}: expected one of {BENCH_MODES}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cores = available_cores()
     if workers < 1 or (threads is not None and threads < 1):
-        raise rr.ReportError("--workers and --threads must be >= 1")
+        raise ReportError("--workers and --threads must be >= 1")
     if workers > cores:
         echo(f"pdckd-report: {workers} workers on {cores} cores: using {cores} (workers × threads ≤ cores)")
         workers = cores
@@ -155,21 +169,21 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
         try:
             _check_teacher_preset(teacher_preset)
         except ValueError as e:
-            raise rr.ReportError(str(e)) from e
-    specs = rr.protocol(preset, seed_list, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
+            raise ReportError(str(e)) from e
+    specs = protocol(preset, seed_list, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
                         sizes=tuple(sizes), teacher_preset=teacher_preset)
     cycles, desc = load_cycles(data, size=specs[0].cfg.data_size)
-    data_path, fp = rr.stage_data(cycles, out, desc)
+    data_path, fp = stage_data(cycles, out, desc)
     teacher_cfg = {s: next(sp.cfg for sp in specs if sp.seed == s) for s in seed_list}
     for sp in specs:  # the sharing of teachers rests on this: say so loudly if config.py ever changes it
         if sp.cfg.teacher_key() != teacher_cfg[sp.seed].teacher_key():
-            raise rr.ReportError(f"{sp.name}: its teacher differs from its seed's other runs; cannot share one")
+            raise ReportError(f"{sp.name}: its teacher differs from its seed's other runs; cannot share one")
 
-    cached = {sp.name for sp in specs if rr.run_done(out, sp, fp)}
-    t_jobs = [rr.Job(f"teacher/seed{s}", "teacher", rr.teacher_dir(out, c), (c, str(data_path), fp, str(rr.teacher_dir(out, c))),
+    cached = {sp.name for sp in specs if run_done(out, sp, fp)}
+    t_jobs = [Job(f"teacher/seed{s}", "teacher", teacher_dir(out, c), (c, str(data_path), fp, str(teacher_dir(out, c))),
                      estimate_s=1.0, history=("teacher_history.json", c.teacher_epochs))
-              for s, c in teacher_cfg.items() if not rr.teacher_done(out, c, fp)]
-    todo = [sp for sp in specs if not (sp.name in cached and rr.extras_done(out, sp))]
+              for s, c in teacher_cfg.items() if not teacher_done(out, c, fp)]
+    todo = [sp for sp in specs if not (sp.name in cached and extras_done(out, sp))]
     bset = bench_settings(bench, preset, min(2, cores))
     n_cost = 1
     echo(_plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cores, out, fp, desc, bset))
@@ -179,12 +193,12 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
 
     bar = tqdm(total=len(t_jobs) + len(todo) + n_cost, desc="pdckd-report", unit="job", disable=not progress,
                dynamic_ncols=True)
-    outcomes: dict[str, rr.Outcome] = {}
+    outcomes: dict[str, Outcome] = {}
     try:
-        outcomes.update(rr.execute(t_jobs, workers, threads, bar=bar))
+        outcomes.update(execute(t_jobs, workers, threads, bar=bar))
         blocked = {}
         for s, c in teacher_cfg.items():
-            if not rr.teacher_done(out, c, fp):
+            if not teacher_done(out, c, fp):
                 oc = outcomes.get(f"teacher/seed{s}")
                 blocked[s] = f"not run: the teacher of seed {s} failed ({oc.error if oc else 'not run'})"
         r_jobs, skipped = [], 0
@@ -192,18 +206,18 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
             if sp.seed in blocked:
                 skipped += 1
                 continue
-            d, td = rr.run_dir(out, sp), rr.teacher_dir(out, sp.cfg)
-            r_jobs.append(rr.Job(sp.name, "run", d, (sp.cfg, str(data_path), fp, str(d), str(td), {**desc, "fingerprint": fp}),
+            d, td = run_dir(out, sp), teacher_dir(out, sp.cfg)
+            r_jobs.append(Job(sp.name, "run", d, (sp.cfg, str(data_path), fp, str(d), str(td), {**desc, "fingerprint": fp}),
                                  estimate_s=_weight(sp), history=("student_history.json", sp.cfg.student_epochs)))
         bar.update(skipped)
-        outcomes.update(rr.execute(r_jobs, workers, threads, bar=bar))
+        outcomes.update(execute(r_jobs, workers, threads, bar=bar))
         costs = _costs(out, specs, teacher_cfg, fp, data_path, bset, threads=min(2, cores), bar=bar, outcomes=outcomes)
     finally:
         bar.close()
 
     R = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
          "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-         "preset": preset, "seeds": seed_list, "groups": list(rr.GROUPS),
+         "preset": preset, "seeds": seed_list, "groups": list(GROUPS),
          "sizes": sorted({*map(int, sizes), specs[0].cfg.student.hidden}) if sizes else [],
          "base_hidden": specs[0].cfg.student.hidden, "teacher_preset": specs[0].cfg.teacher_preset,
          "epochs": {"student": specs[0].cfg.student_epochs, "teacher": specs[0].cfg.teacher_epochs},
@@ -230,7 +244,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     return {"report": out / "report.md", "json": out / "report.json", "failed": failed, "jobs_run": R["jobs_run_now"]}
 
 
-def _weight(sp: rr.RunSpec) -> float:
+def _weight(sp: RunSpec) -> float:
     """Relative cost, only to start the longest runs first (better packing of the pool)."""
     return {"larger": 4.0, "M3": 1.3, "M3-naive": 1.3, "M2": 1.2, "fitnets": 1.1}.get(sp.group, 1.0)
 
@@ -238,26 +252,26 @@ def _weight(sp: rr.RunSpec) -> float:
 def _costs(out: Path, specs, teacher_cfg, fp: str, data_path: Path, bset: dict | None, *, threads: int, bar,
            outcomes: dict) -> dict:
     """Table 2's job on the lowest-seed finished M3 run, alone (no training beside it), cached by key."""
-    m3 = sorted((sp for sp in specs if sp.group == "M3" and rr.run_done(out, sp, fp) and rr.extras_done(out, sp)),
+    m3 = sorted((sp for sp in specs if sp.group == "M3" and run_done(out, sp, fp) and extras_done(out, sp)),
                 key=lambda sp: sp.seed)
-    if not m3 or not rr.teacher_done(out, teacher_cfg[m3[0].seed], fp):
+    if not m3 or not teacher_done(out, teacher_cfg[m3[0].seed], fp):
         bar.update(1)
         return {"status": "failed", "error": "no finished M3 run with its teacher"}
     sp = m3[0]
-    tdir = rr.teacher_dir(out, sp.cfg)
+    tdir = teacher_dir(out, sp.cfg)
     key = hashlib.sha256(json.dumps({"run": sp.key, "teacher": sp.cfg.teacher_key(), "bench": bset, "threads": threads},
                                     sort_keys=True).encode()).hexdigest()[:16]
     d = out / "costs" / key
     if not (d / "costs.json").is_file():
-        job = rr.Job("costs", "costs", d, (str(rr.run_dir(out, sp) / "student.pt"), str(tdir / "teacher.pt"),
+        job = Job("costs", "costs", d, (str(run_dir(out, sp) / "student.pt"), str(tdir / "teacher.pt"),
                                           str(data_path), fp, str(d), bset, threads))
-        outcomes.update(rr.execute([job], 1, threads, bar=bar))
+        outcomes.update(execute([job], 1, threads, bar=bar))
     else:
         bar.update(1)
     if (d / "costs.json").is_file():
-        return {"status": "ok", "run": sp.name, "dir": str(d.relative_to(out)), **rr.read_json(d / "costs.json")}
+        return {"status": "ok", "run": sp.name, "dir": str(d.relative_to(out)), **read_json(d / "costs.json")}
     oc = outcomes.get("costs")
-    return {"status": "failed", "run": sp.name, "error": oc.error if oc else "not run", "log_tail": rr._log_tail(d)}
+    return {"status": "failed", "run": sp.name, "error": oc.error if oc else "not run", "log_tail": log_tail(d)}
 
 
 def _plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cores, out, fp, desc, bset) -> str:
@@ -278,9 +292,9 @@ def _estimate(out: Path, specs, cached, todo, workers) -> str | None:
     """Time still needed, from the wall time of runs of the same plan already finished here."""
     walls: dict[str, list[float]] = {}
     for sp in specs:
-        p = rr.run_dir(out, sp) / "resources.json"
+        p = run_dir(out, sp) / "resources.json"
         if sp.name in cached and p.is_file():
-            walls.setdefault(sp.group, []).append(rr.read_json(p)["wall_seconds"])
+            walls.setdefault(sp.group, []).append(read_json(p)["wall_seconds"])
     if not todo:
         return None
     if not walls:
@@ -288,143 +302,6 @@ def _estimate(out: Path, specs, cached, todo, workers) -> str | None:
     every = [w for v in walls.values() for w in v]
     need = sum(np.mean(walls.get(sp.group, every)) for sp in todo)
     return f"  estimate: ≈{need / max(1, workers) / 60:.1f} min for the runs (from {len(every)} finished run(s) here)"
-
-
-# ------------------------------------------------------------------------------------- report.md
-
-
-def build_report(R: dict, out: Path, test) -> str:
-    from .figures import make_figures
-
-    C = rt.Claims()
-    tables = {}
-    kd_size = lambda R, C: rt.kd_gain_by_size(rt.kd_size_cells(R, R["sizes"], R["base_hidden"]), C)
-    for key, fn in (("table1", rt.table1), ("table2", rt.table2), ("table3", rt.table3), ("table4", rt.table4),
-                    ("table6", rt.table6), ("tableA3", rt.tableA3), ("tableA4", rt.tableA4),
-                    *((("kd_size", kd_size),) if R.get("sizes") else ())):
-        try:
-            tables[key] = fn(R, C)
-        except Exception as e:  # a table that cannot be built is reported, never silently dropped
-            log.exception("%s failed", key)
-            tables[key] = ({"error": f"{type(e).__name__}: {e}"}, f"**Not built**: {type(e).__name__}: {e}")
-    try:
-        fig_numbers = rt.figure_claims(R, C)
-    except Exception as e:
-        log.exception("figure numbers failed")
-        fig_numbers = {"error": f"{type(e).__name__}: {e}"}
-    figs = make_figures(R, out / "figures", test)
-    R["tables"] = {k: v[0] for k, v in tables.items()}
-    R["figures"] = {"numbers": fig_numbers, "files": figs}
-    R["claims"] = C.items
-    R["claims_tally"] = rt.tally(C)
-    R["paper"] = {"table1": rt.TABLE1, "table2": rt.TABLE2, "table3": rt.TABLE3, "table4": rt.TABLE4,
-                  "table6_hip": rt.TABLE6_HIP, "tableA3": rt.TABLEA3,
-                  "tableA4": {str(k): v for k, v in rt.TABLEA4.items()},
-                  "fig7_final_pce": rt.FIG7_FINAL_PCE, "fig10_rmse_cv_pct": rt.FIG10_RMSE_CV_PCT}
-
-    runs = R["runs"]
-    n_ok = sum(r["status"] == "ok" for r in runs.values())
-    failed = [r for r in runs.values() if r["status"] != "ok"]
-    tally = R["claims_tally"]
-    s = [f"# PDC-KD experiments reproduced on our data ({R['preset']} preset)", "",
-         f"> {rt.DIFFERENT_DATA}. Every table puts our measurement beside the paper's figure; read directions "
-         "and sizes of effects, not equality of numbers.", "",
-         "## Summary", "",
-         f"- Data: {R['data'].get('source')} {R['data'].get('size', R['data'].get('path', ''))}, fingerprint "
-         f"`{R['data']['fingerprint']}`; cycles train/val/test = {R['n_cycles']['train']}/{R['n_cycles']['val']}/"
-         f"{R['n_cycles']['test']} (split by subject).",
-         f"- Protocol: seeds {R['seeds']}; {R['epochs']['student']} student and {R['epochs']['teacher']} teacher epochs "
-         "for every configuration; loss weights, optimiser and data identical across configurations (never tuned per "
-         "variant); one teacher per seed, shared by that seed's runs.",
-         f"- Runs: {n_ok}/{len(runs)} finished" + (f"; **{len(failed)} failed** (see Runs)" if failed else "") +
-         f"; this invocation ran {len(R['jobs_run_now'])} job(s) in {R['wall_seconds']:.0f} s "
-         f"({R['machine']['workers']} worker(s) × {R['machine']['threads_per_worker']} thread(s)).",
-         "- Claims checked: " + ", ".join(f"{v} {k}" for k, v in tally.items()) + " (details at the end).",
-         ""]
-    if len(R["seeds"]) < 3:
-        s += [f"> Only {len(R['seeds'])} seed(s): confidence intervals over seeds are wide (t(0.975, 1) = 12.7 for two "
-              "seeds), so most differences cannot be resolved. Use `--seeds 3` or more for conclusions.", ""]
-    s += _supported_lists(C)
-    s += ["## Runs", "", _runs_table(R), ""]
-    titles = {"table1": "Table 1 — teacher vs student per joint and activity",
-              "table2": "Table 2 — parameters, FLOPs, latency, FPS",
-              "table3": "Table 3 — ablation M0 / M1 / M2 / M3",
-              "table4": "Table 4 — naïve vs robust physics",
-              "table6": "Table 6 — baselines",
-              "tableA3": "Table A3 — offline overhead",
-              "tableA4": "Table A4 — noise sensitivity"}
-    if "kd_size" in tables:
-        titles["kd_size"] = f"{rt.KD_SIZE_TITLE} — PDC-KD (M3) minus labels only (M0)"
-    for key, title in titles.items():
-        s += [f"## {title}", "", f"_{rt.DIFFERENT_DATA}._", "", tables[key][1], "", _claims_for(C, title.split(" — ")[0]), ""]
-    s += ["## Figures", "", f"_{rt.DIFFERENT_DATA}._", ""]
-    fig_titles = {"fig7": "Fig. 7 — PCE during training", "fig8": "Fig. 8 — learned inertia (robust physics)",
-                  "fig8_naive": "Fig. 8 (naïve physics) — learned inertia, unconstrained",
-                  "fig10": "Fig. 10 — spread across seeds", "curves": "Predicted vs true torque curves",
-                  "noise": "Table A4 as a plot — noise sensitivity"}
-    for name, title in fig_titles.items():
-        fi = figs.get(name, {})
-        s += [f"### {title}", ""]
-        if fi.get("file"):
-            s += [f"![{title}](figures/{fi['file']})", "", fi["caption"], ""]
-        else:
-            s += [f"Not drawn: {fi.get('error', 'unknown')}", ""]
-        src = {"fig7": "Fig. 7", "fig8": "Fig. 8", "fig10": "Fig. 10"}.get(name)
-        if src:
-            s += [_claims_for(C, src), ""]
-    s += ["## What our data supports", "",
-          "Every claim checked, with the criterion applied. Differences are paired by seed; ± is the 95 % CI "
-          "half-width of the mean difference (t distribution, n − 1 degrees of freedom); * marks a CI that excludes 0.",
-          "", rt.claims_markdown(C), "",
-          "## Files", "",
-          "- `report.json`: every number above and the raw ones behind it — `runs[name]` (config, test metrics of student "
-          "and teacher, timing, resources, per-activity metrics, noise sensitivity, learned physics, per-epoch history, "
-          "curves), `teachers[seed]`, `costs` (params/FLOPs/latency), `tables`, `figures`, `claims`, `paper` (quoted "
-          "values).",
-          "- `runs/<run_key>/`: each run's checkpoint, metrics, history and log; `teachers/<key>/`; `costs/<key>/` "
-          "(exported student, bench document); `figures/`.", ""]
-    return "\n".join(s)
-
-
-def _claims_for(C: rt.Claims, source: str) -> str:
-    items = [c for c in C.items if c["table"] == source]
-    if not items:
-        return ""
-    lines = ["**Reading.**"]
-    for c in items:
-        o = c["ours"] or {}
-        val = rt.fd(o, 4) if isinstance(o, dict) and "delta" in o else rt._short(o)
-        lines.append(f"- {c['claim']}{' — ' + c['joint'] if c['joint'] else ''}: ours {val} → **{c['verdict']}**"
-                     + (f" (criterion: {c['criterion']})" if c["criterion"] else ""))
-    return "\n".join(lines)
-
-
-def _supported_lists(C: rt.Claims) -> list[str]:
-    out = []
-    for head, key in (("Supported by our data", "supported"), ("Contradicted by our data", "contradicted"),
-                      ("Not supported (within seed noise or below the stated criterion)", "not supported")):
-        items = [c for c in C.items if c["verdict"].startswith(key)]
-        if items:
-            out += [f"**{head}:**", ""]
-            out += [f"- {c['table']}: {c['claim']}{' (' + c['joint'] + ')' if c['joint'] else ''}" for c in items]
-            out += [""]
-    return out
-
-
-def _runs_table(R: dict) -> str:
-    rows = []
-    for name, r in R["runs"].items():
-        wall = (r.get("resources") or {}).get("wall_seconds") if r["status"] == "ok" else None
-        state = "cached" if r.get("cached") else ("trained now" if r["status"] == "ok" else "")
-        rows.append([name, f"`{r['run_key']}`", "ok" if r["status"] == "ok" else "**FAILED**", state,
-                     rt.f(wall, 1), (r.get("error") or "").replace("|", "\\|")])
-    for s, t in R["teachers"].items():
-        rows.append([f"teacher/seed{s}", "", "ok" if t["status"] == "ok" else "**FAILED**", "",
-                     rt.f(t.get("train_seconds"), 1), (t.get("error") or "").replace("|", "\\|")])
-    c = R.get("costs") or {}
-    rows.append(["costs (Table 2)", "", "ok" if c.get("status") == "ok" else "**FAILED**", "", "",
-                 (c.get("error") or c.get("export_error") or c.get("bench_error") or "").replace("|", "\\|")])
-    return rt.md_table(["run", "config hash", "status", "", "train wall (s)", "error"], rows)
 
 
 # ------------------------------------------------------------------------------------- io

@@ -13,8 +13,9 @@ from typing import Callable
 import numpy as np
 
 from pdckd.io import atomic_savefig
+from pdckd.schema import JOINTS
 
-from .tables import JOINTS, by_seed, ok_runs, ok_teachers, student_metric
+from .tables import by_seed, ok_runs, ok_teachers, student_metric
 
 log = logging.getLogger(__name__)
 

@@ -176,7 +176,7 @@ def _non_inferior(row: dict, best: dict, tolerance: float) -> dict:
     must be ≥ −tolerance, so that a size is shown not worse rather than merely not shown worse
     (with 3 seeds a point estimate inside the tolerance can hide a deficit twice its size).
     Otherwise (one seed, or none recorded) the point estimate decides and ``basis`` says so."""
-    from .tables import paired
+    from .stats import paired
 
     if row is best:
         return {"ok": True, "basis": "best", "delta": 0.0, "lower95": 0.0}
@@ -262,6 +262,7 @@ def fronts(dirs: dict[tuple, Path], threads: int, runs: int, tolerance: float, l
     from pdckd.core.checkpoint import load_student
     from pdckd.core.flops import model_cost
 
+    from . import stats
     from . import tables as rt
 
     torch.set_num_threads(threads)
@@ -279,7 +280,7 @@ def fronts(dirs: dict[tuple, Path], threads: int, runs: int, tolerance: float, l
             if not per_seed:
                 continue
             r2_seed = {s: float(np.mean(t["r2"])) for s, t in per_seed.items()}  # mean over joints
-            st = rt.mean_ci(r2_seed.values())
+            st = stats.mean_ci(r2_seed.values())
             cost = model_cost(students[f"h{h}"])
             rows.append({"variant": v, "hidden": h, "params": cost.params, "flops": cost.flops, "seeds": sorted(per_seed),
                          "r2_by_seed": r2_seed, "r2_joints_by_seed": {s: list(t["r2"]) for s, t in per_seed.items()},

@@ -1,271 +1,43 @@
 """Tables of ``pdckd-report``: our numbers (mean ± sd over seeds) beside the paper's, the paired
 differences that the paper's claims rest on, and a verdict for each claim.
 
-Statistics. Every comparison of two configurations is paired by seed (same seed ⇒ same teacher,
-same initial draw of the shared parts): d_s = metric(A, s) − metric(B, s). We report the mean of d,
-its sd, and the 95 % confidence half-width t(0.975, n−1)·sd/√n. A claim of a difference is
-"supported" only when that interval excludes 0 in the claimed direction, "contradicted" when it
-excludes 0 the other way, and otherwise "not supported (within seed noise)". With one seed nothing
-is testable and the verdict says so. Criteria of threshold claims are stated beside them.
-
-The paper's values (section "paper values" below) are quoted from its tables; they were measured on
-other data (Camargo et al. 2021), so compare patterns, not digits.
+Each table function takes the collected report data ``R`` (pdckd.report.cli) and a :class:`Claims`
+collector, and returns ``(numbers for report.json, markdown)``; the claims it checks go into the
+collector. The statistics and verdict rules are pdckd.report.stats', the quoted values
+pdckd.report.paper's; criteria of threshold claims are stated beside them.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any, Callable, Iterable
 
 import numpy as np
 
-# ================================================================================= paper values
+from pdckd.schema import JOINTS
 
-JOINTS = ("hip", "knee", "ankle")
-
-#: our activity names -> the paper's task labels (Table 1 "Walk", Table A1 RA/RD/SA/SD/TM)
-ACTIVITY_LABEL = {"level_walk": "Walk", "ramp_ascent": "RA", "ramp_descent": "RD", "stair_ascent": "SA",
-                  "stair_descent": "SD", "treadmill": "TM"}
-
-#: Table 1 (Walk) and Table A1 (others): per joint r2 (T, S), rmse (T, S), nrmse (T, S), pcc_s
-TABLE1 = {
-    "level_walk": {"hip": dict(r2=(0.971, 0.949), rmse=(0.0629, 0.0774), nrmse=(2.30, 3.04), pcc_s=None),
-                   "knee": dict(r2=(0.795, 0.776), rmse=(0.1328, 0.1356), nrmse=(4.20, 4.39), pcc_s=None),
-                   "ankle": dict(r2=(0.900, 0.891), rmse=(0.1549, 0.1666), nrmse=(4.94, 5.17), pcc_s=None)},
-    "ramp_ascent": {"hip": dict(r2=(0.918, 0.873), rmse=(0.143, 0.177), nrmse=(5.58, 6.93), pcc_s=0.936),
-                    "knee": dict(r2=(0.928, 0.831), rmse=(0.109, 0.165), nrmse=(4.19, 6.34), pcc_s=0.918),
-                    "ankle": dict(r2=(0.950, 0.933), rmse=(0.162, 0.188), nrmse=(5.85, 6.80), pcc_s=0.966)},
-    "ramp_descent": {"hip": dict(r2=(0.951, 0.934), rmse=(0.094, 0.109), nrmse=(3.48, 4.02), pcc_s=0.967),
-                     "knee": dict(r2=(0.951, 0.947), rmse=(0.147, 0.153), nrmse=(5.11, 5.31), pcc_s=0.973),
-                     "ankle": dict(r2=(0.943, 0.945), rmse=(0.126, 0.123), nrmse=(3.75, 3.66), pcc_s=0.973)},
-    "stair_ascent": {"hip": dict(r2=(0.969, 0.952), rmse=(0.089, 0.110), nrmse=(3.28, 4.06), pcc_s=0.976),
-                     "knee": dict(r2=(0.962, 0.958), rmse=(0.094, 0.098), nrmse=(3.31, 3.46), pcc_s=0.980),
-                     "ankle": dict(r2=(0.973, 0.973), rmse=(0.154, 0.154), nrmse=(4.04, 4.04), pcc_s=0.986)},
-    "stair_descent": {"hip": dict(r2=(0.921, 0.894), rmse=(0.096, 0.110), nrmse=(3.52, 4.06), pcc_s=0.946),
-                      "knee": dict(r2=(0.967, 0.962), rmse=(0.135, 0.145), nrmse=(4.15, 4.44), pcc_s=0.981),
-                      "ankle": dict(r2=(0.948, 0.952), rmse=(0.177, 0.171), nrmse=(5.37, 5.19), pcc_s=0.976)},
-    "treadmill": {"hip": dict(r2=(0.985, 0.986), rmse=(0.039, 0.038), nrmse=(1.45, 1.41), pcc_s=0.993),
-                  "knee": dict(r2=(0.977, 0.981), rmse=(0.055, 0.049), nrmse=(1.92, 1.72), pcc_s=0.991),
-                  "ankle": dict(r2=(0.983, 0.976), rmse=(0.109, 0.127), nrmse=(3.21, 3.74), pcc_s=0.988)},
-}
-
-#: Table 2
-TABLE2 = {"teacher": dict(params_m=32.24, flops_m=3257.21, latency_ms=1.97, fps=506),
-          "student": dict(params_m=0.45, flops_m=45.27, latency_ms=1.02, fps=980)}
-
-#: Table 3 (level walk): group -> joint -> metric -> (mean, sd)
-TABLE3 = {
-    "M0": {"hip": dict(r2=(0.9588, 0.0014), rmse=(0.069, 0.001), nrmse=(2.73, 0.05), pce=(0.279, 0.001)),
-           "knee": dict(r2=(0.7659, 0.0114), rmse=(0.140, 0.003), nrmse=(4.49, 0.11), pce=(0.222, 0.002)),
-           "ankle": dict(r2=(0.8830, 0.0070), rmse=(0.173, 0.005), nrmse=(5.34, 0.16), pce=(0.399, 0.003))},
-    "M1": {"hip": dict(r2=(0.9582, 0.0019), rmse=(0.069, 0.002), nrmse=(2.75, 0.06), pce=(0.269, 0.001)),
-           "knee": dict(r2=(0.7698, 0.0034), rmse=(0.139, 0.001), nrmse=(4.45, 0.03), pce=(0.223, 0.001)),
-           "ankle": dict(r2=(0.8823, 0.0030), rmse=(0.173, 0.002), nrmse=(5.36, 0.07), pce=(0.395, 0.002))},
-    "M2": {"hip": dict(r2=(0.9583, 0.0022), rmse=(0.069, 0.002), nrmse=(2.75, 0.07), pce=(0.269, 0.001)),
-           "knee": dict(r2=(0.7685, 0.0033), rmse=(0.139, 0.001), nrmse=(4.46, 0.03), pce=(0.223, 0.002)),
-           "ankle": dict(r2=(0.8855, 0.0012), rmse=(0.171, 0.001), nrmse=(5.29, 0.03), pce=(0.396, 0.002))},
-    "M3": {"hip": dict(r2=(0.9588, 0.0013), rmse=(0.069, 0.001), nrmse=(2.73, 0.04), pce=(0.256, 0.001)),
-           "knee": dict(r2=(0.7784, 0.0033), rmse=(0.136, 0.001), nrmse=(4.37, 0.03), pce=(0.406, 0.003)),
-           "ankle": dict(r2=(0.8857, 0.0042), rmse=(0.171, 0.003), nrmse=(5.28, 0.10), pce=(0.625, 0.003))},
-}
-
-#: Table 4 (level walk): "Stability (CV)" matches the CV of PCE implied by its own ± values
-TABLE4 = {
-    "naive": {"hip": dict(pce=(0.269, 0.001), peak=0.171, cv_pct=0.25),
-              "knee": dict(pce=(0.223, 0.002), peak=0.208, cv_pct=0.75),
-              "ankle": dict(pce=(0.396, 0.002), peak=0.235, cv_pct=0.39)},
-    "robust": {"hip": dict(pce=(0.256, 0.001), peak=0.169, cv_pct=0.40),
-               "knee": dict(pce=(0.406, 0.003), peak=0.203, cv_pct=0.84),
-               "ankle": dict(pce=(0.625, 0.003), peak=0.230, cv_pct=0.51)},
-}
-
-#: Table 6 (level walk, hip joint only)
-TABLE6_HIP = {"teacher": dict(r2=0.971, rmse=0.0629, pce=None, peak=None),
-              "M0": dict(r2=(0.9589, 0.0020), rmse=0.0688, pce=(0.279, 0.001), peak=0.4569),
-              "larger": dict(r2=(0.9548, 0.0029), rmse=0.0721, pce=(0.285, 0.003), peak=0.4418),
-              "fitnets": dict(r2=(0.9536, 0.0018), rmse=0.0731, pce=(0.269, 0.001), peak=0.4377),
-              "M3": dict(r2=(0.9590, 0.0013), rmse=0.0688, pce=(0.256, 0.001), peak=0.169)}
-
-#: Table A3 (stair ascent; the paper trains one model per joint, hence "per joint")
-TABLEA3 = {"fisher_s_per_joint": (0.47, 0.02), "svd_s_per_joint": (0.05, 0.05),
-           "student_train_s_per_joint_200_epochs": (166.1, 1.6), "total_offline_min_10runs_3joints": 83,
-           "peak_gpu_mem_mb": 767.5, "peak_gpu_mem_mb_max": 891, "latency_ms": 1.02}
-
-#: Table A4 (ramp ascent): sigma -> joint -> (rmse, pce)
-TABLEA4 = {0.0: {"hip": (0.163, 1.026), "knee": (0.101, 5.822), "ankle": (0.127, 7.912)},
-           0.1: {"hip": (0.165, 1.026), "knee": (0.104, 5.822), "ankle": (0.127, 7.912)},
-           0.2: {"hip": (0.169, 1.025), "knee": (0.108, 5.823), "ankle": (0.128, 7.912)},
-           0.5: {"hip": (0.179, 1.020), "knee": (0.132, 5.821), "ankle": (0.163, 7.912)},
-           1.0: {"hip": (0.255, 0.991), "knee": (0.181, 5.818), "ankle": (0.201, 7.911)}}
-
-#: §4.2.3: final PCE of Fig. 7 (ramp ascent); §4.2.4: CV of RMSE over 10 runs of Fig. 10 (walk), %
-FIG7_FINAL_PCE = {"hip": 0.259, "knee": 0.403, "ankle": 0.633}
-FIG10_RMSE_CV_PCT = {"hip": 4.7, "knee": 2.0, "ankle": 2.1}
-
-
-def mean_of(v):
-    """The mean of a quoted value, whether given as (mean, sd) or bare."""
-    return v[0] if isinstance(v, tuple) else v
-
-DIFFERENT_DATA = ("**different data: compare patterns, not digits** — the paper used Camargo et al. 2021 "
-                  "(real subjects, level walk unless stated); we use the report's data set")
-
-# ================================================================================= statistics
-
-
-def stat(values: Iterable[float]) -> dict:
-    """mean, sd (ddof=1; None for n < 2), n of the finite values."""
-    a = np.asarray([v for v in values if v is not None and np.isfinite(v)], dtype=np.float64)
-    n = int(a.size)
-    return {"mean": float(a.mean()) if n else None, "sd": float(a.std(ddof=1)) if n > 1 else None, "n": n}
-
-
-def cv_pct(values: Iterable[float]) -> float | None:
-    s = stat(values)
-    if s["n"] < 2 or not s["mean"]:
-        return None
-    return 100.0 * s["sd"] / abs(s["mean"])
-
-
-def t_ci95(sd: float | None, n: int) -> float | None:
-    """95 % CI half-width of a mean of n values with sample sd: t(0.975, n−1)·sd/√n (None for n < 2)."""
-    from scipy import stats as sps
-
-    if n < 2 or sd is None:
-        return None
-    return float(sps.t.ppf(0.975, n - 1) * sd / math.sqrt(n))
-
-
-def mean_ci(values: Iterable[float]) -> dict:
-    """:func:`stat` plus ``ci95``, the half-width of the 95 % CI of the mean."""
-    s = stat(values)
-    return {**s, "ci95": t_ci95(s["sd"], s["n"])}
-
-
-def paired(a: dict[int, float], b: dict[int, float]) -> dict:
-    """Mean paired difference a − b over the seeds both have, with its 95 % CI half-width."""
-    seeds = sorted(s for s in a if s in b and np.isfinite(a[s]) and np.isfinite(b[s]))
-    d = np.asarray([a[s] - b[s] for s in seeds], dtype=np.float64)
-    n = int(d.size)
-    out = {"n": n, "seeds": seeds, "delta": float(d.mean()) if n else None,
-           "sd": float(d.std(ddof=1)) if n > 1 else None, "ci95": None,
-           "a_mean": float(np.mean([a[s] for s in seeds])) if n else None,
-           "b_mean": float(np.mean([b[s] for s in seeds])) if n else None}
-    out["ci95"] = t_ci95(out["sd"], n)
-    return out
-
-
-def resolved(p: dict) -> bool:
-    return p["n"] > 1 and p["ci95"] is not None and abs(p["delta"]) > p["ci95"]
-
-
-#: a difference below this fraction of the compared values is negligible whatever its CI (two
-#: deterministic runs can differ by 1e-7 with a CI of 1e-8: "resolved", but no effect)
-NEGLIGIBLE_REL = 1e-3
-
-
-def negligible(p: dict) -> bool:
-    scale = max(abs(p["a_mean"] or 0.0), abs(p["b_mean"] or 0.0))
-    return abs(p["delta"]) < NEGLIGIBLE_REL * scale
-
-
-def _untestable(p: dict) -> str | None:
-    if p["n"] == 0:
-        return "no data (runs missing or failed)"
-    if p["n"] == 1:
-        return "not testable (1 seed: no seed spread)"
-    return None
-
-
-def verdict_better(p: dict, sign: int) -> str:
-    """Claim: sign·(A − B) > 0 — supported when the 95 % CI excludes 0 on that side."""
-    if (u := _untestable(p)) is not None:
-        return u
-    if negligible(p):
-        return f"not supported (negligible: |Δ| < {100 * NEGLIGIBLE_REL:g} % of the values)"
-    if not resolved(p):
-        return "not supported (within seed noise)"
-    return "supported" if sign * p["delta"] > 0 else "contradicted"
-
-
-def verdict_not_worse(p: dict, sign: int, margin: float) -> str:
-    """Claim: A is not worse than B by more than ``margin`` (sign: the better direction of A − B).
-    Supported when the whole CI lies above −margin; contradicted by a resolved loss beyond it."""
-    if (u := _untestable(p)) is not None:
-        return u
-    d, ci = sign * p["delta"], p["ci95"]
-    if d - ci >= -margin:
-        return "supported"
-    if d + ci < -margin:
-        return f"contradicted (resolved loss beyond {margin:g})"
-    return f"not supported (CI reaches a loss beyond {margin:g})"
-
-
-def verdict_no_gain(p: dict, sign: int, margin: float) -> str:
-    """Claim: A gives no gain over B beyond ``margin``: supported when the whole CI lies below +margin."""
-    if (u := _untestable(p)) is not None:
-        return u
-    d, ci = sign * p["delta"], p["ci95"]
-    if d + ci <= margin:
-        return "supported"
-    if d - ci > margin:
-        return f"contradicted (resolved gain beyond {margin:g})"
-    return f"not supported (CI reaches a gain beyond {margin:g})"
-
-
-def verdict_marginal(p: dict, tol: float) -> str:
-    """Claim: |A − B| is marginal: supported when the whole CI lies within ±tol."""
-    if (u := _untestable(p)) is not None:
-        return u
-    lo, hi = p["delta"] - p["ci95"], p["delta"] + p["ci95"]
-    if -tol <= lo and hi <= tol:
-        return "supported"
-    if lo > tol or hi < -tol:
-        return f"contradicted (resolved effect beyond ±{tol:g})"
-    return f"not supported (CI wider than ±{tol:g})"
-
-
-# ================================================================================= formatting
-
-
-def f(v, d: int = 3, sign: bool = False) -> str:
-    if v is None or (isinstance(v, float) and not np.isfinite(v)):
-        return "—"
-    return f"{v:+.{d}f}" if sign else f"{v:.{d}f}"
-
-
-def fs(s: dict, d: int = 3) -> str:
-    """'mean ± sd' (n seeds), '—' without data."""
-    if not s or s.get("n", 0) == 0:
-        return "—"
-    if s["sd"] is None:
-        return f"{s['mean']:.{d}f} (n=1)"
-    return f"{s['mean']:.{d}f} ± {s['sd']:.{d}f}"
-
-
-def fp(v, d: int = 3) -> str:
-    """A quoted paper value: (mean, sd) or bare."""
-    if v is None:
-        return "—"
-    if isinstance(v, tuple):
-        return f"{v[0]:.{d}f} ± {v[1]:.{d}f}"
-    return f"{v:.{d}f}"
-
-
-def fd(p: dict, d: int = 3) -> str:
-    """A paired difference: '+0.012 ± 0.004' (± = 95 % CI half-width), marked * when resolved."""
-    if p["n"] == 0:
-        return "—"
-    if p["ci95"] is None:
-        return f"{p['delta']:+.{d}f} (n=1)"
-    return f"{p['delta']:+.{d}f} ± {p['ci95']:.{d}f}{'*' if resolved(p) else ''}"
-
-
-def md_table(headers: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(lines)
-
+from .format import f, fd, fp, fs, md_table, short
+from .paper import (
+    ACTIVITY_LABEL,
+    FIG7_FINAL_PCE,
+    FIG10_RMSE_CV_PCT,
+    TABLE1,
+    TABLE2,
+    TABLE3,
+    TABLE4,
+    TABLE6_HIP,
+    TABLEA3,
+    TABLEA4,
+)
+from .protocol import size_group
+from .stats import (
+    cv_pct,
+    paired,
+    stat,
+    verdict_better,
+    verdict_marginal,
+    verdict_no_gain,
+    verdict_not_worse,
+)
 
 # ================================================================================= data access
 
@@ -482,7 +254,7 @@ def table3(R: dict, C: Claims) -> tuple[dict, str]:
              for j, jn in enumerate(JOINTS)}
     rows.append(["true torques (labels)", "", "", "", "", ", ".join(f"{jn} {f(floor[jn]['mean'])}" for jn in JOINTS),
                  "", "", "", ""])
-    md = [f"Test split, all activities pooled; mean ± sd over seeds (n per group: "
+    md = ["Test split, all activities pooled; mean ± sd over seeds (n per group: "
           + ", ".join(f"{g} {gs[g]['n_seeds']}" for g in T3_GROUPS) + "). Paper: Table 3 (level walk, 10 runs).",
           md_table(["method", "joint", "R²", "RMSE", "NRMSE %", "PCE", "paper R²", "paper RMSE", "paper NRMSE %", "paper PCE"], rows),
           "PCE is the part of a prediction no rigid body of the distal segment explains (pdckd.core.metrics); the last row "
@@ -666,11 +438,6 @@ def tableA3(R: dict, C: Claims) -> tuple[dict, str]:
 
 KD_SIZE_METRICS = (("r2", "ΔR²", +1), ("rmse", "ΔRMSE", -1), ("pce", "ΔPCE", -1), ("peak_error_mean", "ΔPeak Error", -1))
 KD_SIZE_TITLE = "KD gain vs student size"
-
-
-def size_group(variant: str, hidden: int) -> str:
-    """Name of the report group of ``variant`` at student size ``hidden`` (pdckd-report --sizes)."""
-    return f"{variant}-h{hidden}"
 
 
 def kd_size_cells(R: dict, sizes: Iterable[int], base_hidden: int) -> dict[int, dict[str, dict[int, dict]]]:
@@ -871,20 +638,12 @@ def claims_markdown(C: Claims) -> str:
         if isinstance(o, dict) and "delta" in o:
             ours = fd(o, 4)
         elif isinstance(o, dict):
-            ours = ", ".join(f"{k}={_short(v)}" for k, v in o.items())
+            ours = ", ".join(f"{k}={short(v)}" for k, v in o.items())
         else:
-            ours = _short(o)
-        paper = ", ".join(f"{k}={_short(v)}" for k, v in (c["paper"] or {}).items())
+            ours = short(o)
+        paper = ", ".join(f"{k}={short(v)}" for k, v in (c["paper"] or {}).items())
         rows.append([c["table"], c["claim"], c["joint"] or "", ours, paper or "—", c["verdict"]])
     return md_table(["source", "paper's claim", "joint", "ours", "paper", "verdict on our data"], rows)
-
-
-def _short(v) -> str:
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{k}: {_short(x)}" for k, x in v.items()) + "}"
-    return str(v)
 
 
 def tally(C: Claims) -> dict[str, int]:

@@ -6,14 +6,14 @@ import numpy as np
 
 import pytest
 
-from pdckd.bench import pareto
+from pdckd.report import pareto
 
 
 def _student(tmp, hidden: int, r2: list[float] | None):
     import torch
 
-    from pdckd.checkpoint import save_student
-    from pdckd.student import Student, StudentConfig
+    from pdckd.core.checkpoint import save_student
+    from pdckd.core.student import Student, StudentConfig
 
     torch.manual_seed(hidden)
     m = Student(StudentConfig(hidden=hidden))
@@ -144,7 +144,7 @@ def test_teacher_gain_table_pairs_by_seed_and_needs_both_metrics_resolved():
     """teacher − M0 per seed: +0.010/+0.012/+0.011 R² on the hip (t(0.975, 2) = 4.303: CI half-width
     4.303·0.001/√3 = 0.0025, resolved); the knee's ΔR² is resolved but its ΔRMSE straddles 0, so the
     teacher does not "beat" M0 there; the ankle's deltas change sign (not resolved)."""
-    from pdckd.report_tables import teacher_gain_by_size
+    from pdckd.report.tables import teacher_gain_by_size
 
     teachers = {s: _tm((0.91 + d, 0.95 + d, 0.99), (0.20, 0.11 + e, 0.04 + 0.002 * (-1) ** s))
                 for s, (d, e) in enumerate(((0.0, 0.01), (0.002, -0.02), (0.001, 0.0)))}

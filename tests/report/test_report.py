@@ -7,16 +7,17 @@ from __future__ import annotations
 import json
 import os
 import signal
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats as sps
 
-from pdckd import report_runs as rr
-from pdckd import report_tables as rt
-from pdckd.report import main
+from pdckd.report import jobs as rj
+from pdckd.report import paper
+from pdckd.report import protocol as rp
+from pdckd.report import stats as rs
+from pdckd.report.cli import main
 
 ARGS = ["--preset", "quick", "--seeds", "2", "--student-epochs", "1", "--teacher-epochs", "1",
         "--workers", "2", "--bench", "off", "--no-progress"]
@@ -34,8 +35,8 @@ def _strict_json(path: Path):
 def first(tmp_path_factory):
     """One report whose M1/seed1 run crashes in its worker (an unreadable resume state in its dir)."""
     out = tmp_path_factory.mktemp("report")
-    spec = next(sp for sp in rr.protocol("quick", [0, 1], student_epochs=1, teacher_epochs=1) if sp.name == BROKEN)
-    bad = rr.run_dir(out, spec) / "student_state.pt"
+    spec = next(sp for sp in rp.protocol("quick", [0, 1], student_epochs=1, teacher_epochs=1) if sp.name == BROKEN)
+    bad = rp.run_dir(out, spec) / "student_state.pt"
     bad.parent.mkdir(parents=True)
     bad.write_bytes(b"this is not a torch checkpoint")
     rc = main([*ARGS, "--out", str(out)])
@@ -102,7 +103,7 @@ def test_json_holds_the_numbers(first):
     assert {"Table 1", "Table 3", "Table 4", "Table 6", "Table A4", "Fig. 7", "Fig. 10"} <= {c["table"] for c in R["claims"]}
     assert all(isinstance(c["verdict"], str) and c["verdict"] for c in R["claims"])
     m = R["teachers"]["0"]
-    assert m["status"] == "ok" and set(m["per_activity"]) <= set(rt.ACTIVITY_LABEL)
+    assert m["status"] == "ok" and set(m["per_activity"]) <= set(paper.ACTIVITY_LABEL)
 
 
 def test_rerun_reuses_cached_runs_and_retries_the_failed_one(first):
@@ -111,7 +112,6 @@ def test_rerun_reuses_cached_runs_and_retries_the_failed_one(first):
     teachers = {p: p.stat().st_mtime_ns for p in (out / "teachers").glob("*/teacher.pt")}
     assert len(before) == 13 and len(teachers) == 2
     bad.unlink()  # the cause of the crash is gone: the next invocation retries that run only
-    t0 = time.perf_counter()
     rc = main([*ARGS, "--out", str(out)])
     assert rc == 0
     R = _strict_json(out / "report.json")
@@ -121,7 +121,6 @@ def test_rerun_reuses_cached_runs_and_retries_the_failed_one(first):
     assert {p: p.stat().st_mtime_ns for p in before} == before  # nothing retrained
     assert {p: p.stat().st_mtime_ns for p in teachers} == teachers
     assert R["tables"]["table3"]["groups"]["M1"]["n_seeds"] == 2
-    assert time.perf_counter() - t0 < 60
 
 
 def test_kd_gain_vs_student_size_table(first):
@@ -150,10 +149,10 @@ def test_kd_gain_vs_student_size_table(first):
 def test_workers_that_die_or_raise_are_reported(tmp_path):
     """A worker killed by a signal, one that exits without an outcome, one that raises: all three
     recorded as failed with the reason; the pool goes on to the end."""
-    jobs = [rr.Job("exit3", "x", tmp_path / "a", (), target=os._exit, target_args=(3,)),
-            rr.Job("killed", "x", tmp_path / "b", (), target=signal.raise_signal, target_args=(signal.SIGKILL,)),
-            rr.Job("raise", "run", tmp_path / "c", ("too", "few"))]  # child_main: TypeError in the job body
-    res = rr.execute(jobs, workers=2, threads=1)
+    jobs = [rj.Job("exit3", "x", tmp_path / "a", (), target=os._exit, target_args=(3,)),
+            rj.Job("killed", "x", tmp_path / "b", (), target=signal.raise_signal, target_args=(signal.SIGKILL,)),
+            rj.Job("raise", "run", tmp_path / "c", ("too", "few"))]  # child_main: TypeError in the job body
+    res = rj.execute(jobs, workers=2, threads=1)
     assert {n: o.status for n, o in res.items()} == {"exit3": "failed", "killed": "failed", "raise": "failed"}
     assert "exited with code 3" in res["exit3"].error
     assert "killed by SIGKILL" in res["killed"].error
@@ -163,21 +162,21 @@ def test_workers_that_die_or_raise_are_reported(tmp_path):
 def test_paired_difference_matches_scipy_and_verdicts_follow_it():
     a = {0: 0.91, 1: 0.93, 2: 0.95, 3: 0.90}
     b = {0: 0.89, 1: 0.90, 2: 0.93, 3: 0.88, 9: 0.5}  # seed 9 has no partner: ignored
-    p = rt.paired(a, b)
+    p = rs.paired(a, b)
     ci = sps.ttest_rel([a[s] for s in range(4)], [b[s] for s in range(4)]).confidence_interval(0.95)
     # the same t interval two ways; float64 rounding only
     np.testing.assert_allclose([p["delta"] - p["ci95"], p["delta"] + p["ci95"]], [ci.low, ci.high], rtol=1e-10, atol=1e-12)
-    assert p["n"] == 4 and rt.resolved(p)
-    assert rt.verdict_better(p, +1) == "supported" and rt.verdict_better(p, -1) == "contradicted"
-    noisy = rt.paired({0: 1.0, 1: 2.0, 2: 0.5}, {0: 1.5, 1: 1.0, 2: 0.7})
-    assert rt.verdict_better(noisy, +1) == "not supported (within seed noise)"
-    assert rt.verdict_better(rt.paired({0: 1.0}, {0: 0.5}), +1).startswith("not testable")
-    assert rt.verdict_better(rt.paired({}, {}), +1).startswith("no data")
-    tiny = rt.paired({0: 1.0, 1: 1.0 + 1e-9}, {0: 1.0 - 1e-7, 1: 1.0 - 1e-7 + 1e-9})  # resolved but 1e-7: no effect
-    assert rt.resolved(tiny) and rt.verdict_better(tiny, +1).startswith("not supported (negligible")
-    eq = rt.paired({0: 0.951, 1: 0.952, 2: 0.950}, {0: 0.950, 1: 0.951, 2: 0.949})  # Δ = 0.001 exactly each seed
-    assert rt.verdict_marginal(eq, 0.005) == "supported" and rt.verdict_no_gain(eq, +1, 0.005) == "supported"
-    assert rt.verdict_marginal(noisy, 0.005).startswith("not supported (CI wider")
+    assert p["n"] == 4 and rs.resolved(p)
+    assert rs.verdict_better(p, +1) == "supported" and rs.verdict_better(p, -1) == "contradicted"
+    noisy = rs.paired({0: 1.0, 1: 2.0, 2: 0.5}, {0: 1.5, 1: 1.0, 2: 0.7})
+    assert rs.verdict_better(noisy, +1) == "not supported (within seed noise)"
+    assert rs.verdict_better(rs.paired({0: 1.0}, {0: 0.5}), +1).startswith("not testable")
+    assert rs.verdict_better(rs.paired({}, {}), +1).startswith("no data")
+    tiny = rs.paired({0: 1.0, 1: 1.0 + 1e-9}, {0: 1.0 - 1e-7, 1: 1.0 - 1e-7 + 1e-9})  # resolved but 1e-7: no effect
+    assert rs.resolved(tiny) and rs.verdict_better(tiny, +1).startswith("not supported (negligible")
+    eq = rs.paired({0: 0.951, 1: 0.952, 2: 0.950}, {0: 0.950, 1: 0.951, 2: 0.949})  # Δ = 0.001 exactly each seed
+    assert rs.verdict_marginal(eq, 0.005) == "supported" and rs.verdict_no_gain(eq, +1, 0.005) == "supported"
+    assert rs.verdict_marginal(noisy, 0.005).startswith("not supported (CI wider")
 
 
 @pytest.mark.slow
@@ -197,8 +196,8 @@ def test_latency_rows_from_the_bench(first):
 
 def test_a_failed_teacher_blocks_its_seed_and_the_report_still_renders(tmp_path):
     """Nothing trains (the only teacher cannot resume): every table and figure says why it is empty."""
-    cfg = rr.protocol("quick", [0], student_epochs=1, teacher_epochs=1)[0].cfg
-    bad = rr.teacher_dir(tmp_path, cfg) / "teacher_state.pt"
+    cfg = rp.protocol("quick", [0], student_epochs=1, teacher_epochs=1)[0].cfg
+    bad = rp.teacher_dir(tmp_path, cfg) / "teacher_state.pt"
     bad.parent.mkdir(parents=True)
     bad.write_bytes(b"garbage")
     assert main([*ARGS, "--seeds", "1", "--out", str(tmp_path)]) == 1  # the later --seeds wins

@@ -1,30 +1,13 @@
-"""The runs behind ``pdckd-report``: the paper's protocol as configurations, a cache keyed by config
-hash, and a process pool in which one crashing run cannot take the others down.
+"""Running ``pdckd-report``'s specs: the job bodies (teacher, student run, costs) and a process pool in
+which one crashing job cannot take the others down.
 
-Protocol (paper §4.3–4.4): for every seed, seven configurations that share data, epochs, loss
-weights and seed — only the part under test differs, nothing is tuned per variant:
-
-    M0, M1, M2, M3            ablation (Table 3); M3 is the full PDC-KD student (Tables 1, 2, A3, A4)
-    M3-naive                  M3 with an unconstrained inertia (Table 4)
-    larger, fitnets           baselines (Table 6); "Student (no KD)" of Table 6 is M0
-
-One teacher per seed is trained first (its key depends on the seed) and shared by the seven runs
-of that seed through a hard link, so no run trains its own.
-
-Layout of the output directory::
-
-    data/cycles-<fingerprint>.npz   the one GaitCycles file every run reads
-    teachers/<teacher_key>/         teacher.pt, info.json (test metrics overall and per activity)
-    runs/<run_key>/                 pdckd.core.train.run's files (metrics.json, student.pt, student_history.json),
-                                    extras.json (per activity, noise sensitivity, physics, curves),
-                                    resources.json (peak RSS of the training process)
-    costs/<key>/                    costs.json (params, FLOPs, latency), bench.json, models/ (export)
-    every job dir also holds job.json (outcome of the last attempt) and log.txt (its output)
-
-A run is done when ``runs/<run_key>/metrics.json`` exists (it is written last, atomically, by
-``pdckd.core.train.run``): reruns never retrain it. Each job runs in its own process, forked from a
-forkserver that has torch imported but never ran a torch op (fork after OpenMP threads exist can
-hang): a fresh process per job also makes its peak RSS (``getrusage``) that job's own figure.
+Each job runs in its own process, forked from a forkserver that has torch imported but never ran a
+torch op (fork after OpenMP threads exist can hang); a fresh process per job also makes its peak
+RSS (``getrusage``) that job's own figure. A job writes its output to ``log.txt`` and its outcome
+to ``job.json`` in its directory (pdckd.report.protocol's layout); a process that dies without an
+outcome is recorded as failed with the tail of its log. Besides training, a run job evaluates what
+the tables need beyond train.run's metrics (``extras.json``: per activity, noise sensitivity,
+learned physics, curves).
 """
 
 from __future__ import annotations
@@ -45,152 +28,13 @@ from typing import Any, Callable
 
 import numpy as np
 
-from pdckd.core.config import TrainConfig, make_config
+from pdckd.core.config import TrainConfig
 from pdckd.io import atomic_copy, atomic_write_json
 from pdckd.schema import ACTIVITIES
 
-from .errors import ReportError
+from .protocol import EXTRAS_VERSION, NOISE_SEED, NOISE_SIGMAS, load_data, read_json
 
 log = logging.getLogger(__name__)
-
-#: configuration groups of the protocol, in report order, as make_config overrides
-GROUPS: dict[str, dict[str, Any]] = {
-    "M0": {"variant": "M0"},
-    "M1": {"variant": "M1"},
-    "M2": {"variant": "M2"},
-    "M3": {"variant": "M3"},
-    "M3-naive": {"variant": "M3", "physics": "naive"},
-    # the baselines ignore the variant (train.py); it is set to what they do, so configs read truly
-    "larger": {"variant": "M0", "baseline": "larger"},
-    "fitnets": {"variant": "M1", "baseline": "fitnets"},
-}
-
-#: Table A4: Gaussian input noise, in units of each channel's training-split std (paper App. D)
-NOISE_SIGMAS = (0.0, 0.1, 0.2, 0.5, 1.0)
-NOISE_SEED = 12345  # one draw, shared by every run and σ (common random numbers: smoother curves)
-EXTRAS_VERSION = 2
-
-
-# ----------------------------------------------------------------------------------- the plan
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    group: str
-    seed: int
-    cfg: TrainConfig
-
-    @property
-    def name(self) -> str:
-        return f"{self.group}/seed{self.seed}"
-
-    @property
-    def key(self) -> str:
-        return self.cfg.run_key()
-
-
-#: the variants trained at every extra student size of ``pdckd-report --sizes`` (KD gain vs size)
-SIZE_VARIANTS = ("M0", "M3")
-
-
-def protocol(preset: str, seeds: list[int], *, student_epochs: int | None = None,
-             teacher_epochs: int | None = None, groups: tuple[str, ...] = tuple(GROUPS),
-             sizes: tuple[int, ...] = (), teacher_preset: str | None = None) -> list[RunSpec]:
-    """Every run of the protocol. Epoch overrides apply to every group alike (never per variant).
-
-    ``sizes``: extra student hidden sizes; each adds an M0 and an M3 group ``M0-h<H>``/``M3-h<H>``
-    (report_tables.size_group) with the same teacher, data and schedule. The preset's own size is
-    already the protocol's M0/M3 groups and adds nothing."""
-    from dataclasses import replace
-
-    from .tables import size_group
-
-    unknown = [g for g in groups if g not in GROUPS]
-    if unknown:
-        raise ReportError(f"unknown run groups {unknown}; expected some of {list(GROUPS)}")
-    if any(int(h) < 1 for h in sizes):
-        raise ReportError(f"student sizes (--sizes) must be >= 1, got {list(sizes)}")
-    mk = lambda s, g: make_config(preset, seed=s, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
-                                  teacher_preset=teacher_preset, **GROUPS[g])
-    specs = [RunSpec(g, s, mk(s, g)) for s in seeds for g in groups]
-    base = make_config(preset).student.hidden
-    for s in seeds:
-        for h in sorted({int(h) for h in sizes} - {base}):
-            for v in SIZE_VARIANTS:
-                cfg = mk(s, v)
-                specs.append(RunSpec(size_group(v, h), s, replace(cfg, student=replace(cfg.student, hidden=h))))
-    return specs
-
-
-def run_dir(out: Path, spec: RunSpec) -> Path:
-    return out / "runs" / spec.key
-
-
-def teacher_dir(out: Path, cfg: TrainConfig) -> Path:
-    return out / "teachers" / cfg.teacher_key()
-
-
-def read_json(path: Path) -> Any:
-    import json
-
-    with open(path, encoding="utf-8") as f:
-        return json.load(f)
-
-
-def run_done(out: Path, spec: RunSpec, fingerprint: str) -> bool:
-    """metrics.json present ⇒ trained. Raises if it was trained on other data than this report's."""
-    m = run_dir(out, spec) / "metrics.json"
-    if not m.is_file():
-        return False
-    fp = read_json(m).get("data_fingerprint")
-    if fp != fingerprint:
-        raise ReportError(f"{m}: run {spec.name} was trained on data {fp}, this report uses {fingerprint}; "
-                          "use another --out for other data")
-    return True
-
-
-def extras_done(out: Path, spec: RunSpec) -> bool:
-    p = run_dir(out, spec) / "extras.json"
-    return p.is_file() and read_json(p).get("version") == EXTRAS_VERSION
-
-
-def teacher_done(out: Path, cfg: TrainConfig, fingerprint: str) -> bool:
-    d = teacher_dir(out, cfg)
-    info = d / "info.json"
-    return (d / "teacher.pt").is_file() and info.is_file() and read_json(info).get("data_fingerprint") == fingerprint
-
-
-# ----------------------------------------------------------------------------------- data
-
-
-def stage_data(data, out: Path, desc: dict | None = None) -> tuple[Path, str]:
-    """Write the cycles once as ``data/cycles-<values hash>.npz`` (atomic); every job reads that file.
-
-    Returns (path, fp): fp is the data identity the runs record (the loader's machine-independent
-    fingerprint where it gave one, so the shipped teacher is shared); the file name carries the
-    rounded-values hash that every job checks the file against.
-    """
-    from pdckd.data.fingerprint import data_fingerprint, values_fingerprint
-
-    path = out / "data" / f"cycles-{values_fingerprint(data)}.npz"
-    if not path.is_file():
-        data.save(path)
-    return path, data_fingerprint(data, desc)
-
-
-def _load_data(path: str):
-    """The staged cycles, checked against the values hash in their file name (the identity the
-    runs record is the loader's fingerprint, which the arrays alone cannot re-derive)."""
-    from pdckd.data.dataset import GaitCycles
-    from pdckd.data.fingerprint import values_fingerprint
-    from pdckd.errors import DataError
-
-    data = GaitCycles.load(path)
-    want = Path(path).stem.removeprefix("cycles-")
-    got = values_fingerprint(data)
-    if got != want:
-        raise DataError(f"{path}: data values hash {got}, expected {want} (file changed under the report?)")
-    return data
 
 
 # ----------------------------------------------------------------------------------- measurements
@@ -271,7 +115,7 @@ def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str) -> dict:
     from pdckd.core.train import get_teacher, predict
 
     d = Path(tdir)
-    data = _load_data(data_path)
+    data = load_data(data_path)
     t0 = time.perf_counter()
     teacher, tinfo = get_teacher(cfg, data, d, progress=False, fp=fp)
     if tinfo.get("reused") and Path(tinfo["reused"]) != d / "teacher.pt":  # shipped teacher: share a copy
@@ -293,7 +137,7 @@ def _run_job(cfg: TrainConfig, data_path: str, fp: str, rdir: str, tdir: str, de
     from pdckd.core import train
 
     d = Path(rdir)
-    data = _load_data(data_path)
+    data = load_data(data_path)
     trained = False
     if not (d / "metrics.json").is_file():
         t_teacher = Path(tdir) / "teacher.pt"
@@ -350,7 +194,7 @@ def _costs_job(student_ckpt: str, teacher_ckpt: str, data_path: str, fp: str, cd
             from pdckd.export.errors import ParityError
             from pdckd.export.pipeline import ExportConfig, run_export
 
-            data = _load_data(data_path)
+            data = load_data(data_path)
             for quant in ("dynamic", "none"):
                 ecfg = ExportConfig(quantize=quant, threads=threads, plot=False, force=True, max_val_cycles=64,
                                     latency_runs=max(10, bench["runs"] // 10), latency_warmup=3)
@@ -476,7 +320,7 @@ def _context(threads: int):
     # with no torch thread pool created yet (safe to fork)
     # (torch._dynamo: the first AdamW imports it, 2-3 s per process otherwise)
     ctx.set_forkserver_preload(["torch", "torch._dynamo", "torch.optim", "scipy.signal", "scipy.stats", "pdckd.core.train",
-                                "pdckd.core.metrics", "pdckd.core.checkpoint", "pdckd.core.flops", "pdckd.report.runs"])
+                                "pdckd.core.metrics", "pdckd.core.checkpoint", "pdckd.core.flops", "pdckd.report.jobs"])
     saved = {k: os.environ.get(k) for k in BLAS_ENV}
     os.environ.update({k: str(threads) for k in BLAS_ENV})
     try:
@@ -499,7 +343,7 @@ def _death_message(code: int | None) -> str:
     return f"worker process exited with code {code} without reporting an outcome"
 
 
-def _log_tail(d: Path, n: int = 8) -> str:
+def log_tail(d: Path, n: int = 8) -> str:
     try:
         return "\n".join((d / "log.txt").read_text(errors="replace").splitlines()[-n:])
     except OSError:
@@ -557,7 +401,7 @@ def _outcome(job: Job, code: int | None) -> Outcome:
         except ValueError:
             rec = {"status": "failed", "error": f"{st}: unreadable outcome file"}
         return Outcome(job.name, rec.get("status", "failed"), rec.get("error"), rec.get("wall_seconds"), rec)
-    tail = _log_tail(job.dir)
+    tail = log_tail(job.dir)
     msg = _death_message(code)
     if not (job.dir / "log.txt").is_file() and job.target is None:
         # child_main never ran: the process died while unpickling the job or importing the caller's
