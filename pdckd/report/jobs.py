@@ -304,7 +304,7 @@ class Outcome:
 
 
 #: BLAS pools of numpy/scipy: a multi-threaded OpenBLAS makes PCE's small lstsq fits far slower on a
-#: loaded 2-core machine (measured: docs/results/2026-12-17_docstring_measurements.md#pdckdreportruns),
+#: loaded 2-core machine (measured: docs/results/2026-12-17_docstring_measurements.md#pdckdreportjobs),
 #: so the jobs get ``threads``
 BLAS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
