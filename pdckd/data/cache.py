@@ -123,7 +123,7 @@ def generator_source_digest() -> str:
     """sha256 of the generator's source files (plus pdckd/schema.py), line endings normalised.
 
     Guards the cache only: the data identity itself stays the config and GENERATOR_VERSION, which
-    ``tests/test_synthetic_golden.py`` pins to the generated values."""
+    ``tests/data/test_synthetic_golden.py`` pins to the generated values."""
     h = hashlib.sha256()
     here = Path(__file__).resolve().parent
     for p in [here / f"{m}.py" for m in _GENERATOR_MODULES] + [here.parent / "schema.py"]:

@@ -17,7 +17,7 @@ length, radius of gyration about the COM as a fraction of segment length; length
 body height (Winter fig. 4.1).
 
 Two formulations of the same inverse problem live here, written independently so that one checks
-the other (``tests/test_synthetic_dynamics.py``):
+the other (``tests/data/test_synthetic_dynamics.py``):
 
 * :func:`newton_euler` — the recursion from the foot up: each segment's linear and angular momentum
   balance, taking the ground reaction force (GRF) at the centre of pressure (CoP) as the load on the

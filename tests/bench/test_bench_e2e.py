@@ -7,7 +7,6 @@ own ratios and fails (exit 1, metric named) against a tightened one. No speed is
 
 import copy
 import json
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -18,48 +17,26 @@ from pdckd.bench import cli, gate, schema
 HIDDEN = 16
 
 
-def _tiny_export(tmp: Path) -> tuple[Path, Path, Path]:
-    """Checkpoint, teacher checkpoint and exported directory of a random tiny student."""
+def _teacher_beside(ckpt: Path) -> Path:
+    """A random quick-preset teacher checkpoint beside the student's, where pdckd-bench finds it."""
     import torch
 
-    from pdckd.bench.backends import make_inputs
-    from pdckd.checkpoint import atomic_torch_save, save_student
-    from pdckd.data.dataset import GaitCycles
-    from pdckd.export.parity import Budget
-    from pdckd.export.pipeline import ExportConfig, run_export
-    from pdckd.schema import CHANNELS, JOINTS, SEQ_LEN
-    from pdckd.student import Student, StudentConfig
-    from pdckd.teacher import TEACHER_PRESETS, Teacher
+    from pdckd.core.checkpoint import save_teacher
+    from pdckd.core.teacher import TEACHER_PRESETS, Teacher
 
     torch.manual_seed(0)
-    n = 16
-    x = make_inputs(n, seed=3)
-    m = Student(StudentConfig(hidden=HIDDEN)).eval()
-    flat = x.reshape(-1, x.shape[-1])
-    m.set_normalization(torch.from_numpy(flat.mean(0)), torch.from_numpy(flat.std(0)))
-    with torch.no_grad():
-        y = m(torch.from_numpy(x)).numpy()
-    # labels = the model plus noise: fp32 and int8 then have a finite, comparable error vs labels
-    y = (y + np.random.default_rng(0).normal(0, 0.5, y.shape) * y.std()).astype(np.float32)
-    ckpt = save_student(tmp / "student.pt", m)
-    data = GaitCycles(x=x, y=y, duration=np.full(n, 1.1, np.float32), subject=np.arange(n, dtype=np.int32),
-                      activity=np.zeros(n, np.int32), mass=np.full(n, 70.0, np.float32),
-                      split=np.array([0, 1] * (n // 2), np.int8))
-    # a hidden-16 graph is mostly overhead, so int8 cannot reach the 3x size budget meant for real models
-    cfg = ExportConfig(budget=Budget(int8_min_compression=1.0), latency_runs=5, latency_warmup=1, plot=False,
-                       reference_cycles=1)
-    out = run_export(ckpt, tmp / "onnx", data, cfg=cfg).out
     t = Teacher(TEACHER_PRESETS["quick"]).eval()
-    teacher = atomic_torch_save({"format": "pdckd-teacher", "format_version": 1, "config": asdict(t.cfg),
-                                 "state_dict": t.state_dict(), "channels": list(CHANNELS), "joints": list(JOINTS),
-                                 "seq_len": SEQ_LEN}, tmp / "teacher.pt")
-    return ckpt, teacher, out
+    return save_teacher(ckpt.parent / "teacher.pt", t, teacher_key="bench-test", data="bench-test")
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def run(tmp_path_factory, make_tiny_model):
     tmp = tmp_path_factory.mktemp("bench")
-    ckpt, teacher, model = _tiny_export(tmp)
+    # the tests' tiny trained student (tests/conftest.py), exported here with the pipeline's own
+    # default-variant rule and a short latency measurement (the bench measures latency itself)
+    tiny = make_tiny_model(tmp, hidden=HIDDEN, latency_runs=5, latency_warmup=1, default_variant="auto")
+    ckpt, model = tiny.ckpt, tiny.artifacts
+    teacher = _teacher_beside(ckpt)
     # the measured run is gated too (against ratios no real run can exceed), so the live path of
     # --check is exercised; pass/fail decisions are then tested on the saved result (--from-json)
     loose = {gate.metric_name(n, d): 1000.0 for n, d in gate.GATE_METRICS}
@@ -216,8 +193,8 @@ def test_schema_rejects_missing_keys(run):
 
 def test_main_job_summary_reads_the_real_bench_and_manifest_layouts(run):
     """pdckd-run's summary is built from a real bench document and a real export manifest."""
-    from pdckd.cli_run import summary_table
-    from pdckd.metrics import evaluate
+    from pdckd.cli.run import summary_table
+    from pdckd.core.metrics import evaluate
 
     rng = np.random.default_rng(0)
     y, x = rng.normal(size=(8, 101, 3)), rng.normal(size=(8, 101, 24))

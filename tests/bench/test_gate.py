@@ -100,7 +100,7 @@ def test_baseline_for_another_thread_count_is_refused():
     base = baseline_of(make_doc())  # made with threads 2 (make_doc's settings)
     one = make_doc()
     one["settings"] = {"threads": 1}
-    with pytest.raises(gate.GateError, match="--threads 2.*--threads 1"):
+    with pytest.raises(gate.GateError, match=r"measured with 2 thread\(s\), this run used 1.*--threads 2"):
         gate.check(one, base)
     assert all(c.passed for c in gate.check(doc, base))
 
@@ -264,7 +264,7 @@ def test_accuracy_target_needs_every_joint_better_on_r2_and_rmse():
 
 def test_stored_accuracy_ties_the_record_to_the_benched_teacher():
     from pdckd.bench.costs import stored_accuracy
-    from pdckd.config import make_config
+    from pdckd.core.config import make_config
 
     cfg = make_config("quick", seed=3)
     test = {"teacher": {"joints": ["hip", "knee", "ankle"], "r2": [0.9] * 3, "rmse": [0.1] * 3},

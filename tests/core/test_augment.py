@@ -3,7 +3,7 @@
 import numpy as np
 import torch
 
-from pdckd.augment import AugmentConfig, augment_imu, random_rotations
+from pdckd.core.augment import AugmentConfig, augment_imu, random_rotations
 
 
 def test_rotations_are_proper_and_bounded():

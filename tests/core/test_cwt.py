@@ -7,7 +7,7 @@ import pytest
 import pywt
 import torch
 
-from pdckd.cwt import CWT, CWTConfig, fft_flops, matmul_flops
+from pdckd.core.cwt import CWT, CWTConfig, fft_flops, matmul_flops
 from pdckd.errors import DataError
 
 T = 101

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from pdckd import device as D
-from pdckd.physics import PhysicsModel, physics_loss
-from pdckd.teacher import TEACHER_PRESETS, Teacher
+from pdckd.core import device as D
+from pdckd.core.physics import PhysicsModel, physics_loss
+from pdckd.core.teacher import TEACHER_PRESETS, Teacher
 
 
 def _machine(monkeypatch, *, cuda_built=False, cuda=0, mps_built=False, mps=False, bf16=True):
@@ -67,7 +67,7 @@ def test_amp_resolution(monkeypatch):
 
 
 def test_cli_asking_for_a_missing_gpu_fails_clearly(monkeypatch, tmp_path, capsys):
-    from pdckd.cli_train import main
+    from pdckd.cli.train import main
 
     _machine(monkeypatch)  # a CPU-only torch
     rc = main(["--preset", "quick", "--out", str(tmp_path / "r"), "--device", "cuda", "--no-progress"])
@@ -125,9 +125,9 @@ def test_physics_stays_full_precision_under_autocast():
 
 
 def test_quick_run_under_amp_records_it(tmp_path):
-    from pdckd.config import make_config
+    from pdckd.core.config import make_config
     from pdckd.data.cache import load_default
-    from pdckd.train import run
+    from pdckd.core.train import run
 
     cycles = load_default(size="quick", seed=0).cycles
     m = run(make_config("quick", student_epochs=1, teacher_epochs=1), cycles, tmp_path, progress=False,

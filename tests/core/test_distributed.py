@@ -14,16 +14,15 @@ import os
 import shutil
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from pdckd import distributed as dist
-from pdckd import train as T
-from pdckd.config import make_config
+from pdckd.core import distributed as dist
+from pdckd.core import train as T
+from pdckd.core.config import make_config
 from pdckd.data.cache import load_default
 
 RTOL, ATOL = 1e-4, 3e-5  # see the module docstring

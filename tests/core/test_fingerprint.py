@@ -7,13 +7,13 @@ on configs, never on the last float bits the generator produced on this CPU.
 from dataclasses import replace
 
 import numpy as np
-import pytest
 
-from pdckd.config import make_config
+from pdckd.core.config import make_config
 from pdckd.data import synthetic as syn
 from pdckd.data.dataset import GaitCycles
 from pdckd.data.fingerprint import data_fingerprint, synthetic_fingerprint, values_fingerprint
-from pdckd.train import SHIPPED_MODELS, _load_teacher
+from pdckd.core.train import _load_teacher
+from pdckd.paths import SHIPPED_MODELS
 
 
 def _cycles(n=4, seed=0) -> GaitCycles:
@@ -68,8 +68,8 @@ def test_shipped_student_names_the_shipped_teacher_and_the_bench_ties_them():
     shipped teacher's key, so the bench can tell that its stored teacher metrics are this teacher's."""
     from pdckd.bench.backends import load_teacher
     from pdckd.bench.costs import stored_accuracy
-    from pdckd.checkpoint import load_student
-    from pdckd.config import teacher_key_of
+    from pdckd.core.checkpoint import load_student
+    from pdckd.core.config import teacher_key_of
 
     _, sck = load_student(SHIPPED_MODELS / "student.pt")
     _, tck = load_teacher(SHIPPED_MODELS / "teacher_large.pt")
@@ -79,7 +79,7 @@ def test_shipped_student_names_the_shipped_teacher_and_the_bench_ties_them():
 
 
 def test_teacher_key_covers_the_architecture(monkeypatch):
-    from pdckd import teacher as T
+    from pdckd.core import teacher as T
 
     cfg = make_config("quick")
     before = cfg.teacher_key()
@@ -98,7 +98,7 @@ def test_reuse_decision_names_the_mismatch(tmp_path):
 
 
 def test_teacher_line_says_reused_or_trained_and_why():
-    from pdckd.cli_train import teacher_line
+    from pdckd.cli.train import teacher_line
 
     assert teacher_line({"reused": "models/t.pt", "reason": "keys match"}).startswith("teacher: reused (keys match")
     line = teacher_line({"reused": None, "train_seconds": 12.0, "reason": "trained on data X"})

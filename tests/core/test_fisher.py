@@ -7,13 +7,13 @@ import pytest
 import torch
 from torch import nn
 
-from pdckd import losses as L
+from pdckd.core import losses as L
 from pdckd.errors import DataError, TrainingError
-from pdckd.fisher import energy_rank, teacher_fisher_diag, teacher_geometry
+from pdckd.core.fisher import energy_rank, teacher_fisher_diag, teacher_geometry
 
 
 class TinyTeacher(nn.Module):
-    """Same interface as pdckd.teacher.Teacher: .proj (W_T) and forward_all -> {feat, z, y}.
+    """Same interface as pdckd.core.teacher.Teacher: .proj (W_T) and forward_all -> {feat, z, y}.
 
     The head mixes time steps (a temporal conv), so ∂ℓ_i/∂z_{i,t} is not a per-time-step quantity,
     and dropout/batch-norm make eval mode matter.
@@ -123,7 +123,7 @@ def test_teacher_stays_frozen_and_its_state_is_restored():
 
 def test_fisher_accepts_numpy_and_is_timed(caplog):
     m, (x, y) = teacher(), data()
-    with caplog.at_level(logging.INFO, logger="pdckd.fisher"):
+    with caplog.at_level(logging.INFO, logger="pdckd.core.fisher"):
         got = teacher_fisher_diag(m, x.numpy(), y.numpy())
     np.testing.assert_allclose(got.numpy(), teacher_fisher_diag(m, x, y).numpy(), rtol=0, atol=0)
     assert any("Fisher" in r.message and " s" in r.message for r in caplog.records)

@@ -12,10 +12,10 @@ import pytest
 import torch
 from torch import nn
 
-from pdckd.cwt import matmul_flops
-from pdckd.flops import ModelCost, analytic_breakdown, analytic_flops, analytic_params, count_flops, count_params, model_cost
-from pdckd.student import Student, StudentConfig
-from pdckd.teacher import TEACHER_PRESETS, Teacher
+from pdckd.core.cwt import matmul_flops
+from pdckd.core.flops import ModelCost, analytic_breakdown, analytic_flops, analytic_params, count_flops, count_params, model_cost
+from pdckd.core.student import Student, StudentConfig
+from pdckd.core.teacher import TEACHER_PRESETS, Teacher
 
 T = 101
 
@@ -114,7 +114,7 @@ def test_model_cost_record():
 
 
 def test_training_step_flops_by_hand_and_the_time_formula():
-    from pdckd.flops import expected_seconds, train_step_rate
+    from pdckd.core.flops import expected_seconds, train_step_rate
 
     from types import SimpleNamespace
 
@@ -135,7 +135,7 @@ def test_training_step_flops_by_hand_and_the_time_formula():
 
 
 def test_rate_cli_on_the_quick_teacher(tmp_path, capsys):
-    from pdckd.flops import main
+    from pdckd.core.flops import main
 
     rc = main(["--rate", "--teacher", "quick", "--train-preset", "quick", "--steps", "2", "--device", "cpu",
                "--threads", "1", "--json", str(tmp_path / "r.json")])

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from pdckd import losses as L
+from pdckd.core import losses as L
 from pdckd.errors import DataError, TrainingError
-from pdckd.student import Student, StudentConfig
+from pdckd.core.student import Student, StudentConfig
 
 # float64 throughout unless stated: torch and numpy evaluate the same sums in a different order,
 # so agreement is to ~1e-12 relative; rtol 1e-10 / atol 1e-10 leaves margin but catches any

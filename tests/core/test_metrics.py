@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from pdckd import metrics as M
+from pdckd.core import metrics as M
 from pdckd.errors import DataError
-from pdckd.physics import PhysicsModel
+from pdckd.core.physics import PhysicsModel
 from pdckd.schema import GRAVITY, acc_slice, gyro_slice
 
 # closed-form cases in float64: agreement to rounding (~1e-15 relative); 1e-12 leaves margin

@@ -9,10 +9,10 @@ import torch
 from scipy.signal import savgol_filter
 
 from pdckd.errors import DataError
-from pdckd.physics import (JOINT_SIGN, PhysicsConfig, PhysicsModel, gravity_direction, joint_kinematics,
+from pdckd.core.physics import (JOINT_SIGN, PhysicsConfig, PhysicsModel, gravity_direction, joint_kinematics,
                            newton_euler_regressors, physics_loss, savgol_derivative_ops, smooth_and_differentiate)
 from pdckd.schema import GRAVITY, JOINTS, SAGITTAL_AXIS, acc_slice, gyro_slice
-from pdckd.student import Student, StudentConfig
+from pdckd.core.student import Student, StudentConfig
 
 T = 101
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from pdckd.errors import DataError
-from pdckd.teacher import TEACHER_PRESETS, Teacher, TeacherConfig, teacher_preset
+from pdckd.core.teacher import TEACHER_PRESETS, Teacher, TeacherConfig, teacher_preset
 
 T = 101
 QUICK = TEACHER_PRESETS["quick"]
@@ -32,7 +32,7 @@ def test_shapes_and_anchor_contract():
 
 
 def test_samples_do_not_interact_in_eval():
-    """Fisher precomputation relies on it (pdckd/fisher.py): eval-mode outputs are per sample."""
+    """Fisher precomputation relies on it (pdckd/core/fisher.py): eval-mode outputs are per sample."""
     m = Teacher(QUICK).eval()
     x = _x(5)
     with torch.no_grad():
@@ -65,7 +65,7 @@ def test_config_and_weights_round_trip_through_torch_save():
     torch.save({"config": asdict(cfg), "state_dict": m.state_dict()}, buf)
     buf.seek(0)
     ck = torch.load(buf, weights_only=True)
-    cfg2 = TeacherConfig(**ck["config"])  # what pdckd/train.py does
+    cfg2 = TeacherConfig(**ck["config"])  # what pdckd/core/train.py does
     assert cfg2 == cfg and isinstance(cfg2.widths, tuple)
     m2 = Teacher(cfg2).eval()
     m2.load_state_dict(ck["state_dict"], strict=True)
@@ -111,26 +111,21 @@ def test_every_parameter_gets_a_gradient():
 
 def test_quick_preset_learns_in_seconds():
     """A smooth, signed target from the inputs (the kind of map the teacher must learn)."""
-    torch.manual_seed(0)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # tiny GEMMs: a second (contended) OpenMP thread only adds spin-waits
-    try:
-        m = Teacher(QUICK)
-        x = _x(32, seed=1)
-        kernel = torch.ones(1, 1, 9) / 9
-        smooth = torch.nn.functional.conv1d(x[:, :, :3].transpose(1, 2).reshape(-1, 1, T), kernel, padding=4)
-        y = smooth.reshape(32, 3, T).transpose(1, 2) + 0.3 * x[:, :, 3:6]  # (B, T, 3)
-        m.set_normalization(x.mean((0, 1)), x.std((0, 1)))
-        opt = torch.optim.AdamW(m.parameters(), lr=3e-3)
-        losses = []
-        for _ in range(40):
-            loss = (m(x) - y).square().mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            losses.append(loss.item())
-    finally:
-        torch.set_num_threads(threads)
+    torch.manual_seed(0)  # one torch thread: tests/conftest.py's autouse _one_torch_thread
+    m = Teacher(QUICK)
+    x = _x(32, seed=1)
+    kernel = torch.ones(1, 1, 9) / 9
+    smooth = torch.nn.functional.conv1d(x[:, :, :3].transpose(1, 2).reshape(-1, 1, T), kernel, padding=4)
+    y = smooth.reshape(32, 3, T).transpose(1, 2) + 0.3 * x[:, :, 3:6]  # (B, T, 3)
+    m.set_normalization(x.mean((0, 1)), x.std((0, 1)))
+    opt = torch.optim.AdamW(m.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(40):
+        loss = (m(x) - y).square().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
     # 40 full-batch steps: measured 0.17-0.22 of the initial loss (seeds 0-2); require < 0.4
     assert losses[-1] < 0.4 * losses[0], losses[::10]
 
@@ -143,8 +138,8 @@ def test_presets_are_configs():
 
 
 def test_large_preset_is_the_issue_11_candidate():
-    from pdckd.flops import count_params
-    from pdckd.student import Student, StudentConfig
+    from pdckd.core.flops import count_params
+    from pdckd.core.student import Student, StudentConfig
 
     n_t = count_params(Teacher(TEACHER_PRESETS["large"]))
     n_s = count_params(Student(StudentConfig(hidden=128)))

@@ -1,17 +1,18 @@
 """Training loop behaviour on the quick preset: artifacts, safe loading, resume, non-finite losses."""
 
+import json
 from dataclasses import replace
 
 import numpy as np
 import pytest
 import torch
 
-from pdckd import losses as L
-from pdckd.checkpoint import load_student
-from pdckd.config import make_config
+from pdckd.core import losses as L
+from pdckd.core.checkpoint import load_student
+from pdckd.core.config import make_config
 from pdckd.data.cache import load_default
 from pdckd.errors import TrainingError
-from pdckd.train import normalization_stats, run
+from pdckd.core.train import normalization_stats, run
 
 
 @pytest.fixture(scope="module")
@@ -36,13 +37,13 @@ def test_quick_run_writes_a_loadable_checkpoint(quick_run, cycles):
         pred = model(torch.from_numpy(te.x)).numpy()
     assert pred.shape == te.y.shape and np.isfinite(pred).all()
     # the metrics stored are those of the saved model, not of some other epoch
-    from pdckd.metrics import evaluate
+    from pdckd.core.metrics import evaluate
     again = evaluate(pred, te.y, x=te.x, duration=te.duration)
     np.testing.assert_allclose(again["r2"], metrics["test"]["student"]["r2"], rtol=1e-5, atol=1e-6)
     assert (out / "metrics.json").exists() and (out / "student_history.json").exists()
     assert not (out / "student_state.pt").exists(), "resume state must be removed once the run is complete"
     # the synthetic cycles carry walking conditions: the metrics JSON breaks R² down by them
-    from pdckd.metrics import by_condition
+    from pdckd.core.metrics import by_condition
     on_disk = __import__("json").loads((out / "metrics.json").read_text())
     bc = on_disk["by_condition"]["student"]
     assert sum(g["n_cycles"] for g in bc["speed"]) == len(te)
@@ -58,7 +59,7 @@ def test_teacher_is_reused_not_retrained(quick_run, cycles):
 
 
 def test_resume_continues_from_the_last_finished_epoch(cycles, tmp_path, monkeypatch):
-    from pdckd import train as T
+    from pdckd.core import train as T
 
     cfg = make_config("quick", student_epochs=3, teacher_epochs=1, variant="M1")
     straight = run(cfg, cycles, tmp_path / "a", progress=False)
@@ -79,7 +80,7 @@ def test_resume_continues_from_the_last_finished_epoch(cycles, tmp_path, monkeyp
     assert not (out / "student.pt").exists(), "a killed run must not leave a student.pt"
     monkeypatch.setattr(T, "_val_record", real)
     resumed = run(cfg, cycles, out, progress=False)
-    assert [h["epoch"] for h in T.json.loads((out / "student_history.json").read_text())] == [0, 1, 2]
+    assert [h["epoch"] for h in json.loads((out / "student_history.json").read_text())] == [0, 1, 2]
     # same init, same batches, same schedule: the resumed run reproduces the uninterrupted one
     np.testing.assert_allclose(resumed["test"]["student"]["r2"], straight["test"]["student"]["r2"],
                                rtol=1e-4, atol=1e-5)  # float summation order may differ slightly
@@ -101,9 +102,9 @@ def test_normalization_refuses_dead_channels():
 def test_cli_trains_with_the_large_teacher_preset(cycles, tmp_path, capsys):
     """--teacher-preset large (issue 11 candidate) end to end on the quick data: the teacher saved is
     that architecture, and the metrics say so."""
-    from pdckd.checkpoint import read_checkpoint
-    from pdckd.cli_train import main
-    from pdckd.teacher import TEACHER_PRESETS, TeacherConfig
+    from pdckd.core.checkpoint import read_checkpoint
+    from pdckd.cli.train import main
+    from pdckd.core.teacher import TEACHER_PRESETS, TeacherConfig
 
     data = tmp_path / "c.npz"
     cycles.save(data)

@@ -35,7 +35,7 @@ MASS = 70.0
 SESSION = "10_09_18"
 
 # Written here independently of the module, so a wrong mapping there cannot be mirrored by the writer.
-# pdckd slot <- Camargo sensor: the trunk IMU takes the pelvis slot (design §3).
+# pdckd slot <- Camargo sensor: the trunk IMU takes the pelvis slot (docs/design.md §3).
 SENSOR = {"pelvis": "trunk", "thigh": "thigh", "shank": "shank", "foot": "foot"}
 IMU_COLUMN = {c: f"{SENSOR[c.split('_')[0]]}_{'Accel' if '_acc_' in c else 'Gyro'}_{c[-1].upper()}" for c in CHANNELS}
 # OpenSim id column and its sign relative to pdckd's (internal, extensor/plantarflexor +) moment:

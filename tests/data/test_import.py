@@ -12,14 +12,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pdckd.cli_data import main as data_main
+from pdckd.cli.data import main as data_main
 from pdckd.data.camargo import load_camargo
 from pdckd.data.colmap import load_map
 from pdckd.data.dataset import GaitCycles
-from pdckd.data.mapped import import_directory
+from pdckd.data.source import import_directory
 from pdckd.data.tables import read_table
 from pdckd.errors import DataError
-from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS, SEQ_LEN
+from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS
 from test_camargo import ATOL, MASS, RTOL, SESSION, Spec, _tables, expected, walk, write_subject_info, write_trial
 
 def _write_mat(path: Path, cols: dict) -> None:
@@ -336,7 +336,7 @@ def test_importer_calibrates_a_remounted_recording(tmp_path):
     from dataclasses import replace as dc_replace
 
     from pdckd.data.synthetic import SynthConfig, sample_subject, simulate_trial
-    from pdckd.calibration_eval import _axis_rotation, _remount
+    from pdckd.report.calibration_eval import _axis_rotation, _remount
 
     cfg = dc_replace(SynthConfig(n_subjects=3, cycles_per_trial=8), misalign_max_deg=0.0)
     st, tr, hs = simulate_trial(cfg, sample_subject(cfg, 1), ACTIVITIES.index("level_walk"))

@@ -1,6 +1,6 @@
 """The physics loss agrees with the data it is trained on (issue 10).
 
-The PDC-KD operator τ_dyn = s_j (I ω̇ + ω × Iω + gᵀĝ)_z of each joint (``pdckd.physics``) is fitted
+The PDC-KD operator τ_dyn = s_j (I ω̇ + ω × Iω + gᵀĝ)_z of each joint (``pdckd.core.physics``) is fitted
 to the labels in swing, where no ground reaction force acts and the moment is pure segment
 dynamics. Independent physics says what must come out: a positive inertia about the sagittal
 axis of the size of the distal chain's inertia about the joint (Winter's segment tables, computed
@@ -15,7 +15,7 @@ import torch
 
 from pdckd.data import dynamics as dyn
 from pdckd.data import synthetic as syn
-from pdckd.physics import JOINT_SIGN, PhysicsModel, joint_kinematics, newton_euler_regressors
+from pdckd.core.physics import JOINT_SIGN, PhysicsModel, joint_kinematics, newton_euler_regressors
 from pdckd.schema import JOINTS, SAGITTAL_AXIS
 
 SPD_CYCLES = 48  # the SPD fit iterates the full operator: ~1400 swing samples are plenty for 9 parameters

@@ -60,15 +60,7 @@ def test_saturated_float32_values_pass_the_runtime_check_and_one_ulp_more_does_n
         check_full_scale(bad, limits, CHANNELS, UNITS)
 
 
-@pytest.fixture(scope="module")
-def fp32_artifacts():
-    """The runtime tests' tiny exported student (real pipeline, session-shared; read only here)."""
-    from runtime_fixtures import artifacts
-
-    return artifacts()
-
-
-def test_generated_saturation_is_counted_and_accepted_by_torque_estimator(fp32_artifacts):
+def test_generated_saturation_is_counted_and_accepted_by_torque_estimator(tiny_artifacts):
     """A narrow-range sensor (2 g, 250 dps) saturates in gait; the stream's clipped values sit
     exactly at full scale, their count is truth.n_saturated, and TorqueEstimator with that range
     accepts the cycles (while a value one ulp beyond is refused)."""
@@ -80,7 +72,7 @@ def test_generated_saturation_is_counted_and_accepted_by_torque_estimator(fp32_a
         assert int((np.abs(st.imu) == limits).sum()) == tr.n_saturated
         total += tr.n_saturated
     assert total > 100
-    est = TorqueEstimator(fp32_artifacts, full_scale=FullScale.from_units(2.0, 250.0))
+    est = TorqueEstimator(tiny_artifacts, full_scale=FullScale.from_units(2.0, 250.0))
     x = data.cycles.x
     assert (np.abs(x) == limits).any()
     assert np.isfinite(est.predict(x)).all()

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from pdckd import cli_data
+from pdckd.cli import data as cli_data
 from pdckd.data import cache as C
 from pdckd.data import synthetic as S
 from pdckd.errors import DataError

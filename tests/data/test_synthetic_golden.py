@@ -10,7 +10,7 @@ Tolerances: the arrays are float32 and may differ between CPUs in their last bit
 so sds are compared with rtol 1e-5 and means with atol 1e-5 × that channel's sd (a mean near zero
 has no meaningful relative error); any real change of the generator moves them by far more.
 
-After a deliberate change: bump GENERATOR_VERSION, then ``python tests/test_synthetic_golden.py --write``.
+After a deliberate change: bump GENERATOR_VERSION, then ``python tests/data/test_synthetic_golden.py --write``.
 """
 
 import json
@@ -21,7 +21,7 @@ import numpy as np
 
 from pdckd.data import synthetic as S
 
-GOLDEN = Path(__file__).with_name("data") / "synthetic_golden.json"
+GOLDEN = Path(__file__).with_name("golden") / "synthetic_golden.json"
 CFG = S.SynthConfig(n_subjects=3, cycles_per_trial=2, activities=("level_walk", "stair_ascent"))
 
 

@@ -1,4 +1,4 @@
-"""Mean curves of the synthetic dataset against the literature (design.md §3), and the activities
+"""Mean curves of the synthetic dataset against the literature (docs/design.md §3), and the activities
 against each other. Quick-size dataset with its full subject and stride variability."""
 
 from dataclasses import replace

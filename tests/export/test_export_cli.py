@@ -10,66 +10,23 @@ import onnx
 import pytest
 import torch
 
-from pdckd.checkpoint import save_student
-from pdckd.data.dataset import GaitCycles
+from pdckd.core.checkpoint import save_student
 from pdckd.export import cli, fold
 from pdckd.export.manifest import sha256_file, verify_hashes
 from pdckd.schema import CHANNELS, JOINTS
-from pdckd.student import Student, StudentConfig
+from pdckd.core.student import Student, StudentConfig
 
-HIDDEN = 16
+HIDDEN = 16  # tiny_checkpoint's size (tests/conftest.py)
 # A tiny model's file is mostly graph structure, so the >= 3x size criterion (met at the default
-# hidden 128, see test_export_graphs) cannot hold here; everything else keeps its real budget.
+# hidden 128, see tests/export/test_graphs.py) cannot hold here; everything else keeps its real budget.
 FAST = ["--latency-runs", "20", "--no-plot", "--min-compression", "1.0"]
 
 
-def make_cycles(n=96, seed=0) -> GaitCycles:
-    """Plausible raw units (acc ~ +-8 m/s^2 with gravity on one axis, gyro ~ +-2 rad/s) and a learnable
-    target with memory: a causal low-pass of tanh(linear map of the signals)."""
-    rng = np.random.default_rng(seed)
-    t = np.linspace(0, 1, 101)
-    z = np.sin(2 * np.pi * rng.uniform(1, 3, (n, 1, 24)) * t[None, :, None] + rng.uniform(0, 2 * np.pi, (n, 1, 24)))
-    acc = np.arange(24) % 6 < 3
-    x = z * np.where(acc, 8.0, 2.0) + np.where(acc & (np.arange(24) % 3 == 1), 9.81, 0.0)
-    drive = np.tanh(z @ (rng.normal(size=(24, 3)) / np.sqrt(24)))
-    y = np.zeros_like(drive)
-    for k in range(1, 101):
-        y[:, k] = 0.8 * y[:, k - 1] + 0.2 * drive[:, k]
-    return GaitCycles(x=x.astype(np.float32), y=(2 * y).astype(np.float32), duration=np.full(n, 1.1, np.float32),
-                      subject=(np.arange(n) % 8).astype(np.int32), activity=np.zeros(n, np.int32),
-                      mass=np.full(n, 70.0, np.float32), split=(np.arange(n) % 4 == 0).astype(np.int8))
-
-
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    """A hidden-16 student trained for ~1-2 s to R^2 ~ 0.97, so the int8 accuracy budget is meaningful."""
-    d = tmp_path_factory.mktemp("trained")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # 2 shared cores: a second thread only adds contention for this tiny GRU
-    try:
-        return _train(d)
-    finally:
-        torch.set_num_threads(threads)
-
-
-def _train(d: pathlib.Path):
-    cycles = make_cycles()
-    cycles.save(d / "cycles.npz")
-    torch.manual_seed(0)
-    s = Student(StudentConfig(hidden=HIDDEN))
-    tr = cycles.select("train")
-    xt, yt = torch.from_numpy(tr.x), torch.from_numpy(tr.y)
-    s.set_normalization(xt.reshape(-1, 24).mean(0), xt.reshape(-1, 24).std(0))
-    opt = torch.optim.Adam(s.parameters(), lr=2e-2)
-    g = torch.Generator().manual_seed(0)
-    for _ in range(60):
-        idx = torch.randint(0, len(xt), (32,), generator=g)
-        loss = ((s(xt[idx]) - yt[idx]) ** 2).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    ckpt = save_student(d / "student.pt", s.eval(), train={"data": {"source": "npz", "path": str(d / "cycles.npz")}})
-    return ckpt, d / "cycles.npz"
+def trained(tiny_checkpoint):
+    """The session's hidden-16 student trained for ~1-2 s to R^2 ~ 0.97 (so the int8 accuracy budget is
+    meaningful) and the cycles it was trained on (its checkpoint names them): (ckpt, data .npz). Read only."""
+    return tiny_checkpoint.ckpt, tiny_checkpoint.data
 
 
 def run(argv, capsys):

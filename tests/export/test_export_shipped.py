@@ -4,13 +4,13 @@ import json
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from pdckd.export.errors import ParityError
+from pdckd.paths import SHIPPED_MODELS
 
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "student.pt"
+SHIPPED = SHIPPED_MODELS / "student.pt"
 
 
 def test_parity_error_lists_every_mismatch():

@@ -1,19 +1,10 @@
-"""The adapter fold is exact algebra: W = W_head W_S, b = W_head b_S + b_head (shared/design.md §4)."""
+"""The adapter fold is exact algebra: W = W_head W_S, b = W_head b_S + b_head (docs/design.md §4)."""
 
 import pytest
 import torch
 
 from pdckd.export.fold import FoldedStudent, StepStudent, fold_head, folded_weights
-from pdckd.student import Student, StudentConfig
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny GRUs on a shared 2-core machine: a second torch thread only spin-waits (measured 50x slower)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+from pdckd.core.student import Student, StudentConfig
 
 
 def _student(hidden=16, layers=1, seed=0):

@@ -12,18 +12,9 @@ import torch
 from pdckd.export import gru_ops, onnx_export, parity, quantize
 from pdckd.export.errors import ExportError
 from pdckd.export.fold import FoldedStudent, folded_weights
-from pdckd.student import Student, StudentConfig
+from pdckd.core.student import Student, StudentConfig
 
 ANCHOR = 256
-
-
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny GRUs on a shared 2-core machine: a second torch thread only spin-waits (measured 50x slower)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def _folded(hidden=16, layers=1, seed=0):

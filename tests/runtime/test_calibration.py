@@ -12,7 +12,6 @@ from pdckd.data.synthetic import SynthConfig, sample_subject, simulate_trial
 from pdckd.runtime import StreamingEstimator
 from pdckd.runtime.calibration import Calibration, CalibrationError, rotation_angle_deg
 from pdckd.schema import ACTIVITIES, SEGMENTS
-from runtime_fixtures import artifacts
 
 # Stated bound: what standing cannot see is the segment's sagittal tilt in the standing posture
 # (generator: thigh ~2 deg, shank ~1 deg), plus soft-tissue motion and noise; measured errors on
@@ -69,11 +68,11 @@ def test_json_round_trip_and_errors(tmp_path):
         Calibration.load(tmp_path / "bad.json")
 
 
-def test_streaming_estimator_calibrates_and_applies_it():
+def test_streaming_estimator_calibrates_and_applies_it(tiny_artifacts):
     """calibrate() on the first seconds (standing + walking) is stored; later pushes are rotated,
     so a 45-deg re-mounted stream is segmented like the original."""
     st, tr, hs = _stream(3)
-    art = artifacts(16)
+    art = tiny_artifacts
     stream = StreamingEstimator(art)
     first = st.t < hs[0] + 6.0
     cal = stream.calibrate(st.t[first], st.imu[first], standing_s=tr.walk_start - 0.1)
@@ -98,7 +97,7 @@ def test_fit_is_equivariant_under_remounting():
     """Re-mounting sensor i by Q_i (sensor' = sensor . Q_i, so v_sensor = Q_i v_sensor') must give
     the fitted rotation R_i Q_i: the same segment-frame signals whatever the mounting. Exact up to
     round-off (atol 1e-9 on unit-norm matrix entries, float64 throughout)."""
-    from pdckd.calibration_eval import _axis_rotation, _remount
+    from pdckd.report.calibration_eval import _axis_rotation, _remount
 
     st, tr, hs = _stream(0, max_deg=10.0)
     stand, walk = (st.t >= 0.2) & (st.t < tr.walk_start - 0.1), st.t >= hs[0]

@@ -12,12 +12,11 @@ import pytest
 from pdckd import schema
 from pdckd.runtime import InvalidInputError, ModelLoadError, ModelOutputError, PdckdRuntimeError, TorqueEstimator
 from pdckd.runtime.manifest import sha256_file
-from runtime_fixtures import artifacts, copy_artifacts
 
 
 @pytest.fixture(scope="module")
-def art() -> Path:
-    return artifacts(16)
+def art(tiny_artifacts) -> Path:
+    return tiny_artifacts
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +55,7 @@ def test_exposes_the_manifest_contract(est):
 def test_predict_matches_the_torch_student(art, est):
     import torch
 
-    from pdckd.checkpoint import load_student
+    from pdckd.core.checkpoint import load_student
 
     ckpt = json.loads((art / "manifest.json").read_text())["source_checkpoint"]["path"]
     model, _ = load_student(ckpt)
@@ -177,8 +176,8 @@ def test_missing_directory_and_manifest(tmp_path):
         TorqueEstimator(tmp_path)
 
 
-def test_corrupt_manifest(tmp_path):
-    d = copy_artifacts(tmp_path)
+def test_corrupt_manifest(copied_artifacts):
+    d = copied_artifacts
     (d / "manifest.json").write_text('{"format": "pdckd-onnx", "format_v')
     with pytest.raises(ModelLoadError, match="not valid JSON"):
         TorqueEstimator(d)
@@ -200,15 +199,15 @@ def test_corrupt_manifest(tmp_path):
     ({"default_variant": "fp16"}, r"default_variant 'fp16'"),
     ({"channels": ["a"] * 24}, r"distinct names"),
 ])
-def test_wrong_manifest(tmp_path, changes, match):
-    d = copy_artifacts(tmp_path)
+def test_wrong_manifest(changes, match, copied_artifacts):
+    d = copied_artifacts
     _edit_manifest(d, **changes)
     with pytest.raises(ModelLoadError, match=match):
         TorqueEstimator(d)
 
 
-def test_hash_mismatch_and_missing_file(tmp_path):
-    d = copy_artifacts(tmp_path)
+def test_hash_mismatch_and_missing_file(copied_artifacts):
+    d = copied_artifacts
     p = d / "student.onnx"
     b = bytearray(p.read_bytes())
     b[len(b) // 2] ^= 0xFF  # one flipped bit pattern in the weights
@@ -221,8 +220,8 @@ def test_hash_mismatch_and_missing_file(tmp_path):
         TorqueEstimator(d)
 
 
-def test_corrupt_model_with_matching_hash(tmp_path):
-    d = copy_artifacts(tmp_path)
+def test_corrupt_model_with_matching_hash(copied_artifacts):
+    d = copied_artifacts
     p = d / "student.onnx"
     for data, match in ((b"\x08\x07not a protobuf at all", "not a well-formed ONNX protobuf"),
                         (b"\x08\x07", "onnxruntime cannot load the model")):  # a valid protobuf (ir_version 7), no graph
@@ -234,14 +233,14 @@ def test_corrupt_model_with_matching_hash(tmp_path):
             TorqueEstimator(d)
 
 
-def test_variant_choice_errors(art, tmp_path):
+def test_variant_choice_errors(art, copied_artifacts):
     with pytest.raises(ModelLoadError, match=r"no model variant 'fp16'"):
         TorqueEstimator(art, variant="fp16")
     with pytest.raises(ModelLoadError, match="per-sample model"):
         TorqueEstimator(art, variant="step")
     with pytest.raises(ModelLoadError, match="variant 'fp32' in the manifest, but variant='int8'"):
         TorqueEstimator(art / "student.onnx", variant="int8")
-    d = copy_artifacts(tmp_path)
+    d = copied_artifacts
     (d / "student.onnx").rename(d / "other.onnx")
     with pytest.raises(ModelLoadError, match="not listed in"):
         TorqueEstimator(d / "other.onnx")
@@ -252,8 +251,8 @@ def test_variant_choice_errors(art, tmp_path):
         TorqueEstimator(d)
 
 
-def test_graph_that_disagrees_with_the_manifest(tmp_path, art):
-    d = copy_artifacts(tmp_path)
+def test_graph_that_disagrees_with_the_manifest(art, copied_artifacts):
+    d = copied_artifacts
     # put the step model where the whole-cycle model should be, with a matching hash
     (d / "student.onnx").write_bytes((art / "student_step.onnx").read_bytes())
     m = json.loads((d / "manifest.json").read_text())
@@ -263,12 +262,12 @@ def test_graph_that_disagrees_with_the_manifest(tmp_path, art):
         TorqueEstimator(d)
 
 
-def test_non_finite_model_output_is_raised_not_returned(tmp_path, art):
+def test_non_finite_model_output_is_raised_not_returned(art, copied_artifacts):
     """A model that overflows (here: divides by zero) must never hand NaN/inf to the app."""
     import onnx
     from onnx import TensorProto, helper
 
-    d = copy_artifacts(tmp_path)
+    d = copied_artifacts
     idx = helper.make_tensor("idx", TensorProto.INT64, [3], [0, 1, 2])
     zero = helper.make_tensor("zero", TensorProto.FLOAT, [], [0.0])
     g = helper.make_graph(
@@ -284,8 +283,8 @@ def test_non_finite_model_output_is_raised_not_returned(tmp_path, art):
         est.predict(_cycles(1))
 
 
-def test_manifest_default_variant_is_used(tmp_path):
-    d = copy_artifacts(tmp_path)
+def test_manifest_default_variant_is_used(copied_artifacts):
+    d = copied_artifacts
     _edit_manifest(d, default_variant="int8")
     est = TorqueEstimator(d)
     assert est.variant == "int8" and est.path.name == "student_int8.onnx"

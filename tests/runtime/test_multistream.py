@@ -15,18 +15,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pdckd.runtime import InvalidInputError, MultiStreamEstimator, StreamingEstimator, TorqueEstimator
-from runtime_fixtures import artifacts, toy_stream
 
 SLOW_OK = settings(max_examples=12, deadline=None,
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 
 
 @pytest.fixture(scope="module")
-def est() -> TorqueEstimator:
-    return TorqueEstimator(artifacts(16), threads=1)
+def est(tiny_artifacts) -> TorqueEstimator:
+    return TorqueEstimator(tiny_artifacts, threads=1)
 
 
-def _stream(seed: int, cycle_s: float, faults: list[tuple[int, int, str]]):
+def _stream(toy_stream, seed: int, cycle_s: float, faults: list[tuple[int, int, str]]):
     t, x, _ = toy_stream(7.0, cycle_s=cycle_s, seed=seed)
     x = x.copy()
     for i, n, kind in faults:  # values the streams must report as events, never pass on
@@ -59,8 +58,8 @@ _wearer = st.tuples(st.floats(0.9, 1.4), st.lists(st.tuples(st.integers(0, 1100)
 @SLOW_OK
 @given(wearers=st.lists(_wearer, min_size=1, max_size=4), ticks=st.lists(st.integers(1, 60), min_size=1, max_size=6),
        skip=st.integers(0, 7), per_sample=st.booleans(), mass=st.booleans())
-def test_multi_stream_equals_single_streams_exactly(est, wearers, ticks, skip, per_sample, mass):
-    data = [_stream(k, c, f) for k, (c, f) in enumerate(wearers)]
+def test_multi_stream_equals_single_streams_exactly(est, toy_stream, wearers, ticks, skip, per_sample, mass):
+    data = [_stream(toy_stream, k, c, f) for k, (c, f) in enumerate(wearers)]
     masses = {k: 60.0 + 5 * k for k in range(len(data))} if mass else None
     multi = MultiStreamEstimator(est, len(data), per_sample=per_sample, body_mass=masses, max_batch=1 + skip % 3)
     singles = [StreamingEstimator(est, per_sample=per_sample, body_mass=None if masses is None else masses[k])
@@ -90,10 +89,10 @@ def test_multi_stream_equals_single_streams_exactly(est, wearers, ticks, skip, p
         assert n_samples > 0
 
 
-def test_tick_batches_cycles_and_steps_into_one_call_each(est, monkeypatch):
+def test_tick_batches_cycles_and_steps_into_one_call_each(est, toy_stream, monkeypatch):
     """Eight wearers with the same cadence complete their cycles in the same ticks: the whole-cycle
     model must be called once per such tick with all of them, and the steps model once per tick."""
-    data = [_stream(k, 1.1, []) for k in range(8)]
+    data = [_stream(toy_stream, k, 1.1, []) for k in range(8)]
     multi = MultiStreamEstimator(est, 8, per_sample=True, max_batch=8)
     calls = {"cycles": [], "steps": []}
     real_predict, real_run = est.predict_checked, multi.steps.run
@@ -107,8 +106,8 @@ def test_tick_batches_cycles_and_steps_into_one_call_each(est, monkeypatch):
     assert len(calls["steps"]) <= n_ticks and max(calls["steps"]) >= 8  # one call per tick, all wearers' rows
 
 
-def test_bad_packet_names_the_wearer_and_changes_nothing(est):
-    t, x = _stream(0, 1.1, [])
+def test_bad_packet_names_the_wearer_and_changes_nothing(est, toy_stream):
+    t, x = _stream(toy_stream, 0, 1.1, [])
     multi = MultiStreamEstimator(est, ["left", "right"])
     with pytest.raises(InvalidInputError, match=r"wearer 'right': timestamps \(10\) and samples \(9\) differ"):
         multi.push({"left": (t[:10], x[:10]), "right": (t[:10], x[:9])})

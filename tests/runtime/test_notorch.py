@@ -9,16 +9,14 @@ import subprocess
 import sys
 import textwrap
 
-from runtime_fixtures import artifacts, toy_stream
-
 HEAVY = ("torch", "scipy", "onnx", "onnxscript", "sklearn", "pandas", "pdckd.data", "pdckd.export")
 
 
-def test_using_the_runtime_never_loads_torch(tmp_path):
+def test_using_the_runtime_never_loads_torch(tmp_path, tiny_artifacts, toy_stream):
     from pdckd.runtime.replay import write_csv
     from pdckd.schema import CHANNELS
 
-    art = artifacts(16)
+    art = tiny_artifacts
     t, x, _ = toy_stream(8.0)
     x[600:620] = float("nan")
     csv = write_csv(tmp_path / "s.csv", t, x, CHANNELS)

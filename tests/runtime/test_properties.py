@@ -17,7 +17,6 @@ from hypothesis.extra import numpy as hnp
 from pdckd import schema
 from pdckd.runtime import InvalidInputError, StreamingEstimator, TorqueEstimator
 from pdckd.runtime.streaming import EVENT_KINDS
-from runtime_fixtures import artifacts, toy_stream
 
 T, C, J = schema.SEQ_LEN, schema.N_CHANNELS, schema.N_JOINTS
 FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow,
@@ -25,12 +24,12 @@ FAST = settings(max_examples=40, deadline=None, suppress_health_check=[HealthChe
 
 
 @pytest.fixture(scope="module")
-def est() -> TorqueEstimator:
-    return TorqueEstimator(artifacts(16), threads=1)
+def est(tiny_artifacts) -> TorqueEstimator:
+    return TorqueEstimator(tiny_artifacts, threads=1)
 
 
 @pytest.fixture(scope="module")
-def base():
+def base(toy_stream):
     return toy_stream(10.0, seed=5)
 
 

@@ -13,7 +13,6 @@ import pytest
 from pdckd.runtime import StreamingEstimator, TorqueEstimator
 from pdckd.runtime.segmentation import match_heel_strikes
 from pdckd.schema import ACTIVITIES, SEQ_LEN
-from runtime_fixtures import artifacts
 
 TOL = 0.100  # s, matching window
 
@@ -26,8 +25,8 @@ def streams():
 
 
 @pytest.fixture(scope="module")
-def est():
-    return TorqueEstimator(artifacts(16), threads=1)
+def est(tiny_artifacts):
+    return TorqueEstimator(tiny_artifacts, threads=1)
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,11 @@ import pytest
 
 from pdckd import schema
 from pdckd.runtime import InvalidInputError, ModelLoadError, StepModel, TorqueEstimator
-from runtime_fixtures import artifacts
 
 
 @pytest.fixture(scope="module")
-def step():
-    return StepModel(artifacts(16))
+def step(tiny_artifacts):
+    return StepModel(tiny_artifacts)
 
 
 def _cycle(seed=0):
@@ -20,10 +19,10 @@ def _cycle(seed=0):
     return rng.normal(0, 2, (schema.SEQ_LEN, schema.N_CHANNELS)).astype(np.float32)
 
 
-def test_rolled_step_model_equals_the_cycle_model(step):
+def test_rolled_step_model_equals_the_cycle_model(step, tiny_artifacts):
     x = _cycle()
     # step GRU (seq length 1, state carried) vs the sequence GRU op: same maths, float rounding
-    np.testing.assert_allclose(step.run(x), TorqueEstimator(artifacts(16)).predict(x), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(step.run(x), TorqueEstimator(tiny_artifacts).predict(x), rtol=1e-4, atol=1e-5)
     assert (step.layers, step.hidden) == (1, 16)
 
 
@@ -51,12 +50,11 @@ def test_batched_step_and_input_errors(step):
         step.step(np.full(24, np.nan, np.float32), step.initial_state(1))
 
 
-def test_step_model_needs_a_state_entry(tmp_path):
+def test_step_model_needs_a_state_entry(copied_artifacts):
     import json
 
-    from runtime_fixtures import copy_artifacts
 
-    d = copy_artifacts(tmp_path)
+    d = copied_artifacts
     m = json.loads((d / "manifest.json").read_text())
     del m["models"]["step"]["state"]
     (d / "manifest.json").write_text(json.dumps(m))

@@ -1,6 +1,6 @@
 """StreamingEstimator: chunking invariance, cycles equal predict, faults reset and are reported,
 bounded memory, per-sample step mode. (Heel-strike accuracy on the synthetic gait streams:
-test_runtime_segmentation.py.)"""
+tests/runtime/test_segmentation.py.)"""
 
 from __future__ import annotations
 
@@ -13,16 +13,15 @@ from pdckd import schema
 from pdckd.runtime import InvalidInputError, StreamConfig, StreamingEstimator, TorqueEstimator
 from pdckd.runtime.steps import StepsModel, run_tapes
 from pdckd.runtime.phase_stepper import PhaseStepper
-from runtime_fixtures import artifacts, toy_stream
 
 
 @pytest.fixture(scope="module")
-def est() -> TorqueEstimator:
-    return TorqueEstimator(artifacts(16), threads=1)
+def est(tiny_artifacts) -> TorqueEstimator:
+    return TorqueEstimator(tiny_artifacts, threads=1)
 
 
 @pytest.fixture(scope="module")
-def stream():
+def stream(toy_stream):
     return toy_stream(30.0)
 
 
@@ -124,7 +123,7 @@ def test_faults_reset_segmentation_and_are_reported(est, stream, kind, chunk):
     assert se.counts["resets"] >= 1
 
 
-def test_implausible_cycle_is_reported_not_emitted(est):
+def test_implausible_cycle_is_reported_not_emitted(est, toy_stream):
     t, x, _ = toy_stream(12.0)
     stand = (t > 5.0) & (t < 8.5)  # subject stands still: no swing peak for 3.5 s
     x = x.copy()
@@ -153,7 +152,7 @@ def test_push_rejects_malformed_arrays(est):
     assert r.cycles == [] and se.counts["samples"] == 1
 
 
-def test_memory_is_bounded(est):
+def test_memory_is_bounded(est, toy_stream):
     """Minutes of stream, with faults, at constant memory: the ring buffer is the only store."""
     t, x, _ = toy_stream(60.0, seed=3)
     x[3000:3020] = np.nan
@@ -176,9 +175,9 @@ def test_memory_is_bounded(est):
 
 
 # ---- per-sample mode ------------------------------------------------------------------------------
-def test_phase_stepper_equals_whole_cycle_model_when_the_duration_is_known(est, stream):
+def test_phase_stepper_equals_whole_cycle_model_when_the_duration_is_known(est, stream, tiny_artifacts):
     t, x, truth = stream
-    steps = StepsModel(artifacts(16))
+    steps = StepsModel(tiny_artifacts)
     t0, t1 = truth[3], truth[4]
     ps = PhaseStepper(steps, schema.SEQ_LEN, max_cycle_s=2.0, initial_cycle_s=t1 - t0)
     ps.trace = []
@@ -234,7 +233,7 @@ def test_per_sample_mode_gives_an_output_for_every_sample_after_the_first_heel_s
         assert np.median(err) <= 0.02 * span and err.max() <= 0.15 * span, (c.index, np.median(err) / span, err.max() / span)
 
 
-def test_plausibility_limits_are_configurable(est):
+def test_plausibility_limits_are_configurable(est, toy_stream):
     t, x, _ = toy_stream(8.0)  # 1.1 s strides
     cfg = StreamConfig(min_cycle_s=0.5, max_cycle_s=1.0)
     _, cycles, events, hs = _run(est, t, x, [40] * 200, config=cfg)

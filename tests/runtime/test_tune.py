@@ -5,13 +5,12 @@ from __future__ import annotations
 import json
 
 from pdckd.runtime.tune import main
-from runtime_fixtures import artifacts
 
 
-def test_tune_measures_every_setting_for_cycle_and_step_models(tmp_path, capsys):
+def test_tune_measures_every_setting_for_cycle_and_step_models(tmp_path, capsys, tiny_artifacts):
     for variant in ("fp32", "step", "steps"):
         out = tmp_path / f"{variant}.json"
-        assert main([str(artifacts(16)), "--variant", variant, "--repeats", "3", "--json", str(out)]) == 0
+        assert main([str(tiny_artifacts), "--variant", variant, "--repeats", "3", "--json", str(out)]) == 0
         rows = json.loads(out.read_text())
         assert [r["setting"] for r in rows] == ["default", "intra_op_threads=2", "allow_spinning=1",
                                                 "graph_optimization=basic", "graph_optimization=disable",

@@ -18,14 +18,14 @@ import pytest
 from onnx import external_data_helper, helper, numpy_helper
 
 from pdckd import schema
+from pdckd.paths import SHIPPED_MODELS
 from pdckd.runtime import ModelLoadError, StepModel, StepsModel, TorqueEstimator
 from pdckd.runtime.manifest import resolve, sha256_file
 from pdckd.runtime.modelbytes import WireError, external_tensors
 from pdckd.runtime.session import DEFAULT, make_session
 from pdckd.runtime.steps import run_tapes
-from runtime_fixtures import artifacts, copy_artifacts
 
-SHIPPED = Path(__file__).resolve().parent.parent / "models"
+SHIPPED = SHIPPED_MODELS
 
 
 def _onnx_external(model: onnx.ModelProto) -> list[str]:
@@ -73,8 +73,8 @@ def test_walker_rejects_truncated_bytes():
         external_tensors(data[: len(data) // 2])
 
 
-def test_estimator_refuses_a_model_with_external_data(tmp_path):
-    d = copy_artifacts(tmp_path)
+def test_estimator_refuses_a_model_with_external_data(copied_artifacts):
+    d = copied_artifacts
     m = onnx.load(str(d / "student.onnx"))
     onnx.save_model(m, str(d / "student.onnx"), save_as_external_data=True, location="student.onnx.data",
                     size_threshold=0)
@@ -85,10 +85,10 @@ def test_estimator_refuses_a_model_with_external_data(tmp_path):
         TorqueEstimator(d, variant="fp32")
 
 
-def test_session_is_built_from_the_verified_bytes_not_the_path(tmp_path):
+def test_session_is_built_from_the_verified_bytes_not_the_path(copied_artifacts):
     """Swap the file between verification and session creation: the session must still run the
     verified model (it never reopens the path)."""
-    d = copy_artifacts(tmp_path)
+    d = copied_artifacts
     _, mf = resolve(d, "fp32")
     other = onnx.load(str(d / "student.onnx"))
     w = next(i for i in other.graph.initializer if i.name.endswith("head.bias") or "bias" in i.name)
@@ -123,10 +123,10 @@ def test_every_onnx_carries_its_contract_in_metadata_props():
         assert meta["pdckd.source_checkpoint_sha256"] == sha256_file(SHIPPED / "student.pt")
 
 
-def test_steps_model_rows_equal_the_step_model_bitwise():
+def test_steps_model_rows_equal_the_step_model_bitwise(tiny_artifacts):
     """Ragged rows, some from a carried state, some from zero, several runs carrying the state ==
     one step-model call per step (rtol = atol = 0: same GRU op and weights, rows independent)."""
-    d = artifacts(16)
+    d = tiny_artifacts
     steps, step = StepsModel(d), StepModel(d)
     rng = np.random.default_rng(3)
     tapes = [steps.tape() for _ in range(4)]
@@ -151,8 +151,8 @@ def test_steps_model_rows_equal_the_step_model_bitwise():
             assert np.array_equal(tp.h, hs[k][:, 0]), (run, k)
 
 
-def test_old_manifest_is_refused_with_the_reexport_command(tmp_path):
-    d = Path(shutil.copytree(artifacts(16), tmp_path / "a"))
+def test_old_manifest_is_refused_with_the_reexport_command(tmp_path, tiny_artifacts):
+    d = Path(shutil.copytree(tiny_artifacts, tmp_path / "a"))
     man = json.loads((d / "manifest.json").read_text())
     man["format_version"] = 1
     for k in ("full_scale", "input_stats"):
