@@ -5,7 +5,10 @@ previous content — never a truncated mix, even when the process is killed mid-
 fills. Each writer creates a temporary file *in the destination's folder* (a rename is atomic only
 within one file system), writes, flushes and fsyncs it (so the rename cannot reach the disk before
 the bytes after a power loss), then ``os.replace``-s it over the destination. On any exception the
-temporary file is removed and the exception propagates. Parent folders are created.
+temporary file is removed and the exception propagates. Parent folders are created. The file gets
+the mode a plain ``open(path, "w")`` would give it (an existing destination's mode, else 0666 less
+the umask), not ``mkstemp``'s private 0600: an exported ``manifest.json`` must stay readable by the
+gateway's service account.
 
 Writers for numpy archives, torch checkpoints and matplotlib figures take the object and call its own
 save method on the open temporary file; numpy and torch are imported inside those functions only, so
@@ -43,6 +46,7 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> 
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, _mode_for(path))
         with os.fdopen(fd, "wb") as f:
             write(f)
             f.flush()
@@ -52,6 +56,26 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> 
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _mode_for(path: Path) -> int:
+    """The permission bits ``path`` keeps (it exists) or would get from ``open`` (umask applied)."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        return 0o666 & ~_umask()
+
+
+def _umask() -> int:
+    # os.umask can only be read by setting it; done once per process, at first use
+    global _UMASK
+    if _UMASK is None:
+        _UMASK = os.umask(0o022)
+        os.umask(_UMASK)
+    return _UMASK
+
+
+_UMASK: int | None = None
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
@@ -109,8 +133,7 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
     return atomic_write(path, lambda f: torch.save(obj, f))
 
 
-def atomic_savefig(fig: Any, path: str | os.PathLike, **savefig_kw: Any) -> Path:
-    """``fig.savefig`` (a matplotlib Figure) to ``path`` atomically; the format follows the suffix."""
-    path = Path(path)
-    fmt = path.suffix.lstrip(".").lower() or "png"
-    return atomic_write(path, lambda f: fig.savefig(f, format=fmt, **savefig_kw))
+def atomic_savefig(fig: Any, path: str | os.PathLike, *, format: str = "png", **savefig_kw: Any) -> Path:
+    """``fig.savefig`` (a matplotlib Figure) to ``path`` atomically, as ``format`` (PNG unless told:
+    the file's name does not choose it, so ``--png out.plot`` still writes a PNG)."""
+    return atomic_write(path, lambda f: fig.savefig(f, format=format, **savefig_kw))

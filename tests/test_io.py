@@ -66,3 +66,26 @@ def test_imports_the_standard_library_only():
             "print(sorted(heavy & set(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_written_files_get_opens_mode_not_mkstemps(tmp_path):
+    """mkstemp makes 0600; a manifest a gateway's service account cannot read is a broken export."""
+    import os
+
+    umask = os.umask(0o022)
+    os.umask(umask)
+    new = io.atomic_write_text(tmp_path / "new.json", "{}")
+    assert new.stat().st_mode & 0o777 == 0o666 & ~umask
+    kept = tmp_path / "kept.json"
+    kept.write_text("old")
+    kept.chmod(0o640)
+    io.atomic_write_text(kept, "new")
+    assert kept.stat().st_mode & 0o777 == 0o640 and kept.read_text() == "new"
+
+
+def test_figures_are_png_whatever_the_name(tmp_path):
+    plt = pytest.importorskip("matplotlib.pyplot")
+    fig, ax = plt.subplots()
+    out = io.atomic_savefig(fig, tmp_path / "bench.plot", dpi=30)  # a name matplotlib has no format for
+    plt.close(fig)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

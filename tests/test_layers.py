@@ -143,6 +143,11 @@ WRITERS = {
     ".write_bytes": "a non-atomic byte write",
     "torch.save": "a checkpoint write",
     "np.savez": "an archive write",
+    "np.save": "an array write",
+    "os.rename": "a rename",
+    "shutil.copy": "a non-atomic copy",
+    "shutil.copy2": "a non-atomic copy",
+    "shutil.copyfile": "a non-atomic copy",
     ".savefig": "a figure write",
     "open(w)": "a file opened for writing",
 }
@@ -159,7 +164,7 @@ def _write_calls(path: Path):
         f = node.func
         if isinstance(f, ast.Attribute):
             owner = f.value.id if isinstance(f.value, ast.Name) else None
-            if (owner, f.attr) in (("os", "replace"), ("tempfile", "mkstemp"), ("torch", "save"), ("np", "savez")):
+            if f"{owner}.{f.attr}" in WRITERS:
                 yield f"{owner}.{f.attr}", node.lineno
             elif f.attr in ("write_text", "write_bytes", "savefig"):
                 yield f".{f.attr}", node.lineno
@@ -169,14 +174,29 @@ def _write_calls(path: Path):
                 yield "open(w)", node.lineno
 
 
-def test_files_are_written_only_through_pdckd_io():
+def _bad_writes(modules: dict[str, Path], root: Path = REPO_ROOT) -> list[str]:
     bad = []
-    for p in MODULES.values():
-        rel = p.relative_to(REPO_ROOT).as_posix()
+    for p in modules.values():
+        rel = p.relative_to(root).as_posix()
         for what, line in _write_calls(p):
             if what not in ALLOWED.get(rel, set()):
                 bad.append(f"{rel}:{line}: {what} ({WRITERS[what]}): use pdckd.io")
-    assert bad == []
+    return bad
+
+
+def test_files_are_written_only_through_pdckd_io():
+    assert _bad_writes(MODULES) == []
+
+
+def test_the_writer_rule_sees_each_kind_of_write(tmp_path):
+    src = tmp_path / "pdckd" / "x.py"
+    src.parent.mkdir()
+    src.write_text("import os, shutil, torch\nimport numpy as np\n"
+                   "def f(p, fig, a):\n    os.replace(p, p)\n    shutil.copy2(p, p)\n    torch.save(a, p)\n"
+                   "    np.savez(p, a=a)\n    p.write_text('x')\n    fig.savefig(p)\n    open(p, 'w')\n"
+                   "    open(p)\n    'a'.replace('a', 'b')\n")  # the last two read or are str methods: not writes
+    found = sorted(w.split(": ")[1].split(" (")[0] for w in _bad_writes({"pdckd.x": src}, tmp_path))
+    assert found == sorted(["os.replace", "shutil.copy2", "torch.save", "np.savez", ".write_text", ".savefig", "open(w)"])
 
 
 def _literal_homes(text: str) -> list[str]:

@@ -159,12 +159,12 @@ def stream_main(argv: list[str]) -> int:
 
     try:
         streams = load_or_generate(args.size, args.seed, None, progress=False)[0].streams
+        s = streams[args.stream % len(streams)]
+        n = min(s.t.shape[0], int(round(args.seconds * SAMPLE_RATE_HZ)))
+        write_csv(args.out, s.t[:n] - s.t[0], s.imu[:n], CHANNELS)
     except (PdckdError, OSError) as e:
         print(f"pdckd-data stream: error: {e}", file=sys.stderr)
         return 2
-    s = streams[args.stream % len(streams)]
-    n = min(s.t.shape[0], int(round(args.seconds * SAMPLE_RATE_HZ)))
-    write_csv(args.out, s.t[:n] - s.t[0], s.imu[:n], CHANNELS)
     print(f"wrote {args.out} ({n} samples, {n / SAMPLE_RATE_HZ:.1f} s of stream {args.stream % len(streams)})")
     return 0
 

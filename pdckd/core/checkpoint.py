@@ -82,7 +82,10 @@ def read_checkpoint_hashed(path: str | os.PathLike, *, expect_format: str = FORM
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found")
-    raw = path.read_bytes()
+    try:
+        raw = path.read_bytes()
+    except OSError as e:  # unreadable (permissions, a directory, I/O error): bad input, named
+        raise CheckpointError(f"{path}: cannot read the checkpoint: {e.strerror or e}") from e
     if not raw:
         raise CheckpointError(f"{path}: checkpoint is empty (0 bytes)")
     if not zipfile.is_zipfile(io.BytesIO(raw)):
@@ -146,7 +149,13 @@ def load_teacher(path: str | os.PathLike) -> tuple[Teacher, dict[str, Any]]:
             that do not fit the config; the message names the file.
     """
     ckpt = read_checkpoint(path, expect_format=TEACHER_FORMAT)
-    return _build(Teacher, TeacherConfig, ckpt, path), ckpt
+    return teacher_from_checkpoint(ckpt, path), ckpt
+
+
+def teacher_from_checkpoint(ckpt: dict[str, Any], path: str | os.PathLike = "<checkpoint>") -> Teacher:
+    """The Teacher (eval mode) of a checkpoint dict already read by :func:`read_checkpoint`; lets a
+    caller check the dict's ``teacher_key``/``data`` before building a 2 M-parameter model."""
+    return _build(Teacher, TeacherConfig, ckpt, path)
 
 
 def _build(cls, cfg_cls, ckpt: dict[str, Any], path) -> Any:

@@ -43,7 +43,13 @@ from pdckd.schema import CHANNELS
 from . import distributed as dist
 from . import losses as L
 from .augment import augment_imu
-from .checkpoint import load_teacher, save_student, save_teacher
+from .checkpoint import (
+    TEACHER_FORMAT,
+    read_checkpoint,
+    save_student,
+    save_teacher,
+    teacher_from_checkpoint,
+)
 from .config import TrainConfig
 from .device import amp_enabled
 from .fisher import teacher_fisher_diag
@@ -224,12 +230,12 @@ def _load_teacher(path: Path, key: str, fp: str) -> tuple[Teacher | None, str]:
     """(teacher, why) — the teacher at ``path`` if it was trained under ``key`` on data ``fp``."""
     if not path.exists():
         return None, f"{path}: no such file"
-    t, ck = load_teacher(path)
-    if ck.get("teacher_key") != key:
+    ck = read_checkpoint(path, expect_format=TEACHER_FORMAT)
+    if ck.get("teacher_key") != key:  # checked before building: another version's teacher is skipped, not fatal
         return None, f"{path}: trained under teacher key {ck.get('teacher_key')}, this run needs {key}"
     if ck.get("data") != fp:
         return None, f"{path}: trained on data {ck.get('data')}, this run uses {fp}"
-    return t, f"{path}: teacher key {key} and data {fp} match"
+    return teacher_from_checkpoint(ck, path), f"{path}: teacher key {key} and data {fp} match"
 
 
 def _sync_batchnorm(teacher: Teacher, device: torch.device) -> nn.Module:

@@ -2,7 +2,9 @@
 
 Public API (imported lazily, so ``import pdckd.export`` stays cheap)::
 
-    run_export(checkpoint, out, cycles, cfg=ExportConfig(), data_desc=None) -> ExportResult
+    run_export(checkpoint, out, data=None, cfg=ExportConfig(), data_desc=None, data_options=None)
+        -> ExportResult                          data: GaitCycles, a spec ("synthetic", a path) or
+                                                 None (the data the checkpoint names)
     ExportConfig, Budget                         frozen configs (options, pass/fail limits)
     FoldedStudent, StepStudent, fold_head         the adapter fold (exact algebra)
     build_matmul_gru                             the GRU as MatMul ops (quantisable)

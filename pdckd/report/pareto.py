@@ -43,7 +43,6 @@ import argparse
 import json
 import logging
 import math
-import shutil
 import sys
 import tempfile
 import time
@@ -54,6 +53,7 @@ import numpy as np
 from pdckd import timing
 from pdckd.bench.backends import OrtRunner, make_inputs
 from pdckd.bench.machine import load_average, machine_record
+from pdckd.io import atomic_copy
 
 from .errors import ParetoError
 
@@ -113,7 +113,7 @@ def train_fronts(hiddens: list[int], variants: list[str], seeds: list[int], pres
         if teacher is not None:
             src = _teacher_of(teacher)
             if src is not None and not (d / "teacher.pt").exists() and src != d / "teacher.pt":
-                shutil.copy2(src, d / "teacher.pt")
+                atomic_copy(src, d / "teacher.pt")
         if _finished(d, cfg.run_key()):
             log.info("%s: reusing finished run", d)
         else:
