@@ -131,7 +131,7 @@ def run_done(out: Path, spec: RunSpec, fingerprint: str) -> bool:
     fp = read_json(m).get("data_fingerprint")
     if fp != fingerprint:
         raise ReportError(f"{m}: run {spec.name} was trained on data {fp}, this report uses {fingerprint}; "
-                          "use another --out for other data")
+                          "use another output directory (pdckd-report --out) for other data")
     return True
 
 
