@@ -225,14 +225,9 @@ def load_student_module(checkpoint: Path):
     return model
 
 
-def load_teacher(checkpoint: Path):
-    """(teacher module in eval mode, the checkpoint dict) from one read of the file."""
-    from pdckd.core.checkpoint import load_teacher as _load
-
-    return _load(checkpoint)
-
-
 def load_teacher_module(checkpoint: Path):
+    from pdckd.core.checkpoint import load_teacher
+
     return load_teacher(checkpoint)[0]
 
 

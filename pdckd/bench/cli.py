@@ -140,10 +140,9 @@ def resolve_inputs(model: Path | None, checkpoint: Path | None, teacher: Path | 
 
 def run_bench(args, *, progress=None) -> tuple[dict, dict]:
     """The whole single-run bench: returns (document, batch-1 samples). No gate, no output files."""
-    from pdckd.core.checkpoint import load_student
+    from pdckd.core.checkpoint import load_student, load_teacher
 
     from . import costs, harness, targets
-    from .backends import load_teacher
 
     model, ckpt, teacher, notes = resolve_inputs(args.model, args.checkpoint, args.teacher)
     for n in notes:

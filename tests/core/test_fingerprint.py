@@ -9,10 +9,14 @@ from dataclasses import replace
 import numpy as np
 
 from pdckd.core.config import make_config
+from pdckd.core.train import _load_teacher
 from pdckd.data import synthetic as syn
 from pdckd.data.dataset import GaitCycles
-from pdckd.data.fingerprint import data_fingerprint, synthetic_fingerprint, values_fingerprint
-from pdckd.core.train import _load_teacher
+from pdckd.data.fingerprint import (
+    data_fingerprint,
+    synthetic_fingerprint,
+    values_fingerprint,
+)
 from pdckd.paths import SHIPPED_MODELS
 
 
@@ -66,9 +70,8 @@ def test_shipped_teacher_is_reused_for_the_default_preset_on_any_machine():
 def test_shipped_student_names_the_shipped_teacher_and_the_bench_ties_them():
     """The student's stored training config (after a torch save/load round trip) hashes to the
     shipped teacher's key, so the bench can tell that its stored teacher metrics are this teacher's."""
-    from pdckd.bench.backends import load_teacher
     from pdckd.bench.costs import stored_accuracy
-    from pdckd.core.checkpoint import load_student
+    from pdckd.core.checkpoint import load_student, load_teacher
     from pdckd.core.config import teacher_key_of
 
     _, sck = load_student(SHIPPED_MODELS / "student.pt")
