@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pdckd.core.checkpoint import load_student, read_checkpoint
+from pdckd.core.checkpoint import load_student
 from pdckd.io import atomic_write_json
 from pdckd.schema import SEQ_LEN
 
@@ -47,8 +47,9 @@ def build_variants(student, d: Path, calib_x: np.ndarray, opset: int = 17) -> di
     return paths
 
 
-def sweep(checkpoint: Path, cycles, *, runs: int, threads: int, max_val: int | None, calib: int) -> dict:
-    student, _ = load_student(checkpoint)
+def sweep(checkpoint: Path, student, cycles, *, runs: int, threads: int, max_val: int | None, calib: int) -> dict:
+    """Every variant of ``student`` (loaded from ``checkpoint``, named in the record) built, verified
+    on ``cycles``' val split and timed."""
     val = cycles.select("val")
     n = len(val) if max_val is None else min(max_val, len(val))
     x, y = np.ascontiguousarray(val.x[:n]), np.ascontiguousarray(val.y[:n])
@@ -96,8 +97,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--calib-cycles", type=int, default=64)
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
     a = ap.parse_args(argv)
-    cycles, _ = resolve_cycles(read_checkpoint(a.checkpoint), a.data, size=a.size)
-    res = sweep(a.checkpoint, cycles, runs=a.runs, threads=a.threads, max_val=a.max_val_cycles, calib=a.calib_cycles)
+    student, ck = load_student(a.checkpoint)  # one read: the model and the data it names
+    cycles, _ = resolve_cycles(ck, a.data, size=a.size)
+    res = sweep(a.checkpoint, student, cycles, runs=a.runs, threads=a.threads, max_val=a.max_val_cycles, calib=a.calib_cycles)
     print(table(res))
     if a.json:
         atomic_write_json(a.json, res)
