@@ -8,7 +8,6 @@ design change: move the code to its layer instead of widening the table.
 from __future__ import annotations
 
 import ast
-import subprocess
 import sys
 from pathlib import Path
 
@@ -243,34 +242,5 @@ def test_one_owner_for_sessions_timers_and_splits():
     for fn in ("split_counts", "subject_split"):
         assert _definers(fn) == ["pdckd/data/split.py"]
 
-
-# ------------------------------------------------------------------------ the torch-free runtime
-
-_BLOCK = """
-import importlib.abc, sys
-BLOCKED = {"torch", "scipy", "onnx", "onnxscript", "matplotlib", "tqdm"}
-class Block(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in BLOCKED:
-            raise ImportError(f"blocked in this test: {name}")
-sys.meta_path.insert(0, Block())
-"""
-
-
-def test_runtime_and_base_import_with_torch_scipy_onnx_blocked(tmp_path):
-    """Every module of pdckd.runtime (the replay example included) and of the base layer imports, and
-    the replay example runs its numpy-only demo, in an interpreter where those imports fail."""
-    mods = sorted(m for m in MODULES if _part(m) in ("runtime", "base"))
-    code = _BLOCK + f"""
-import importlib
-for m in {mods!r}:
-    importlib.import_module(m)
-from pdckd.runtime.replay import main
-assert main(["--write-demo", {str(tmp_path / 'demo.csv')!r}, "--seconds", "2"]) == 0
-assert not (BLOCKED & {{k.split(".")[0] for k in sys.modules}}), sorted(sys.modules)
-print("ok", len({mods!r}))
-"""
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.split()[-2:] == ["ok", str(len(mods))]
-    assert len((tmp_path / "demo.csv").read_text().splitlines()) == 1 + 400  # 2 s at 200 Hz
+# The torch-free runtime (every runtime and base module imports, and runs, with torch, scipy, onnx,
+# matplotlib, tqdm, pdckd.data and pdckd.export blocked): tests/runtime/test_notorch.py.
