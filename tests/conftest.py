@@ -1,6 +1,8 @@
 """Fixtures shared by every test folder.
 
 * ``_one_torch_thread`` (autouse): torch pinned to one intra-op thread for each test, restored after.
+* ``wheel``: the package built as a wheel (``pip wheel``) from a copy of the source tree, once per
+  session, for the install tests (``tests/test_wheel.py``, ``tests/runtime/test_gateway_install.py``).
 * ``make_tiny_model`` / ``tiny_checkpoint`` / ``tiny_artifacts``: the one tiny trained Student
   (hidden 16, ~1 s of training on learnable cycles), saved with ``pdckd.core.checkpoint.save_student``
   and exported with the real export pipeline (``pdckd.export.pipeline.run_export``), so the export,
@@ -162,3 +164,35 @@ def tiny_artifacts(tiny_checkpoint, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("tiny-artifacts") / "artifacts"
     with _torch_threads(torch, 1):
         return _export_tiny(tiny_checkpoint.ckpt, GaitCycles.load(tiny_checkpoint.data), out)
+
+
+#: what a source distribution of the package holds: the folders pyproject.toml maps and its metadata
+SOURCE_TREE = ("pdckd", "export", "runtime", "bench", "pyproject.toml", "README.md")
+
+
+@pytest.fixture(scope="session")
+def wheel(tmp_path_factory) -> Path:
+    """The wheel ``pip wheel --no-deps`` builds from a copy of the sources (no egg-info, no caches,
+    so a file only the checkout has cannot leak in). Building uses pip's isolated build environment,
+    which needs setuptools from the configured index: skipped, saying so, where none is reachable."""
+    import os
+    import shutil
+    import subprocess
+
+    from pdckd.paths import REPO_ROOT
+
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "src"
+    src.mkdir()
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
+    for name in SOURCE_TREE:
+        p = REPO_ROOT / name
+        (shutil.copytree(p, src / name, ignore=ignore) if p.is_dir() else shutil.copy2(p, src / name))
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--disable-pip-version-check", "--no-deps",
+                        "-w", str(tmp / "dist"), str(src)], capture_output=True, text=True, timeout=300, env=env)
+    if r.returncode and "No matching distribution" in r.stderr:
+        pytest.skip(f"pip cannot obtain setuptools for the build here: {r.stderr.strip()[-300:]}")
+    assert r.returncode == 0, r.stderr
+    (whl,) = (tmp / "dist").glob("pdckd-*.whl")
+    return whl

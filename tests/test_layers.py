@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import ast
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
 
 from pdckd.paths import REPO_ROOT
 
-PKG = REPO_ROOT / "pdckd"
+#: package name -> source folder, as pyproject.toml's package-dir maps them (the card's top level:
+#: the core in pdckd/, export/, runtime/ and bench/ beside it)
+PACKAGE_DIR = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["package-dir"]
 
 #: layer of each top-level part; a module may import only its own layer and those below
 LAYER = {"base": 1, "runtime": 2, "data": 3, "core": 3, "export": 4, "bench": 5, "report": 6, "cli": 7}
@@ -23,12 +26,15 @@ BASE = {"pdckd", "pdckd.errors", "pdckd.io", "pdckd.paths", "pdckd.schema", "pdc
 
 
 def _modules() -> dict[str, Path]:
+    """Every module of the package, named by its import name (a mapped folder's files under its package)."""
     out = {}
-    for p in sorted(PKG.rglob("*.py")):
-        parts = list(p.relative_to(REPO_ROOT).with_suffix("").parts)
-        if parts[-1] == "__init__":
-            parts = parts[:-1]
-        out[".".join(parts)] = p
+    for pkg, folder in PACKAGE_DIR.items():
+        root = REPO_ROOT / folder
+        for p in sorted(root.rglob("*.py")):
+            parts = pkg.split(".") + list(p.relative_to(root).with_suffix("").parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = p
     return out
 
 
@@ -151,7 +157,7 @@ WRITERS = {
     "open(w)": "a file opened for writing",
 }
 #: the staging directory of the export is a different job (whole-directory swap: pdckd.export.outdir)
-ALLOWED = {"pdckd/io.py": set(WRITERS), "pdckd/export/outdir.py": {"os.replace"},
+ALLOWED = {"pdckd/io.py": set(WRITERS), "export/outdir.py": {"os.replace"},
            # a job's log.txt grows while the job runs (it is read for the failure tail): a stream, not a result
            "pdckd/report/jobs.py": {"open(w)"}}
 
@@ -207,8 +213,8 @@ def _literal_homes(text: str) -> list[str]:
 @pytest.mark.parametrize("literal, home", [
     ("pdckd-teacher", "pdckd/core/checkpoint.py"),  # the teacher checkpoint format
     ("pdckd-student", "pdckd/core/checkpoint.py"),  # the student checkpoint format
-    ("pdckd-onnx", "pdckd/runtime/manifest.py"),  # the manifest format (the exporter imports it)
-    ("manifest.json", "pdckd/runtime/manifest.py"),
+    ("pdckd-onnx", "runtime/manifest.py"),  # the manifest format (the exporter imports it)
+    ("manifest.json", "runtime/manifest.py"),
 ])
 def test_each_format_is_named_in_one_module(literal, home):
     assert _literal_homes(literal) == [home]
@@ -236,8 +242,8 @@ def _definers(name: str) -> list[str]:
 
 
 def test_one_owner_for_sessions_timers_and_splits():
-    assert _callers("InferenceSession") == ["pdckd/runtime/session.py"]  # settings applied in one place
-    assert _callers("SessionOptions") == ["pdckd/runtime/session.py"]
+    assert _callers("InferenceSession") == ["runtime/session.py"]  # settings applied in one place
+    assert _callers("SessionOptions") == ["runtime/session.py"]
     assert _attribute_users("perf_counter_ns") == ["pdckd/timing.py"]  # the one latency clock
     for fn in ("split_counts", "subject_split"):
         assert _definers(fn) == ["pdckd/data/split.py"]

@@ -21,11 +21,12 @@ def test_import_pdckd_and_runtime_never_loads_torch():
 
 def test_mapped_packages_resolve_to_their_folders():
     out = _run("""
-        import pdckd.export, pdckd.runtime, pdckd.bench, pathlib
+        import pdckd, pdckd.export, pdckd.runtime, pdckd.bench, pathlib
+        top = pathlib.Path(pdckd.__file__).parent.parent  # the checkout (an editable install)
         for m in (pdckd.export, pdckd.runtime, pdckd.bench):
-            print(pathlib.Path(m.__file__).parent.name)
+            print(pathlib.Path(m.__file__).parent.relative_to(top))
     """)
-    assert out.split() == ["export", "runtime", "bench"]
+    assert out.split() == ["export", "runtime", "bench"]  # top-level folders beside pdckd/, not inside it
 
 
 def test_channel_layout():

@@ -53,7 +53,7 @@ missing entry or a bad value is a ``DataError`` naming the map file and the key)
     rules = [["normal_walk", "treadmill"], ["stairs_\\d+_up", "stair_ascent"]]
     # (layout "camargo": source = "labels", table/column of the label table, [activity.labels.<mode>])
 
-    [calibration]                   # optional: sensor-to-segment calibration per trial (pdckd/runtime/calibration.py)
+    [calibration]                   # optional: sensor-to-segment calibration per trial (runtime/calibration.py)
     standing = [0.0, 1.0]           # s from the trial's start: quiet standing
     walking = [1.0, 8.0]            # s: level walking
 """

@@ -2,9 +2,9 @@
 the package alone (no torch, scipy, onnx), running the README's runtime example end to end.
 
 The venv gets numpy and onnxruntime through pip (whatever index pip is configured with; here a
-local one) and the package from a copy of the sources with ``--no-deps``, so nothing the dev
-environment has can leak in (no ``--system-site-packages``). Measured here: ~10-15 s, so not
-behind the slow marker.
+local one) and the package as a built wheel (the session fixture ``wheel`` of ``tests/conftest.py``
+builds it from a copy of the sources) with ``--no-deps``, so nothing the dev environment has can leak in (no
+``--system-site-packages``). Measured here: ~10-15 s, so not behind the slow marker.
 """
 
 from __future__ import annotations
@@ -36,15 +36,9 @@ def _run(cmd, cwd: Path, env: dict, timeout: float = 300) -> subprocess.Complete
 
 
 @pytest.fixture(scope="module")
-def gateway(tmp_path_factory):
+def gateway(tmp_path_factory, wheel):
     """(venv bin dir, working directory holding a copy of models/, env)."""
     tmp = tmp_path_factory.mktemp("gateway")
-    src = tmp / "src"
-    src.mkdir()
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info")
-    shutil.copytree(ROOT / "pdckd", src / "pdckd", ignore=ignore)  # export, runtime, bench live inside it
-    for f in ("pyproject.toml", "README.md"):
-        shutil.copy2(ROOT / f, src / f)
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV"))}
     venv = tmp / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=120)
@@ -53,7 +47,7 @@ def gateway(tmp_path_factory):
     if r.returncode and re.search(r"No matching distribution|Could not find a version", r.stderr):
         pytest.skip(f"pip cannot obtain numpy/onnxruntime here (no index reachable): {r.stderr.strip()[-300:]}")
     assert r.returncode == 0, r.stderr
-    r = _run([*pip, "--no-deps", str(src)], tmp, env)
+    r = _run([*pip, "--no-deps", str(wheel)], tmp, env)
     assert r.returncode == 0, r.stderr
     work = tmp / "work"
     (work / "models").mkdir(parents=True)

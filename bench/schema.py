@@ -19,7 +19,7 @@ Top level (all keys required; ``null`` where stated)::
     parity_manifest   the manifest's "parity" object, or null without a model directory
     targets           [{name, target, measured|null, unit, met|null, note}]
     gate              null, or {baseline, threshold, threshold_basis, passed, metrics: [...]}
-    per_sample        (optional; absent with --no-gateway) one wearer's per-sample path, old vs new (pdckd/bench/multi.py)
+    per_sample        (optional; absent with --no-gateway) one wearer's per-sample path, old vs new (bench/multi.py)
     multi_wearer      (optional) N = 1, 8, 32, 128 wearers: model calls and end to end, batched vs separate
     accuracy          (optional) teacher vs student test R²/RMSE stored in the student checkpoint,
                       {status "ok"|"skipped"|"mismatch", reason?, joints, student, teacher} (costs.stored_accuracy)

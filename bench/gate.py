@@ -29,7 +29,7 @@ did for fp32, step and runtime (int8: about the same), and p90 strayed by far th
 (measured: docs/results/2026-12-17_docstring_measurements.md#pdckdbenchgate).
 Thresholds are per metric (noise.py), each derived from that metric's own measured worst
 deviation and stored, with the noise record it came from, in the committed baseline
-(pdckd/bench/baseline.json). The int8 threshold is the widest: its MatMul/Scan graph of many
+(bench/baseline.json). The int8 threshold is the widest: its MatMul/Scan graph of many
 small ops suffered most from co-running jobs.
 """
 

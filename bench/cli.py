@@ -59,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, default=None, help="write the result document (schema pdckd-bench v1) here")
     p.add_argument("--png", type=Path, default=None, help="write the latency-distribution plot here")
     p.add_argument("--check", nargs="?", const="default", default=None, metavar="BASELINE",
-                   help="gate against a baseline of in-run ratios (no value: the committed pdckd/bench/baseline.json); "
+                   help="gate against a baseline of in-run ratios (no value: the committed bench/baseline.json); "
                         "exit 1 on a regression")
     p.add_argument("--write-baseline", type=Path, default=None, metavar="PATH",
                    help="write this run's gate ratios as a baseline (prefer `pdckd-bench noise --write-baseline`)")
