@@ -142,6 +142,35 @@ class ChainMotion:
                             f"omega {self.omega.shape}, alpha {self.alpha.shape}")
 
 
+    def lowpassed(self, fs: float, cutoff_hz: float | None = None) -> "ChainMotion":
+        """The motion as a motion-capture pipeline sees it: every array through :func:`lowpass`
+        (linear and time-invariant, so the filtered rates stay the rates of the filtered angles)."""
+        f = lambda a: lowpass(a, fs, cutoff_hz)
+        return ChainMotion(f(self.hip_acc), f(self.phi), f(self.omega), f(self.alpha))
+
+
+#: cut-off (Hz) of the labels' pipeline: kinematics and ground force low-passed alike before inverse
+#: dynamics, as labs do — 6 Hz is Winter's residual-analysis choice for walking kinematics (Winter 2009,
+#: Biomechanics and Motor Control of Human Movement, 4th ed., §3.4), and one cut-off for both inputs
+#: avoids the impact artefacts that mismatched cut-offs put into the moments (Kristianslund, Krosshaug
+#: & van den Bogert 2012, J Biomech 45:666). Real joint-moment curves carry little power above it.
+LABEL_CUTOFF_HZ = 6.0
+
+
+def lowpass(x: np.ndarray, fs: float, cutoff_hz: float | None = None) -> np.ndarray:
+    """Zero-lag 4th-order Butterworth along axis 0: a 2nd-order filter run forward and back, its
+    design cut-off raised by Winter's correction 1/0.802 so that the two passes together are -3 dB at
+    ``cutoff_hz`` (default :data:`LABEL_CUTOFF_HZ`)."""
+    from scipy.signal import butter, sosfiltfilt
+
+    fc = LABEL_CUTOFF_HZ if cutoff_hz is None else float(cutoff_hz)
+    if not 0 < fc < 0.4 * fs:
+        raise DataError(f"low-pass cut-off must be in (0, {0.4 * fs:g}) Hz at fs = {fs:g} Hz, got {fc}")
+    correction = (2 ** 0.5 - 1) ** 0.25  # 0.802 for two passes of a 2nd-order filter
+    sos = butter(2, fc / correction / (fs / 2), output="sos")
+    return sosfiltfilt(sos, np.asarray(x, dtype=np.float64), axis=0)
+
+
 @dataclass(frozen=True)
 class JointLoads:
     """Internal joint loads from inverse dynamics, each exerted by the proximal on the distal segment."""

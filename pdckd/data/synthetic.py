@@ -71,7 +71,7 @@ from .split import split_counts, split_labels
 log = logging.getLogger(__name__)
 
 #: bump when the generator's output changes for a given config (invalidates caches)
-GENERATOR_VERSION = 3
+GENERATOR_VERSION = 4
 LEVEL_GROUND = ("level_walk", "treadmill")  # activities whose floor is level by construction
 
 
@@ -422,6 +422,11 @@ class TrialInternals:
     segments: tuple  # (pelvis, thigh, shank, foot) imu_sim.SegmentMotion
     correction: np.ndarray  # (4, 2K) deg: the trial's hip/knee/ankle/pelvis-tilt corrections (consistency solve)
     consistency: dict  # the solve's summary (GRF rms error before/after, BW; cost; steps)
+    # what the labels' inverse dynamics saw: the same, low-passed at dyn.LABEL_CUTOFF_HZ
+    lab_motion: dyn.ChainMotion
+    lab_motion_left: dyn.ChainMotion
+    lab_grf: np.ndarray  # (M, 2) N, right foot
+    lab_grf_left: np.ndarray  # (M, 2) N
 
 
 @dataclass(frozen=True)
@@ -683,18 +688,18 @@ def _terrain(name: str, cond: conditions.TrialCondition) -> tuple[float, float]:
 HIP_STRIDE_SCALE = (0.6, 1.6)
 
 
-def _stride_scale(pat: gp.ActivityPattern, subj: Subject, cond: conditions.TrialCondition, offs0, scale0,
-                  warp0, coef: np.ndarray, shift: float) -> np.ndarray:
+def _stride_scale(pat: gp.ActivityPattern, subj: Subject, cond: conditions.TrialCondition, t_mean: float, offs0,
+                  scale0, warp0, coef: np.ndarray, shift: float) -> np.ndarray:
     """``scale0`` with the hip excursion scaled so that the stride, at the pattern's (published) cadence,
     covers the target speed: walkers lengthen their strides with speed mostly by a larger hip range
     (Lelas et al. 2003). The stride length is a function of the phase alone (linear in the hip scale
     to a few %), so two walks and a secant step suffice; the speed as simulated is recorded."""
-    want = conditions.expected_stride_length(cond.speed_mps, pat.stride_time)
+    want = conditions.expected_stride_length(cond.speed_mps, t_mean)
 
     def length(k: float) -> float:
         sc = np.array([k, scale0[1], scale0[2]])
-        g = _steady_gait(pat, subj, pat.stride_time, offs0, sc, warp0, _SOLVE_SAMPLES, 1)
-        return float(_walk(g, subj, coef, shift).hip_v[:, 0].mean() * pat.stride_time)
+        g = _steady_gait(pat, subj, t_mean, offs0, sc, warp0, _SOLVE_SAMPLES, 1)
+        return float(_walk(g, subj, coef, shift).hip_v[:, 0].mean() * t_mean)
 
     k0 = float(scale0[0])
     l0, l1 = length(k0), length(1.1 * k0)
@@ -722,14 +727,19 @@ def simulate_trial_internals(cfg: SynthConfig, subj: Subject, activity: int):
     target = trial_condition(cfg, subj, activity)
     pat = gp.build_pattern(name, conditions.keypoints_for(name, target))
     terrain = _terrain(name, target)
-    t_mean = float(pat.stride_time * (subj.stride_factor if name not in LEVEL_GROUND else 1.0))
+    # level ground: the speed already scales with sqrt(height) (equal Froude number, conditions.py), and
+    # dynamic similarity scales the stride time the same way, so the stride scales with leg length
+    # (a tall walker takes longer, not faster, strides; Alexander 1989). Other activities: the subject's
+    # own cadence factor around the template's.
+    t_mean = float(pat.stride_time * (np.sqrt(subj.height / conditions.REF_HEIGHT_M) if name in LEVEL_GROUND
+                                      else subj.stride_factor))
     zero = np.zeros((_N_CORR, 2 * CORR_HARMONICS))
     if name in LEVEL_GROUND:  # stride length for the target speed at the published cadence
-        scale0 = _stride_scale(pat, subj, target, offs0, scale0, warp0, zero, 0.0)
+        scale0 = _stride_scale(pat, subj, target, t_mean, offs0, scale0, warp0, zero, 0.0)
     coef, shift, solve = consistency_solve(pat, subj, t_mean, offs0, scale0, warp0, terrain)
     if name in LEVEL_GROUND:
         # the corrections change the stride a little: aim it at the target speed once more
-        new = _stride_scale(pat, subj, target, offs0, scale0, warp0, coef, shift)
+        new = _stride_scale(pat, subj, target, t_mean, offs0, scale0, warp0, coef, shift)
         if abs(new[0] / scale0[0] - 1) > 0.01:
             scale0 = new
             coef, shift, solve = consistency_solve(pat, subj, t_mean, offs0, scale0, warp0, terrain)
@@ -756,8 +766,17 @@ def simulate_trial_internals(cfg: SynthConfig, subj: Subject, activity: int):
     # stride-level variation, one value per heel strike (none before the steady part)
     nk = knots.size
     steady_mask = (knots >= t_first - 1e-9).astype(np.float64)[:, None]
-    offs = _spline_jet(knots, offs0 + tv * steady_mask * rng.normal(0, 0.8, (nk, 3)), t)
-    scales = _spline_jet(knots, scale0 * (1 + tv * steady_mask * rng.normal(0, 0.02, (nk, 3))), t)
+    # posture per stride along the same synergy as the subjects' (a crouch c flexes the knee by c, hip and
+    # ankle by c/2: the foot stays flat and the hip over it) plus a small independent part: independent
+    # 0.8 deg per joint and stride moved the hip path by centimetres, which Newton turned into spikes
+    # (probe: docs/results/2026-12-20_physiological_v4.md)
+    crouch = rng.normal(0, 0.8, (nk, 1)) * np.array([0.5, 1.0, 0.5]) + rng.normal(0, 0.25, (nk, 3))
+    offs = _spline_jet(knots, offs0 + tv * steady_mask * crouch, t)
+    # one amplitude factor per stride for all three joints: walkers lengthen or shorten a stride as a
+    # whole (coordinated), and an independent per-joint change breaks the closed chain of the stance
+    # legs, which Newton turns into forces no walker produces (docs/results/2026-12-20_physiological_v4.md)
+    stride_amp = rng.normal(0, 0.02, (nk, 3))[:, :1]
+    scales = _spline_jet(knots, scale0 * (1 + tv * steady_mask * stride_amp), t)
     warp = _spline_jet(knots, warp0 + tv * steady_mask[:, 0] * rng.normal(0, 0.01, nk), t)
     amp = _spline_jet(knots, 1 + tv * steady_mask[:, 0] * rng.normal(0, 0.03, nk), t)
     offs_j = [gp.Jet(offs.v[:, j], offs.d[:, j], offs.dd[:, j]) for j in range(3)]
@@ -807,8 +826,12 @@ def simulate_trial_internals(cfg: SynthConfig, subj: Subject, activity: int):
     ang_r, ang_l = _angles(right), _angles(wk.left)
     motion = dyn.ChainMotion(hip_a, ang_r.phi, ang_r.omega, ang_r.alpha)
     motion_left = dyn.ChainMotion(hip_a, ang_l.phi, ang_l.omega, ang_l.alpha)
-    torque = dyn.newton_euler(leg, motion, grf, cop_foot).schema_moments(subj.mass)
-    torque_left = dyn.newton_euler(leg, motion_left, grf_left, cop_left).schema_moments(subj.mass)
+    # labels as a lab computes them: inverse dynamics of the kinematics and the force plates' force,
+    # both low-passed at dyn.LABEL_CUTOFF_HZ (the body itself, the IMUs and Newton's balance stay raw)
+    lab_motion, lab_motion_left = motion.lowpassed(cfg.fs), motion_left.lowpassed(cfg.fs)
+    lab_grf, lab_grf_left = dyn.lowpass(grf, cfg.fs), dyn.lowpass(grf_left, cfg.fs)
+    torque = dyn.newton_euler(leg, lab_motion, lab_grf, cop_foot).schema_moments(subj.mass)
+    torque_left = dyn.newton_euler(leg, lab_motion_left, lab_grf_left, cop_left).schema_moments(subj.mass)
     phi = ang_r.phi
 
     # IMUs
@@ -869,7 +892,8 @@ def simulate_trial_internals(cfg: SynthConfig, subj: Subject, activity: int):
     ja = gp.Jet(np.column_stack([a.v for a in right.angles]), np.column_stack([a.d for a in right.angles]),
                 np.column_stack([a.dd for a in right.angles]))
     internals = TrialInternals(leg, motion, motion_left, hip_pos, hip_v, grf, grf_left, f_total, cop_foot, cop_left,
-                               (tilt.v, tilt.d, tilt.dd), ja, g.support.v, tuple(seg_motion), coef, solve)
+                               (tilt.v, tilt.d, tilt.dd), ja, g.support.v, tuple(seg_motion), coef, solve,
+                               lab_motion, lab_motion_left, lab_grf, lab_grf_left)
     return stream, truth, steady, internals
 
 

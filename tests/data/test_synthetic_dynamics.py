@@ -16,10 +16,13 @@ def trial():
     return subj, S.simulate_trial_internals(cfg, subj, 0), S.simulate_trial_internals(cfg, subj, 3)
 
 
-def _q(it):
-    m = it.motion
+def _q(it, lab: bool = False):
+    """Generalised coordinates (hip x, y, thigh, shank, foot) and their rates; ``lab``: as the labels'
+    inverse dynamics saw them (low-passed at dyn.LABEL_CUTOFF_HZ)."""
+    m = it.lab_motion if lab else it.motion
+    hip_v = dyn.lowpass(it.hip_vel, S.SynthConfig().fs) if lab else it.hip_vel
     q = np.column_stack([it.hip_pos, m.phi])
-    qd = np.column_stack([it.hip_vel, m.omega])
+    qd = np.column_stack([hip_v, m.omega])
     qdd = np.column_stack([m.hip_acc, m.alpha])
     return q, qd, qdd
 
@@ -43,8 +46,9 @@ def test_newton_euler_equals_lagrange_on_random_states():
 def test_generated_torques_equal_lagrange(trial, which):
     subj, it = trial[0], trial[which][3]
     stream = trial[which][0]
-    q, qd, qdd = _q(it)
-    lg = dyn.lagrange_joint_moments(it.leg, q, qd, qdd, it.grf, it.cop_foot).schema_moments(subj.mass)
+    # the labels are the lab's inverse dynamics: kinematics and force plate low-passed alike
+    q, qd, qdd = _q(it, lab=True)
+    lg = dyn.lagrange_joint_moments(it.leg, q, qd, qdd, it.lab_grf, it.cop_foot).schema_moments(subj.mass)
     # the stream stores float32 N m/kg: rtol 1e-6 covers float32 rounding (2^-24 ~ 6e-8 relative), atol
     # 1e-6 N m/kg the values near zero; the two float64 formulations agree to ~1e-13 (test above)
     np.testing.assert_allclose(stream.torque, lg, rtol=1e-6, atol=1e-6)
@@ -129,3 +133,32 @@ def test_winter_segment_parameters():
     assert -leg.thigh.com[1] / leg.thigh.length == pytest.approx(0.433)
     assert leg.thigh.inertia == pytest.approx(8.0 * (0.323 * 0.441) ** 2)
     assert np.hypot(*leg.foot.com) / leg.foot.length == pytest.approx(0.50)
+
+
+def test_label_inputs_are_the_raw_kinematics_and_force_low_passed(trial):
+    it = trial[1][3]
+    fs = S.SynthConfig().fs
+    np.testing.assert_array_equal(it.lab_grf, dyn.lowpass(it.grf, fs))
+    np.testing.assert_array_equal(it.lab_motion.phi, dyn.lowpass(it.motion.phi, fs))
+    np.testing.assert_array_equal(it.lab_motion_left.alpha, dyn.lowpass(it.motion_left.alpha, fs))
+    # the filter is linear and time-invariant: the low-passed rate is the rate of the low-passed angle.
+    # Central differences of a 200 Hz signal band-limited to ~6 Hz err by ~(2*pi*6/200)^2/6 ~ 0.6 % of the
+    # rate; rtol 0 and atol 2 % of the largest rate leave room for that and the filter's edges only
+    d = np.gradient(it.lab_motion.phi, 1 / fs, axis=0)[50:-50]
+    ref = it.lab_motion.omega[50:-50]
+    np.testing.assert_allclose(d, ref, rtol=0, atol=0.02 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("freq", [1.0, 6.0, 20.0])
+def test_lowpass_gain_is_a_4th_order_butterworth_at_the_label_cut_off(freq):
+    """Against the filter's definition: two passes of a 2nd-order Butterworth designed at fc / 0.802
+    have the gain 1 / (1 + (0.802 f / fc)^4) of the analog prototype: 1/sqrt(2) at the cut-off, ~1 well
+    below, ~0.019 at 20 Hz. The digital filter's frequency warping moves that by < 0.003 at these
+    frequencies (fs = 200 Hz) and the sine's rms over the middle of the record is exact to ~1e-4:
+    atol 0.005."""
+    fs, t = 200.0, np.arange(4000) / 200.0
+    y = dyn.lowpass(np.sin(2 * np.pi * freq * t)[:, None], fs)[1000:-1000, 0]
+    gain = 1 / (1 + (0.802 * freq / dyn.LABEL_CUTOFF_HZ) ** 4)
+    assert np.sqrt(2 * np.mean(y ** 2)) == pytest.approx(gain, abs=0.005)
+    with pytest.raises(DataError, match="cut-off"):
+        dyn.lowpass(np.zeros((100, 1)), fs, cutoff_hz=90.0)

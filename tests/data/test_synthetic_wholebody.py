@@ -84,11 +84,12 @@ def test_a_pulling_ground_or_a_flight_phase_is_refused():
 def test_left_leg_moments_are_the_left_legs_inverse_dynamics(trial):
     # Lagrange's equations of the left chain with the left foot's share: an independent formulation
     subj, (stream, truth, _, it) = trial
-    m = it.motion_left
+    # (what the labels' pipeline saw: kinematics and force low-passed alike, dyn.LABEL_CUTOFF_HZ)
+    m = it.lab_motion_left
     q = np.column_stack([it.hip_pos, m.phi])
-    qd = np.column_stack([it.hip_vel, m.omega])
+    qd = np.column_stack([dyn.lowpass(it.hip_vel, S.SynthConfig().fs), m.omega])
     qdd = np.column_stack([m.hip_acc, m.alpha])
-    lg = dyn.lagrange_joint_moments(it.leg, q, qd, qdd, it.grf_left, it.cop_foot_left).schema_moments(subj.mass)
+    lg = dyn.lagrange_joint_moments(it.leg, q, qd, qdd, it.lab_grf_left, it.cop_foot_left).schema_moments(subj.mass)
     np.testing.assert_allclose(truth.torque_left, lg, rtol=1e-6, atol=1e-6)  # float32 storage
 
 
