@@ -1,7 +1,8 @@
 """The accuracy ceiling of the synthetic data: an oracle on the full truth state, and what each part
 of that state is worth.
 
-The labels are Newton–Euler moments, an instantaneous function of the leg's state at each sample:
+The labels are Newton–Euler moments, an instantaneous function of the leg's state at each sample as
+the labels' pipeline saw it (kinematics and force low-passed at ``dynamics.LABEL_CUTOFF_HZ``):
 segment angles, angular velocities and accelerations, the hip joint's acceleration, the foot's
 ground reaction force (GRF) and centre of pressure (CoP), and the subject's anthropometry. A small
 per-sample network fitted on that state (training subjects) must explain the test subjects'
@@ -27,6 +28,8 @@ from scipy.interpolate import CubicSpline
 
 from pdckd.errors import DataError
 from pdckd.schema import JOINTS
+
+from .dynamics import lowpass
 
 log = logging.getLogger(__name__)
 
@@ -57,12 +60,14 @@ def truth_features(data) -> np.ndarray:
     feats, labels = [], []
     for st, tr in zip(data.streams, data.truth):
         t = st.t.astype(np.float64)
-        phi = tr.segment_angle[:, 1:].astype(np.float64)  # (M, 3) thigh, shank, foot
+        # the state as the labels' inverse dynamics saw it: kinematics and force low-passed alike at
+        # dynamics.LABEL_CUTOFF_HZ (the CoP is not filtered there either)
+        m, fs = t.size, (t.size - 1) / (t[-1] - t[0])
+        phi = lowpass(tr.segment_angle[:, 1:].astype(np.float64), fs)  # (M, 3) thigh, shank, foot
         sp = CubicSpline(t, phi, axis=0)
         hip = CubicSpline(t, tr.hip_pos.astype(np.float64), axis=0)
-        m = t.size
-        f = np.column_stack([np.sin(phi), np.cos(phi), sp(t, 1), sp(t, 2), hip(t, 2),
-                             tr.grf.astype(np.float64), tr.cop.astype(np.float64),
+        f = np.column_stack([np.sin(phi), np.cos(phi), sp(t, 1), sp(t, 2), lowpass(hip(t, 2), fs),
+                             lowpass(tr.grf.astype(np.float64), fs), tr.cop.astype(np.float64),
                              np.full(m, tr.height), np.full(m, st.mass)])
         feats.append(resample_cycles(t, f, st.heel_strikes))
         labels.append(resample_cycles(t, st.torque, st.heel_strikes))

@@ -29,7 +29,9 @@ walks ``cycles_per_trial`` steady strides whose durations vary stride to stride.
    published force and keep the published moments' lever arms.
 5. **Inverse dynamics** (:func:`pdckd.data.dynamics.newton_euler`) of each leg from its own foot up
    with Winter's segment parameters → hip/knee/ankle moments in N·m/kg (extensor/plantarflexor +);
-   the right leg's are the labels, the left leg's stay in the truth.
+   the right leg's are the labels, the left leg's stay in the truth. As in a lab, the inverse
+   dynamics sees the kinematics and the force plate's force low-passed alike at 6 Hz
+   (:data:`pdckd.data.dynamics.LABEL_CUTOFF_HZ`); the body, its force and the IMUs stay unfiltered.
 6. **IMUs** (:mod:`pdckd.data.imu_sim`) on pelvis, thigh, shank, foot from the same kinematics:
    soft tissue, per-sensor sample-time jitter, noise and bias, then full-scale saturation.
 
@@ -507,7 +509,14 @@ _SIGMA_GRF_BW = 0.04
 _SIGMA_COEF_DEG = 3.5
 _SIGMA_RISE_M = 0.002
 _SIGMA_CHAIN_MPS = 0.006
-_SIGMA_MOMENT = 0.03  # N·m/kg
+# the templates' moments: a target per joint (hip, knee, ankle). The hip's is softer (0.07 N·m/kg), so
+# that the trunk's balance below can move the hip moments of templates whose ground force misses the
+# body's centre of mass (stairs, fast walking); knee and ankle keep the published lever arms (0.03)
+# (probe and the choice between settings: docs/results/2026-12-20_physiological_v4.md)
+_SIGMA_MOMENT = np.array([0.07, 0.03, 0.03])  # N·m/kg
+# the trunk's angular-momentum balance on the two hips' moments (wholebody.hat_moment_residual), scaled
+# like the residual moments of real bottom-up vs top-down inverse dynamics (~0.1 N·m/kg)
+_SIGMA_HAT_MOMENT = 0.1  # N·m/kg
 _N_CORR = 4  # corrected: hip, knee, ankle, pelvis tilt
 _TILT_PRIOR_SCALE = 0.05  # trunk pitch corrections stay small: the sacrum must keep tracking the body's force
 _HIP_PRIOR_SCALE = 0.2  # the hip's corrections smallest: they move the whole leg under the trunk
@@ -554,8 +563,11 @@ def consistency_solve(pat: gp.ActivityPattern, subj: Subject, t_mean: float, off
       same on both legs), of the pelvis/trunk pitch (even harmonics: once per step) and the hip offset;
     * residuals: Newton's total force against the sum of the two feet's template forces (σ = 0.04 BW);
       the right leg's moments against those of the uncorrected motion under the template force, i.e.
-      what inverse dynamics of the templates reports (σ = 0.03 N·m/kg: keeps the lever arms that
-      give the published moments); the two legs' hip velocities in double support (σ = 6 mm/s: a
+      what inverse dynamics of the templates reports (σ = 0.07 N·m/kg at the hip, 0.03 at knee and
+      ankle: the lever arms of the published moments); the trunk's angular-momentum balance on the two legs' hip
+      moments (σ = 0.1 N·m/kg, :func:`wholebody.hat_moment_residual`: the ground force's line of
+      action must pass near the body's centre of mass, as it does in people); the two legs' hip
+      velocities in double support (σ = 6 mm/s: a
       closed chain, no sliding foot); the stride's rise against the terrain (σ = 2 mm); and a prior
       on the corrections (σ = 3.5° per low harmonic, falling as 1/k; ×0.2 at the hip, which swings
       the whole leg; ×0.05 for the trunk, so that a sacrum sensor keeps tracking the body's force).
@@ -584,10 +596,13 @@ def consistency_solve(pat: gp.ActivityPattern, subj: Subject, t_mean: float, off
     free[3 * 2 * CORR_HARMONICS: 4 * 2 * CORR_HARMONICS] = np.tile(k % 2 == 0, 2)
     leg = subj.leg
 
-    def moments(w: _Walk, grf: np.ndarray) -> np.ndarray:  # (M, 3) right leg, N·m/kg
-        a = _angles(w.right)
+    def loads(lk: _Leg, w: _Walk, grf: np.ndarray) -> dyn.JointLoads:  # one leg's inverse dynamics
+        a = _angles(lk)
         return dyn.newton_euler(leg, dyn.ChainMotion(w.hip_a, a.phi, a.omega, a.alpha), grf,
-                                leg.sole_point(w.right.cop_frac.v)).schema_moments(subj.mass)
+                                leg.sole_point(lk.cop_frac.v))
+
+    def moments(w: _Walk, grf: np.ndarray) -> np.ndarray:  # (M, 3) right leg, N·m/kg
+        return loads(w.right, w, grf).schema_moments(subj.mass)
 
     # the moments of the uncorrected motion under the template force: what inverse dynamics of the
     # templates (an inconsistent "lab" dataset) reports; the solve keeps the lever arms that give them
@@ -618,9 +633,12 @@ def consistency_solve(pat: gp.ActivityPattern, subj: Subject, t_mean: float, off
         # (else a foot slides and the blend of their paths is a spurious force w'·Δv)
         ds = np.sqrt(g.support.v * (1 - g.support.v))[:, None] * w.mismatch
         grf = wb.share_grf(f, t_r, t_l, check=False)  # a step may pass through a pulling ground
-        dm = (moments(w, grf) - np.tile(m_ref, (b, 1))) / (_SIGMA_MOMENT * np.sqrt(n))
+        ld_r, ld_l = loads(w.right, w, grf), loads(w.left, w, f - grf)
+        dm = (ld_r.schema_moments(subj.mass) - np.tile(m_ref, (b, 1))) / (_SIGMA_MOMENT * np.sqrt(n))
+        hat = wb.hat_moment_residual(leg, (w.tilt.v, w.tilt.d, w.tilt.dd), ld_r, ld_l) / (
+            subj.mass * _SIGMA_HAT_MOMENT * np.sqrt(n))
         parts = [err, (ds / (_SIGMA_CHAIN_MPS * np.sqrt(n))).reshape(b, n * 2), dm.reshape(b, n * 3),
-                 p[:, :n_c] / prior_sd]
+                 hat.reshape(b, n), p[:, :n_c] / prior_sd]
         rise = _rise_error(w.hip_v.reshape(b, n, 2), terrain, t_mean)
         parts += [(rise / _SIGMA_RISE_M)[:, None], (p[:, n_c:] - shift0) / _SIGMA_COEF_DEG]
         return np.concatenate(parts, axis=1)

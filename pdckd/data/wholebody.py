@@ -143,5 +143,29 @@ def free_body_residual(leg: dyn.LegModel, hip_acc: np.ndarray, tilt, right_motio
     return hat_mass(leg) * (hat_com_acceleration(leg.height, hip_acc, *tilt) - G_VEC) + f_r + f_l
 
 
-__all__ = ["HAT_MASS_FRACTION", "LegAngles", "hat_mass", "hat_com_height", "leg_com_accelerations", "hat_com_acceleration",
+#: HAT radius of gyration about its centre of mass, fraction of the HAT length (Winter 2009, Table 4.1)
+HAT_GYRATION_FRACTION = 0.496
+
+
+def hat_inertia(leg: dyn.LegModel) -> float:
+    """kg m²: the HAT's pitch moment of inertia about its centre of mass."""
+    return hat_mass(leg) * (HAT_GYRATION_FRACTION * HAT_LENGTH_FRACTION * leg.height) ** 2
+
+
+def hat_moment_residual(leg: dyn.LegModel, tilt, loads_right: dyn.JointLoads, loads_left: dyn.JointLoads) -> np.ndarray:
+    """(M,) N m: the HAT's angular-momentum balance about its centre of mass with each leg's hip loads
+    from its own (foot-up) inverse dynamics: I α = Σ_legs [−M_hip + (r_hip − r_c) × (−F_hip)], so the
+    residual I α + Σ_legs [M_hip + (r_hip − r_c) × F_hip] is 0 for a rigid trunk that the two hip
+    moments drive. Real bottom-up and top-down hip moments disagree by a residual of this kind (the
+    trunk is not rigid, the arms swing); a motion whose residual is large asks the hips for moments no
+    trunk motion explains — the GRF's line of action then misses the body's centre of mass."""
+    tv, _, tdd = tilt
+    r = -dyn.rot(tv, np.broadcast_to(np.array([0.0, hat_com_height(leg.height)]), tv.shape + (2,)))  # hip - COM
+    out = hat_inertia(leg) * tdd
+    for ld in (loads_right, loads_left):
+        out = out + ld.moment[:, 0] + dyn.cross2(r, ld.force[:, 0])
+    return out
+
+
+__all__ = ["hat_inertia", "hat_moment_residual", "HAT_MASS_FRACTION", "LegAngles", "hat_mass", "hat_com_height", "leg_com_accelerations", "hat_com_acceleration",
            "total_grf", "share_grf", "free_body_residual"]

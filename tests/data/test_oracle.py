@@ -1,9 +1,10 @@
 """The truth-state oracle (pdckd.data.oracle): the labels are a function of the state it reads.
 
-Quick-size data (7 training subjects), 12 epochs: the full state explains ≥ 0.97 of every joint's
-test variance (0.985-0.988 measured at 15 epochs; the default size is the one held to 0.99, in
-docs/results). Withholding the GRF must cost the hip at least 0.05 of R² (0.11 measured): in
-stance the hip moment is mostly the GRF's lever arm about the hip.
+Quick-size data (7 training subjects), 25 epochs: the full state (as the labels' pipeline saw it,
+low-passed at 6 Hz) explains ≥ 0.97 of every joint's test variance (measured 2026-12-20, generator
+v4: 0.945/0.979/0.981 at 12 epochs, 0.994/0.998/0.998 at 40 — the low-passed labels take longer
+to fit, they are not less explained). Withholding the GRF must cost the hip at least 0.05 of R²:
+in stance the hip moment is mostly the GRF's lever arm about the hip.
 """
 
 from dataclasses import replace
@@ -29,7 +30,14 @@ def features(quick):
 def test_features_follow_the_cycles_and_groups(quick, features):
     assert features.shape == (len(quick.cycles), 101, sum(n for _, n in oracle.GROUPS.values()))
     cols = oracle._columns()
-    np.testing.assert_allclose(features[..., cols["grf"]], quick.cycle_grf, rtol=0, atol=1e-5)
+    # the GRF as the labels saw it: the force plate's, low-passed at the labels' cut-off
+    from pdckd.data.dynamics import lowpass
+    from pdckd.data.synthetic import resample_cycles
+
+    lab = np.concatenate([resample_cycles(st.t, lowpass(tr.grf, 200.0), st.heel_strikes)
+                          for st, tr in zip(quick.streams, quick.truth)])
+    np.testing.assert_allclose(features[..., cols["grf"]], lab, rtol=0, atol=1e-5)
+    assert np.abs(lab - quick.cycle_grf).max() > 0.1  # and not the raw force (N/kg)
     assert np.isfinite(features).all()
 
 
@@ -42,8 +50,8 @@ def test_misaligned_streams_are_refused(quick):
 def test_full_state_explains_the_labels_and_the_grf_matters(quick, features):
     y, split = quick.cycles.y.astype(np.float64), quick.cycles.split
     keep = np.ones(features.shape[-1], dtype=bool)
-    full = oracle.fit_oracle(features, y, split, keep, epochs=12)
+    full = oracle.fit_oracle(features, y, split, keep, epochs=25)
     assert (full >= 0.97).all(), full
     keep[oracle._columns()["grf"]] = False
-    no_grf = oracle.fit_oracle(features, y, split, keep, epochs=12)
+    no_grf = oracle.fit_oracle(features, y, split, keep, epochs=25)
     assert full[0] - no_grf[0] >= 0.05, (full, no_grf)

@@ -30,7 +30,9 @@ def test_each_trial_reaches_its_target_condition(quick):
 def test_cycles_span_the_datasets_conditions(quick):
     c = quick.cycles
     tread = c.speed[c.activity == ACTIVITIES.index("treadmill")]
-    assert tread.min() < 0.8 and tread.max() > 1.4  # belt speeds drawn over 0.5-1.85 m/s
+    # belt speeds drawn over 0.5-1.85 m/s; the quick set's 10 targets span 0.81-1.71 m/s (realised
+    # within 8 %: test_each_trial_reaches_its_target_condition), so the cycles must span most of that
+    assert tread.min() < 0.9 and tread.max() > 1.55 and tread.max() - tread.min() > 0.7, (tread.min(), tread.max())
     inclines = np.unique(np.round(c.incline_deg[c.activity == ACTIVITIES.index("ramp_ascent")], 1))
     steps = np.unique(np.round(c.step_height_m[c.activity == ACTIVITIES.index("stair_ascent")], 3))
     assert len(inclines) >= 3 and len(steps) >= 3, (inclines, steps)
