@@ -671,7 +671,10 @@ def consistency_solve(pat: gp.ActivityPattern, subj: Subject, t_mean: float, off
                 break
             p, r = p_new, r_new
     coef = p[:n_c].reshape(_N_CORR, 2 * CORR_HARMONICS)
+    hat = slice(7 * n, 8 * n)  # the trunk-balance residuals (see forward's parts)
+    hat_rms = lambda res: float(np.sqrt(np.mean(res[hat] ** 2)) * _SIGMA_HAT_MOMENT * np.sqrt(n))
     summary = {"grf_rms_bw_before": _grf_rms(r0, n), "grf_rms_bw_after": _grf_rms(r, n),
+               "trunk_balance_rms_nmkg_before": hat_rms(r0), "trunk_balance_rms_nmkg_after": hat_rms(r),
                "max_correction_deg": float(np.abs(coef).sum(1).max()), "steps": n_steps,
                "cost_before": float(r0 @ r0), "cost_after": float(r @ r)}
     return coef, float(p[n_c]), summary
