@@ -3,7 +3,9 @@ and write ``dataset_summary.json`` plus PNG figures to ``--out``.
 
 ``pdckd-data import MAP ROOT --out cycles.npz``: cut the recordings under ROOT that the column map MAP
 describes (a TOML file, or a shipped map's name: camargo2021, scherpereel2023) into a GaitCycles file,
-plus ``cycles.report.json``: per file, the cycles kept per activity and dropped per reason."""
+plus ``cycles.report.json``: per file, the cycles kept per activity and dropped per reason.
+
+``pdckd-data envelope``: every cycle's peak moments and ground forces against published ranges."""
 
 from __future__ import annotations
 
@@ -169,8 +171,56 @@ def stream_main(argv: list[str]) -> int:
     return 0
 
 
+def envelope_main(argv: list[str]) -> int:
+    """``pdckd-data envelope``: every cycle's peaks against the published per-condition ranges
+    (pdckd.data.envelope): per activity × condition bin, p1/p50/p99 beside the reference and the share
+    outside mean ± 3 SD; ``envelope.md``/``.json``/``.png`` in ``--out``; with ``--spectrum``, the
+    share of the moments' power above 6 and 10 Hz, raw inverse dynamics vs labels, on a few trials."""
+    p = argparse.ArgumentParser(prog="pdckd-data envelope", description=envelope_main.__doc__)
+    p.add_argument("--size", choices=("default", "quick"), default="default")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=Path("runs/envelope"))
+    p.add_argument("--spectrum", action="store_true", help="also the labels' spectrum (simulates 6 trials)")
+    args = p.parse_args(argv)
+    if args.seed < 0:
+        p.error("--seed must be >= 0")
+    from pdckd.data import envelope as E
+    from pdckd.data.cache import load_or_generate
+
+    try:
+        data = load_or_generate(args.size, args.seed, None, progress=True)[0]
+        rows = E.envelope_table(data.cycles, data.cycle_grf)
+        worst = E.activity_outside(rows)
+        doc = {"size": args.size, "seed": args.seed, "key": data.config.key(), "rows": rows,
+               "outside_3sd_worst_feature": worst}
+        if args.spectrum:
+            trials = [(s, a) for s in (0, 10) for a in ("level_walk", "treadmill", "stair_ascent")]
+            doc["spectrum"] = E.label_spectrum(data.config, trials)
+        atomic_write_json(args.out / "envelope.json", doc, indent=1)
+        text = E.format_table(rows)
+        from pdckd.io import atomic_write_text
+
+        atomic_write_text(args.out / "envelope.md", text + "\n")
+        E.plot_envelope(data.cycles, data.cycle_grf, args.out / "envelope.png")
+    except (PdckdError, OSError) as e:
+        print(f"pdckd-data envelope: error: {e}", file=sys.stderr)
+        return 2
+    print(text)
+    print("\nlargest share of cycles outside mean ± 3 SD over the peak features, per activity:")
+    for act, share in worst.items():
+        print(f"  {act:14s} {100 * share:5.1f} %")
+    for r in doc.get("spectrum", []):
+        print(f"  power above 6 Hz, subject {r['subject']} {r['activity']}: raw "
+              + "/".join(f"{100 * x:.1f}" for x in r["raw_above_6hz"]) + " %, labels "
+              + "/".join(f"{100 * x:.2f}" for x in r["labels_above_6hz"]) + " % (hip/knee/ankle)")
+    print(f"wrote {args.out / 'envelope.md'}, {args.out / 'envelope.json'}, {args.out / 'envelope.png'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "envelope":
+        return envelope_main(argv[1:])
     if argv and argv[0] == "import":
         return import_main(argv[1:])
     if argv and argv[0] == "stream":

@@ -244,3 +244,30 @@ def plot_envelope(cycles, grf_n_per_kg: np.ndarray, path) -> None:
     fig.tight_layout()
     atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
+
+
+def label_spectrum(cfg, trials, *, band_hz: tuple[float, ...] = (6.0, 10.0)) -> list[dict]:
+    """What the labels' 6 Hz pipeline removes: for each (subject, activity) trial, the share of each
+    joint's moment power (Welch, steady strides) above each frequency of ``band_hz``, for the raw
+    inverse dynamics of the body (unfiltered kinematics and force) and for the labels.
+
+    Real joint moments carry little power above ~6 Hz (Winter 2009 §3.4: 99 % of walking kinematics'
+    power lies below it), so a raw share of several percent marks content a lab would not see."""
+    from scipy.signal import welch
+
+    from . import dynamics as dyn
+    from . import synthetic as S
+
+    out = []
+    for subj_i, act in trials:
+        subj = S.sample_subject(cfg, subj_i)
+        stream, _, steady, it = S.simulate_trial_internals(cfg, subj, ACTIVITIES.index(act))
+        raw = dyn.newton_euler(it.leg, it.motion, it.grf, it.cop_foot).schema_moments(subj.mass)
+        part = (stream.t >= steady[0]) & (stream.t < steady[-1])
+        row = {"subject": subj_i, "activity": act}
+        for name, y in (("raw", raw[part]), ("labels", stream.torque[part].astype(np.float64))):
+            f, p = welch(y - y.mean(0), fs=cfg.fs, nperseg=512, axis=0)  # (F,), (F, 3)
+            for hz in band_hz:
+                row[f"{name}_above_{hz:g}hz"] = (p[f > hz].sum(0) / p.sum(0)).tolist()  # per joint
+        out.append(row)
+    return out

@@ -1,0 +1,92 @@
+"""Every cycle of the default set against the physiological envelope (pdckd.data.envelope, issue 25).
+
+Generator v3 failed all of these: level-walk hip |moment| p99 4.78 N·m/kg (max 8.0), fore-aft ground
+force down to -0.87 BW, 19-31 % of level/treadmill cycles with |hip| > 2 N·m/kg. The cells generator
+v4 still misses are listed in KNOWN_OUTSIDE with their measured share, as strict xfails: they fail
+the 99 % rule today (the reasons are in docs/results/2026-12-20_physiological_v4.md), and a change
+that brings one inside makes its xfail pass, which pytest reports as a failure, so the list is kept true.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pdckd.data import envelope as E
+from pdckd.data.cache import load_default
+from pdckd.errors import DataError
+from pdckd.schema import ACTIVITIES, GRAVITY, JOINTS
+
+#: (activity, feature) -> % of the default set's cycles outside mean ± 3 SD, measured 2026-12-20 (v4)
+KNOWN_OUTSIDE = {
+    ("level_walk", "hip_flex"): 1.5,
+    ("level_walk", "knee_flex"): 2.3,
+    ("ramp_ascent", "knee_flex"): 34.7,
+    ("ramp_descent", "grf_brake"): 5.1,
+    ("stair_ascent", "hip_ext"): 6.1,
+    ("stair_ascent", "knee_ext"): 1.7,
+    ("stair_ascent", "knee_flex"): 91.9,
+    ("stair_descent", "hip_ext"): 18.2,
+    ("stair_descent", "knee_flex"): 28.6,
+    ("treadmill", "grf_v2"): 1.3,
+    ("treadmill", "hip_ext"): 1.1,
+    ("treadmill", "hip_flex"): 11.2,
+    ("treadmill", "knee_flex"): 3.6,
+}
+
+
+@pytest.fixture(scope="module")
+def default():
+    return load_default("default", progress=False)
+
+
+@pytest.fixture(scope="module")
+def shares(default):
+    """(activity, feature) -> share of cycles outside mean ± 3 SD, pooled over the condition bins."""
+    acc: dict = {}
+    for r in E.envelope_table(default.cycles, default.cycle_grf):
+        a = acc.setdefault((r["activity"], r["feature"]), [0.0, 0])
+        a[0] += r["outside_3sd"] * r["n"]
+        a[1] += r["n"]
+    return {k: bad / n for k, (bad, n) in acc.items()}
+
+
+CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside (v4)"))
+         if (a, f) in KNOWN_OUTSIDE else (a, f) for a in ACTIVITIES for f in E.FEATURE_NAMES]
+
+
+@pytest.mark.parametrize("activity, feature", CELLS)
+def test_99_percent_of_cycles_within_three_sd_of_the_reference(shares, activity, feature):
+    assert shares[(activity, feature)] <= 0.01, f"{100 * shares[(activity, feature)]:.1f} % outside"
+
+
+def test_level_walk_hip_p99_and_fore_aft_force_are_human(default):
+    c = default.cycles
+    level = c.activity == ACTIVITIES.index("level_walk")
+    hip = np.abs(c.y[level, :, JOINTS.index("hip")]).max(1)
+    assert np.percentile(hip, 99) <= 2.0, np.percentile(hip, 99)  # v4: 1.79; v3: 4.78
+    fore_aft = default.cycle_grf[..., 0] / GRAVITY  # every cycle of every activity, BW
+    assert np.abs(fore_aft).max() <= 0.45, np.abs(fore_aft).max()  # v4: 0.44; v3: 0.87
+
+
+def test_peak_features_read_the_windows():
+    y = np.zeros((2, 101, 3))
+    g = np.zeros((2, 101, 2))
+    y[0, 50, 0], y[0, 10, 0] = 1.2, -0.7  # hip: extensor 1.2 at 50 %, flexor -0.7 at 10 %
+    g[0, 12, 1], g[0, 48, 1] = 1.1, 1.05  # vertical: first and second peak
+    g[0, 80, 1] = 3.0  # in swing, outside both windows: must not count
+    g[0, 5, 0], g[0, 55, 0] = -0.2, 0.18  # braking, propulsion
+    f = dict(zip(E.FEATURE_NAMES, E.peak_features(y, g)[0]))
+    assert (f["hip_ext"], f["hip_flex"], f["grf_v1"], f["grf_v2"], f["grf_brake"], f["grf_prop"]) == \
+        (1.2, -0.7, 1.1, 1.05, -0.2, 0.18)
+    with pytest.raises(DataError, match="need moments"):
+        E.peak_features(y[:, :100], g)
+
+
+def test_bins_split_each_activity_by_its_condition():
+    bins = E.condition_bins("level_walk", np.array([0.8, 1.2, 1.6, 1.0]))
+    assert [b[0] for b in bins] == ["slow <1.0 m/s", "normal 1.0-1.4 m/s", "fast >=1.4 m/s"]
+    assert [b[1].tolist() for b in bins] == [[True, False, False, False], [False, True, False, True],
+                                             [False, False, True, False]]
+    with pytest.raises(DataError, match="no envelope reference"):
+        E.condition_bins("sit_to_stand", np.zeros(1))
