@@ -191,8 +191,9 @@ def envelope_main(argv: list[str]) -> int:
         data = load_or_generate(args.size, args.seed, None, progress=True)[0]
         rows = E.envelope_table(data.cycles, data.cycle_grf)
         worst = E.activity_outside(rows)
+        any_out = E.cycles_outside(data.cycles, data.cycle_grf)
         doc = {"size": args.size, "seed": args.seed, "key": data.config.key(), "rows": rows,
-               "outside_3sd_worst_feature": worst}
+               "outside_3sd_worst_feature": worst, "cycles_outside_any_feature": any_out}
         if args.spectrum:
             trials = [(s, a) for s in (0, 10) for a in ("level_walk", "treadmill", "stair_ascent")]
             doc["spectrum"] = E.label_spectrum(data.config, trials)
@@ -206,9 +207,9 @@ def envelope_main(argv: list[str]) -> int:
         print(f"pdckd-data envelope: error: {e}", file=sys.stderr)
         return 2
     print(text)
-    print("\nlargest share of cycles outside mean ± 3 SD over the peak features, per activity:")
+    print("\ncycles outside mean ± 3 SD, per activity: in the worst feature / in any feature")
     for act, share in worst.items():
-        print(f"  {act:14s} {100 * share:5.1f} %")
+        print(f"  {act:14s} {100 * share:5.1f} % / {100 * any_out[act]:5.1f} %")
     for r in doc.get("spectrum", []):
         print(f"  power above 6 Hz, subject {r['subject']} {r['activity']}: raw "
               + "/".join(f"{100 * x:.1f}" for x in r["raw_above_6hz"]) + " %, labels "

@@ -180,6 +180,23 @@ def envelope_table(cycles, grf_n_per_kg: np.ndarray) -> list[dict]:
     return rows
 
 
+def cycles_outside(cycles, grf_n_per_kg: np.ndarray) -> dict[str, float]:
+    """Per activity: the share of cycles with at least one peak feature outside its reference's mean ± 3 SD."""
+    if cycles.speed is None:
+        raise DataError("the envelope bins cycles by their condition: these cycles carry none")
+    feats = peak_features(cycles.y, np.asarray(grf_n_per_kg) / GRAVITY)  # (N, F)
+    out = {}
+    for a in sorted(int(x) for x in np.unique(cycles.activity)):
+        name = ACTIVITIES[a]
+        sel = cycles.activity == a
+        bad = np.zeros(int(sel.sum()), dtype=bool)
+        for _, mask, ref, _ in condition_bins(name, np.asarray(getattr(cycles, REFERENCE[name][0]))[sel]):
+            mean, sd = (np.array([ref[f][k] for f in FEATURE_NAMES]) for k in (0, 1))
+            bad[mask] = (np.abs(feats[sel][mask] - mean) > 3 * sd).any(1)
+        out[name] = float(bad.mean())
+    return out
+
+
 def activity_outside(rows: list[dict]) -> dict[str, float]:
     """Per activity: the largest share of cycles outside mean ± 3 SD over its features (cycle-weighted
     over its bins) — the number the tests bound."""
