@@ -86,9 +86,12 @@ def write_manifest(directory: Path, manifest: dict[str, Any]) -> Path:
 
 
 def verify_hashes(directory: Path, manifest: dict[str, Any]) -> list[str]:
-    """Problems found re-hashing every model file the manifest lists (empty list: all match)."""
+    """Problems found re-hashing every model file (and the fault detector) the manifest lists (empty list: all match)."""
     problems = []
-    for key, entry in manifest.get("models", {}).items():
+    files = dict(manifest.get("models", {}))
+    if isinstance(manifest.get("detector"), dict):
+        files["detector"] = manifest["detector"]  # the fault detector file, hashed like the models
+    for key, entry in files.items():
         p = directory / entry["file"]
         if not p.is_file():
             problems.append(f"{key}: {entry['file']} missing")

@@ -2,7 +2,8 @@
 
     load (weights_only) -> fold adapter+head -> export fp32 (GRU op) + step model + multi-step model
     -> MatMul-form GRU -> int8 -> metadata_props stamped into every .onnx -> ONNX checker
-    -> parity on validation cycles -> latency -> manifest (last) -> rename into place
+    -> parity on validation cycles -> latency -> fault detector (fitted on training cycles, thresholds
+    on validation: pdckd.export.detector) -> manifest (last) -> rename into place
 
 Everything is written into a staging directory beside ``out`` and renamed into place only after
 every check passed (see outdir.py); any failure raises and leaves nothing behind.
@@ -32,7 +33,7 @@ from pdckd.schema import (
     TORQUE_UNITS,
 )
 
-from . import gru_ops, latency, onnx_export, parity, quantize, steps
+from . import detector, gru_ops, latency, onnx_export, parity, quantize, steps
 from .cycles import resolve_cycles
 from .errors import ExportError, ParityError
 from .fold import FoldedStudent, folded_weights
@@ -312,6 +313,10 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles | str |
         _stamp(d, built, model_metadata(seq_sig, ckpt_sha, full_scale, FORMAT_VERSION))
         rep = _verify(d, student, folded, built, x_val, y_val, cfg)
         lat = _measure(d, x_val[:1], L, H, built.int8 is not None, cfg, checkpoint.name)
+        train = data.select("train")
+        det, det_info = detector.fit_detector(train.x, train.y, x_val,
+                                              parity.run_sequence(parity.session(d / FP32_FILE), x_val))
+        det_entry = detector.manifest_entry(detector.write_detector(d, det, det_info))
 
         models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op", ir_version=built.ir["fp32"])}
         if built.int8 is not None:
@@ -340,7 +345,7 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles | str |
             "normalisation": "inside the graph: inputs are raw units (m/s^2, rad/s)",
             "adapter": f"folded into the head (W = W_head W_S, b = W_head b_S + b_head; anchor dim "
                        f"{student.cfg.anchor_dim} absent from the graph)",
-            "models": models, "default_variant": default, "default_rule": rule, "variants": variants,
+            "models": models, "detector": det_entry, "default_variant": default, "default_rule": rule, "variants": variants,
             "parity": rep.to_dict(), "data": data_desc or {},
             "export_config": {k: v for k, v in asdict(cfg).items() if k not in ("force", "plot")},
             "versions": versions(),

@@ -3,6 +3,7 @@
 from .calibration import Calibration, CalibrationError
 from .errors import InvalidInputError, MissingExtraError, ModelLoadError, ModelOutputError, PdckdRuntimeError
 from .estimator import TorqueEstimator
+from .faults import POLICIES, CycleStatus, FaultDetector, SegmentSwapError
 from .manifest import Manifest, read_manifest
 from .multistream import MultiStreamEstimator
 from .plausibility import FullScale, InputStats
@@ -15,7 +16,7 @@ from .streaming import (EVENT_KINDS, Cycle, PushResult, SampleEstimates, StreamC
 
 __all__ = [
     "PdckdRuntimeError", "ModelLoadError", "InvalidInputError", "ModelOutputError", "MissingExtraError",
-    "Calibration", "CalibrationError",
+    "Calibration", "CalibrationError", "SegmentSwapError", "CycleStatus", "FaultDetector", "POLICIES",
     "TorqueEstimator", "StepModel", "StepStream", "StepsModel", "StreamingEstimator", "MultiStreamEstimator",
     "FullScale", "InputStats", "StreamConfig", "DetectorConfig", "HeelStrikeDetector",
     "Cycle", "StreamEvent", "EVENT_KINDS", "PushResult", "SampleEstimates", "SessionSettings", "Manifest", "read_manifest",

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import validation
 from .errors import ModelLoadError, ModelOutputError
+from .faults import UNCHECKED, CycleStatus, FaultDetector, apply_policy, check_policy, load_detector
 from .manifest import Manifest, ModelFile, resolve
 from .plausibility import FullScale, check_full_scale
 from .session import DEFAULT, SessionSettings, make_session
@@ -49,12 +50,16 @@ class TorqueEstimator:
     ``python -m pdckd.runtime.tune``). ``variant``: ``"fp32"`` or ``"int8"``; None takes the
     manifest's ``default_variant``. ``settings`` overrides the measured session defaults.
     ``full_scale``: sensor ranges for the plausibility check; None takes the manifest's.
+    ``policy``: what ``predict`` does with a cycle the fault detector (pdckd.runtime.faults, shipped
+    in the export) finds suspect: ``"flag"`` (default) returns its torque and says so in its status,
+    ``"withhold"`` returns NaN in its place. An export without a detector: status ``unchecked``.
 
     Raises ModelLoadError for a missing, corrupt, tampered or old-format model directory.
     """
 
     def __init__(self, model_dir_or_onnx: str | os.PathLike, *, threads: int | None = None, variant: str | None = None,
-                 settings: SessionSettings | None = None, full_scale: FullScale | None = None):
+                 settings: SessionSettings | None = None, full_scale: FullScale | None = None,
+                 policy: str = "flag"):
         man, mf = resolve(model_dir_or_onnx, variant)
         if mf.variant == STEP_VARIANT:
             raise ModelLoadError(f"{mf.path}: variant {mf.variant!r} is the per-sample model, not a whole-cycle one; "
@@ -71,6 +76,8 @@ class TorqueEstimator:
         self._session = make_session(mf, self.settings)
         check_io(self._session, mf, {man.input_name: 3}, {man.output_name: 3})
         self._out_names = [man.output_name]
+        self.policy = check_policy(policy)
+        self.detector: FaultDetector | None = load_detector(man)  # None: an export without one (statuses unchecked)
         log.info("loaded %s (%s, sha256 %s…) with %s", mf.path, mf.variant, mf.sha256[:12], self.settings)
 
     # ---- what the model expects and returns -------------------------------------------------------
@@ -112,12 +119,16 @@ class TorqueEstimator:
                 f"threads={self.settings.intra_op_threads})")
 
     # ---- inference --------------------------------------------------------------------------------
-    def predict(self, x, *, body_mass=None, return_ood: bool = False):
+    def predict(self, x, *, body_mass=None, return_ood: bool = False, return_status: bool = False,
+                policy: str | None = None):
         """Torque for one cycle ``(seq_len, C)`` -> ``(seq_len, J)`` or a batch ``(B, seq_len, C)`` ->
         ``(B, seq_len, J)``; float32 or float64 in raw units (see ``channels``/``channel_units``).
         Returns float32 N*m/kg, or N*m when ``body_mass`` (kg, scalar or one per cycle) is given.
         With ``return_ood=True`` returns ``(torque, ood)``: each cycle's out-of-distribution score
-        (float, or (B,) float32; see ``ood_score``).
+        (float, or (B,) float32; see ``ood_score``). With ``return_status=True`` the status of each
+        cycle comes last (a :class:`~pdckd.runtime.faults.CycleStatus`, or a list of them): ok /
+        suspect with the reasons / unchecked. ``policy`` overrides the estimator's for this call;
+        under ``"withhold"`` a suspect cycle's torque is NaN (whether or not the status is asked for).
 
         Raises InvalidInputError for bad shape/dtype/channel count/NaN/inf, values beyond the
         sensors' full scale (naming channel and sample) or a bad body mass, and ModelOutputError if
@@ -126,13 +137,29 @@ class TorqueEstimator:
         xb, single = self._checked(x)  # (B, T, C) float32
         mass = None if body_mass is None else validation.body_mass(body_mass, xb.shape[0])
         y = self.predict_checked(xb)
+        pol = self.policy if policy is None else check_policy(policy)
+        status = None
+        if return_status or pol == "withhold":
+            status = self.cycle_status(xb, y)
+            y, status = apply_policy(y, status, pol)
         if mass is not None:
             y = (y * mass[:, None, None]).astype(np.float32)
         y = y[0] if single else y
-        if not return_ood:
-            return y
-        ood = self.manifest.input_stats.scores(xb)  # (B,)
-        return y, (float(ood[0]) if single else ood)
+        out = [y]
+        if return_ood:
+            ood = self.manifest.input_stats.scores(xb)  # (B,)
+            out.append(float(ood[0]) if single else ood)
+        if return_status:
+            out.append(status[0] if single else status)
+        return out[0] if len(out) == 1 else tuple(out)
+
+    def cycle_status(self, xb: np.ndarray, torque: np.ndarray | None = None) -> list[CycleStatus]:
+        """Status of each validated cycle xb (B, T, C) float32 (model frames, i.e. calibrated) given
+        the model's torque for it (B, T, J) N*m/kg (None: input checks only); all ``unchecked`` when
+        the export has no detector."""
+        if self.detector is None:
+            return [UNCHECKED] * xb.shape[0]
+        return self.detector.check(xb, torque, self.joints)
 
     def ood_score(self, x):
         """Out-of-distribution score of one cycle (float) or a batch ((B,) float32): the largest

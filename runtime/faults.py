@@ -357,3 +357,15 @@ def calibration_swap(det: FaultDetector, walking: np.ndarray, margin: float = 9.
     names = ("thigh", "shank", "foot")
     moved = [i for i in range(3) if best[i] != i]
     return (names[moved[0]], names[moved[-1]]), gain
+
+
+def sample_status(t: np.ndarray, cycles: list[tuple[float, CycleStatus]], prev: CycleStatus) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample status: each sample at time t (m,) s carries the status of the last cycle that
+    ended (heel strike) at or before it: ``cycles`` (end, status) of this push in order, ``prev``
+    the status of the cycle before them. A per-sample torque is computed before its own cycle is
+    complete, so the latest completed cycle is the evidence there is. Returns labels (m,) str and
+    hold (m,) bool (suspect: withheld under the ``withhold`` policy)."""
+    ends = np.array([e for e, _ in cycles], np.float64)
+    sts = [prev, *(s for _, s in cycles)]
+    idx = np.searchsorted(ends, np.asarray(t, np.float64), side="right")  # (m,) cycles ended by each sample
+    return np.array([s.label for s in sts])[idx], np.array([s.suspect for s in sts])[idx]

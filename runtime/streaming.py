@@ -43,6 +43,7 @@ from . import validation
 from .calibration import Calibration
 from .errors import InvalidInputError
 from .estimator import TorqueEstimator
+from .faults import UNCHECKED, CycleStatus, SegmentSwapError, apply_policy, calibration_swap, check_policy, sample_status
 from .phase_stepper import PhaseStepper
 from .ringbuffer import RingBuffer
 from .segmentation import DetectorConfig, HeelStrikeDetector
@@ -87,6 +88,7 @@ class Cycle:
     joints: tuple[str, ...]
     torque_nm: np.ndarray | None = None  # (seq_len, J) N*m when the estimator has a body mass
     ood: float = float("nan")  # out-of-distribution score vs the training stats (TorqueEstimator.ood_score)
+    status: CycleStatus = UNCHECKED  # ok / suspect (+ reasons) / unchecked: pdckd.runtime.faults
 
     @property
     def duration(self) -> float:
@@ -112,6 +114,7 @@ class SampleEstimates:
     t: np.ndarray  # (m,) s
     torque: np.ndarray  # (m, J) float32 N*m/kg
     phase: np.ndarray  # (m,) fraction of the expected cycle elapsed
+    status: np.ndarray | None = None  # (m,) str: label of the last cycle completed before each sample (faults.sample_status)
 
 
 @dataclass(frozen=True)
@@ -131,7 +134,10 @@ class StreamingEstimator:
     ``body_mass`` (kg) adds ``Cycle.torque_nm``. ``per_sample=True`` also runs the exported steps
     model (one call per push, pdckd.runtime.steps) and returns a torque for every sample after the
     first heel strike (``PushResult.samples``); pass a StepsModel instead of True to share its session.
-    Every Cycle carries its out-of-distribution score (``Cycle.ood``).
+    Every Cycle carries its out-of-distribution score (``Cycle.ood``) and its fault status
+    (``Cycle.status``: ok / suspect with reasons / unchecked, pdckd.runtime.faults); ``policy``
+    ("flag" default, or "withhold": a suspect cycle's torque, and the per-sample torques that follow
+    it until a cycle is ok again, are NaN). None takes the TorqueEstimator's.
     ``on_cycle`` / ``on_event`` callbacks get the same objects as the return value.
     """
 
@@ -139,7 +145,7 @@ class StreamingEstimator:
                  body_mass: float | None = None, per_sample: "bool | StepsModel" = False,
                  on_cycle: Callable[[Cycle], None] | None = None,
                  on_event: Callable[[StreamEvent], None] | None = None,
-                 threads: int = 1, variant: str | None = None):
+                 threads: int = 1, variant: str | None = None, policy: str | None = None):
         self.estimator = model if isinstance(model, TorqueEstimator) else TorqueEstimator(model, threads=threads,
                                                                                          variant=variant)
         self.config = config
@@ -169,6 +175,8 @@ class StreamingEstimator:
         self._n_cycles = 0
         self.counts: Counter = Counter()  # samples, accepted, dropped, resets, heel strikes, cycles, events
         self.calibration: Calibration | None = None  # sensor-to-segment rotations applied to every sample
+        self.policy = self.estimator.policy if policy is None else check_policy(policy)
+        self._last_status = UNCHECKED  # status of the last cycle emitted (per-sample estimates carry it)
 
     # ---- public -----------------------------------------------------------------------------------
     @property
@@ -191,13 +199,23 @@ class StreamingEstimator:
 
         Raises:
             InvalidInputError: malformed arrays. CalibrationError: the windows cannot support a
-                calibration (a sensor moving while standing, no gait, ...).
+                calibration (a sensor moving while standing, no gait, ...). SegmentSwapError (a
+                CalibrationError): the walking window looks like two leg IMUs swapped, which no
+                rotation undoes (checked when the export has a fault detector).
         """
         if calibration is None:
             t, x = self._validate(timestamps, samples)
             if not (np.isfinite(t).all() and (np.diff(t) > 0).all()):
                 raise InvalidInputError("calibrate: timestamps must be finite and strictly increasing")
             rel = t - t[0]
+            det = self.estimator.detector
+            swap = calibration_swap(det, x[rel >= standing_s]) if det is not None else None
+            if swap is not None:
+                (a, b), gain = swap
+                raise SegmentSwapError(f"calibrate: the walking window looks like the {a} and {b} IMUs swapped "
+                                       f"(their motion statistics fit the other segment better by {gain:.0f} squared sd); "
+                                       "a rotation cannot undo a swap: re-strap the sensors or fix the channel order, "
+                                       "then calibrate again", (a, b))
             calibration = Calibration.fit(x[rel < standing_s], x[rel >= standing_s], self.channels)
         elif not isinstance(calibration, Calibration):
             raise InvalidInputError(f"calibration: expected a Calibration, got {type(calibration).__name__}")
@@ -209,6 +227,7 @@ class StreamingEstimator:
         self._segment_reset()
         self._last_t = None
         self._fault = None
+        self._last_status = UNCHECKED
 
     def push(self, timestamps, samples) -> PushResult:
         """Feed ``n`` samples: timestamps (n,) in seconds (float or int), samples (n, C) float32/float64
@@ -260,6 +279,7 @@ class StreamingEstimator:
     def _complete(self, st: "_Staged", y: np.ndarray | None, y_steps: np.ndarray | None) -> PushResult:
         """Cycles from the model's output ``y`` (K, T, J) for ``st.pending`` and per-sample torques
         from the tape's outputs ``y_steps``; callbacks; the PushResult."""
+        prev_status = self._last_status
         cycles = self._make_cycles(st.pending, y)
         for c in cycles:
             if self.on_cycle:
@@ -272,13 +292,20 @@ class StreamingEstimator:
         if self._stepper is not None:
             per = st.per
             tq = self._stepper.finish(y_steps, [p[1] for p in per])  # (m, J)
-            samples = (SampleEstimates(np.array([p[0] for p in per]), tq, np.array([p[2] for p in per]))
-                       if per else self._empty_samples())
+            if per:
+                ts = np.array([p[0] for p in per])
+                labels, hold = sample_status(ts, [(c.end, c.status) for c in cycles], prev_status)
+                if self.policy == "withhold" and hold.any():
+                    tq = tq.copy()
+                    tq[hold] = np.nan
+                samples = SampleEstimates(ts, tq, np.array([p[2] for p in per]), labels)
+            else:
+                samples = self._empty_samples()
         return PushResult(cycles, st.events, st.heel_strikes, samples)
 
     # ---- internals --------------------------------------------------------------------------------
     def _empty_samples(self) -> SampleEstimates:
-        return SampleEstimates(np.empty(0), np.empty((0, len(self.joints)), np.float32), np.empty(0))
+        return SampleEstimates(np.empty(0), np.empty((0, len(self.joints)), np.float32), np.empty(0), np.empty(0, "<U9"))
 
     def _validate(self, timestamps, samples) -> tuple[np.ndarray, np.ndarray]:
         c = len(self.channels)
@@ -439,13 +466,17 @@ class StreamingEstimator:
         """Cycles from the model output y (K, T, J) for the K pending (start, end, imu) in order."""
         if not pending:
             return []
-        ood = self.estimator.manifest.input_stats.scores(np.stack([p[2] for p in pending]))  # (K,)
+        xs = np.stack([p[2] for p in pending])  # (K, T, C)
+        ood = self.estimator.manifest.input_stats.scores(xs)  # (K,)
+        y, status = apply_policy(y, self.estimator.cycle_status(xs, y), self.policy)
         out = []
         for k, (a, b, xr) in enumerate(pending):
             nm = None if self.body_mass is None else (y[k] * np.float32(self.body_mass)).astype(np.float32)
-            out.append(Cycle(self._n_cycles, a, b, y[k], xr, self.joints, nm, float(ood[k])))
+            out.append(Cycle(self._n_cycles, a, b, y[k], xr, self.joints, nm, float(ood[k]), status[k]))
             self._n_cycles += 1
         self.counts["cycles"] += len(out)
+        self.counts["cycles_suspect"] += sum(s.suspect for s in status)
+        self._last_status = status[-1]
         return out
 
 
