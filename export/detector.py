@@ -72,7 +72,7 @@ def fit_detector(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, va
     what the fit measured (validation false alarms per check) for the file and the log."""
     if len(train_x) < 2 or len(val_x) < 1:
         raise ExportError(f"fault detector: needs >= 2 training and >= 1 validation cycles, got {len(train_x)} / {len(val_x)}")
-    qt = quantities(train_x)
+    qt = quantities(train_x, with_rot_inv=True)
     mean, W = _whitening(qt.feats, shrink)
     lo, hi = _envelope(np.asarray(train_y, np.float64))
     ri = qt.rot_inv  # (N, 3, 3)
@@ -80,7 +80,7 @@ def fit_detector(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, va
     det = FaultDetector(mean=mean, whiten=W, threshold=float("inf"), env_lo=lo, env_hi=hi,
                         seg_mean=seg_mean, seg_sd=seg_sd, physics=dict(PHYSICS))
     qv = quantities(val_x)
-    phys = [bool(r) for r in physics_reasons(qv, det.physics)]
+    phys = [bool(r) for r in physics_reasons(qv, det.limits)]
     env = [bool(r) for r in det.envelope_joints(np.asarray(val_torque, np.float32), joints)]
     fixed = np.array(phys) | np.array(env)  # (M,) false alarms of the checks with fixed thresholds
     sc = det.scores(qv.feats)

@@ -71,10 +71,9 @@ SEGMENTS = ("pelvis", "thigh", "shank", "foot")
 LEG = (1, 2, 3)  # thigh, shank, foot: indices into SEGMENTS
 #: pdckd's channel order (pdckd.schema.CHANNELS, repeated: the runtime imports only the base layer)
 CHANNELS = tuple(f"{s}_{k}_{a}" for s in SEGMENTS for k in ("acc", "gyro") for a in "xyz")
-_ACC = np.array([CHANNELS.index(f"{s}_acc_{a}") for s in SEGMENTS for a in "xyz"])  # (12,)
-_GYR = np.array([CHANNELS.index(f"{s}_gyro_{a}") for s in SEGMENTS for a in "xyz"])  # (12,)
 
 NOMINAL_CYCLE_S = 1.1  #: duration assumed when integrating rates of a cycle whose duration is not given
+SEQ_LEN = 101  #: samples per cycle (pdckd.schema.SEQ_LEN)
 ANGLE_POINTS = np.arange(10, 101, 10)  #: phase samples (of 101) at which joint-angle excursions enter the score
 
 #: the physics thresholds (module docstring says why each value)
@@ -83,6 +82,7 @@ PHYSICS = {"acc_mean_g": (0.5, 2.0), "gyro_max_rad_s": 25.0, "gravity_cos_min": 
            "periodic_max_deg": 30.0}
 #: torque envelope margin: fraction of the joint's whole training range, plus an absolute floor
 ENVELOPE_MARGIN = {"fraction_of_range": 0.10, "absolute_n_m_kg": 0.1, "phase_window": 3}
+PHYSICS_CHECKS = ("units", "gravity", "no_gait", "chain", "periodic")  #: reasons, in physics_reasons' order
 STATUS_LABELS = ("ok", "suspect", "unchecked")
 POLICIES = ("flag", "withhold")
 
@@ -140,19 +140,40 @@ def _corr(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.where(den > 1e-12, (a * b).sum(axis=1) / np.maximum(den, 1e-12), 0.0)
 
 
+#: the columns of Quantities.phys, in order (units: m/s^2, cos, rad/s, rad), and the check each belongs to
+_GYRO_NAMES = [f"{sg}_gyro_{a}" for sg in SEGMENTS for a in "xyz"]
+PHYS_COLUMNS = (*(f"acc_mean_{sg}" for sg in SEGMENTS), *(f"gravity_cos_{sg}" for sg in SEGMENTS),
+                *(f"max_{c}" for c in _GYRO_NAMES), *(f"min_{c}" for c in _GYRO_NAMES), "shank_rate_sd",
+                "knee_min", "ankle_min", "knee_max", "ankle_max", "net_thigh", "net_shank", "net_foot")
+_PHYS_CHECK = ("units",) * 4 + ("gravity",) * 4 + ("units",) * 24 + ("no_gait",) + ("chain",) * 4 + ("periodic",) * 3
+
+
+def physics_limits(limits: dict = PHYSICS) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) per column of Quantities.phys (PHYS_COLUMNS), in its units, from the PHYSICS table."""
+    inf, r = np.inf, np.radians
+    a_lo, a_hi = (v * GRAVITY for v in limits["acc_mean_g"])
+    k, an, g, p = limits["knee_deg"], limits["ankle_deg"], limits["gyro_max_rad_s"], r(limits["periodic_max_deg"])
+    lo = [a_lo] * 4 + [limits["gravity_cos_min"]] * 4 + [-g] * 24 + [limits["shank_rate_sd_min"], r(k[0]), r(an[0]),
+                                                                     r(limits["knee_flexion_min_deg"]), -inf] + [-p] * 3
+    hi = [a_hi] * 4 + [inf] * 4 + [g] * 24 + [inf, inf, inf, r(k[1]), r(an[1])] + [p] * 3
+    return np.array(lo), np.array(hi)
+
+
+#: (40, 5) which check each physics column belongs to (PHYSICS_CHECKS order)
+_GROUP = np.array([[c == g for g in ("units", "gravity", "no_gait", "chain", "periodic")] for c in _PHYS_CHECK], np.float64)
+assert len(PHYS_COLUMNS) == len(_PHYS_CHECK) == 40
+
+
 @dataclass
 class Quantities:
-    """Physics quantities of a batch of cycles (each (B,) or (B, K)), and the learned score's features."""
+    """Physics quantities of a batch of cycles and the learned score's features."""
 
-    acc_mean_g: np.ndarray  # (B, 4) |cycle-mean acc| per segment, g
-    gravity_cos: np.ndarray  # (B, 4) cos(angle between cycle-mean acc and the segment's +y)
-    gyro_max: np.ndarray  # (B,) largest |gyro| component, rad/s
-    shank_rate_sd: np.ndarray  # (B,) sd of the shank's sagittal rate, rad/s
-    knee_range_deg: np.ndarray  # (B, 2) min, max of the knee angle (flexion +), deg
-    ankle_range_deg: np.ndarray  # (B, 2) min, max of the ankle angle (dorsiflexion +), deg
-    periodic_deg: np.ndarray  # (B,) largest |net sagittal rotation| over the cycle of a leg segment, deg
+    phys: np.ndarray  # (B, 40) float64, columns PHYS_COLUMNS (m/s^2, cos, rad/s, rad)
     feats: np.ndarray  # (B, D) float64, the learned score's features
-    rot_inv: np.ndarray  # (B, 3, 3) rotation-invariant stats of thigh/shank/foot (calibration swap check)
+    rot_inv: np.ndarray | None  # (B, 3, 3) rotation-invariant stats of thigh/shank/foot (calibration swap check)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.phys[:, PHYS_COLUMNS.index(name)]
 
 
 def rotation_invariant(acc: np.ndarray, gyr: np.ndarray) -> np.ndarray:
@@ -164,58 +185,82 @@ def rotation_invariant(acc: np.ndarray, gyr: np.ndarray) -> np.ndarray:
     return np.stack([np.sqrt((wn * wn).mean(axis=1)), np.quantile(wn, 0.95, axis=1), an.std(axis=1)], axis=-1)
 
 
-def quantities(x: np.ndarray, duration=None) -> Quantities:
-    """x (B, T, 24) in the model's channel order and frames (after calibration); ``duration`` (B,) s
-    or None (then NOMINAL_CYCLE_S). Cost: ~40 vectorised numpy operations per batch."""
-    x = np.asarray(x, np.float64)
-    B, T, _ = x.shape
-    acc = x[:, :, _ACC].reshape(B, T, 4, 3)  # (B, T, S, 3) m/s^2
-    gyr = x[:, :, _GYR].reshape(B, T, 4, 3)  # (B, T, S, 3) rad/s
-    dur = np.full(B, NOMINAL_CYCLE_S) if duration is None else np.broadcast_to(np.asarray(duration, np.float64), (B,))
-    dt = (dur / (T - 1))[:, None, None]  # (B, 1, 1) s
-    m = acc.mean(axis=1) / GRAVITY  # (B, S, 3) g
+# quantities() works on one signal matrix Z (B, T, 34): the 24 channels, 7 integrated sagittal angles
+# (pelvis, thigh, shank, foot, hip, knee, ankle), 3 accelerometer tilts (thigh, shank, foot); both
+# extra groups come from one product x @ _W (24, 13): the 7 rates, then a_x and a_y of the leg sensors
+_W = np.zeros((24, 13), np.float32)
+for _s in range(4):
+    _W[_s * 6 + 5, _s] = 1  # {segment}_gyro_z -> its sagittal rate
+_W[[11, 5], 4] = [1, -1]  # hip = thigh - pelvis (flexion +)
+_W[[11, 17], 5] = [1, -1]  # knee = thigh - shank (flexion +)
+_W[[23, 17], 6] = [1, -1]  # ankle = foot - shank (dorsiflexion +)
+_W[[6, 12, 18], [7, 8, 9]] = 1  # a_x of thigh, shank, foot
+_W[[7, 13, 19], [10, 11, 12]] = 1  # a_y
+_K, _TH, _TILT = 34, 24, 31  # columns of Z; first angle column; first tilt column
+_GZ = np.array([5, 11, 17, 23])  # {segment}_gyro_z
+_ACC = np.array([s * 6 + a for s in range(4) for a in range(3)])  # (12,) {segment}_acc_{x,y,z}
+_GYRO = _ACC + 3
+_PAIRS_I = np.array([_TILT, _TILT + 1, _TILT + 2, 11, 17, 11])  # gyro/acc consistency (3), chain (3)
+_PAIRS_J = np.array([_TH + 1, _TH + 2, _TH + 3, 17, 23, 23])
+# V = [mean, sd, max, min] of Z's columns (B, 4 * 34): the score's summary features picked from it
+_LIN = np.concatenate([_ACC, _GZ, _K + _GZ, 2 * _K + _GZ, 3 * _K + _GZ, _K + _ACC])
+# the integrated angles picked from th (B, T * 7): hip/knee/ankle at ANGLE_POINTS, segments at the end
+# physics columns taken from V: every gyro channel's max and min, the shank's sagittal sd, knee/ankle min and max
+_PHYS_V = np.concatenate([2 * _K + _GYRO, 3 * _K + _GYRO, [_K + 17],
+                          [3 * _K + _TH + 5, 3 * _K + _TH + 6, 2 * _K + _TH + 5, 2 * _K + _TH + 6]])
+_KA_MEAN = np.array([_TH + 5, _TH + 6, _TH + 5, _TH + 6])  # mean knee, ankle (integrated), for min then max
+# segment tilts (pelvis, thigh, shank, foot) -> knee (thigh - shank), ankle (foot - shank), for min then max
+_TILT_DIFF = np.array([[0, 0, 0, 0], [1, 0, 1, 0], [-1, -1, -1, -1], [0, 1, 0, 1]], np.float32)
+_CUM = np.tril(np.ones((SEQ_LEN, SEQ_LEN), np.float32))  # (T, T): _CUM @ v = cumsum(v) along time
+_THF = np.concatenate([(ANGLE_POINTS[:, None] * 7 + np.arange(4, 7)).ravel(), (SEQ_LEN - 1) * 7 + np.arange(1, 4)])
+
+
+def quantities(x: np.ndarray, duration=None, *, with_rot_inv: bool = False) -> Quantities:
+    """x (B, 101, 24) in the model's channel order and frames (after calibration); ``duration`` (B,)
+    s or None (then NOMINAL_CYCLE_S, as at fit time). Built for batch-1 cost (numpy's per-call
+    overhead dominates at these sizes): one product and one cumulative sum build the signal matrix,
+    then one mean vector, one Gram matrix (every sd and correlation) and one max/min per column;
+    ~45 numpy calls in all. The score's features are unscaled: the Mahalanobis distance (and the
+    shrinkage towards the diagonal) does not depend on their units.
+    ``with_rot_inv`` adds the rotation-invariant segment statistics (fit and calibration only)."""
+    x = np.asarray(x, np.float32)
+    B, T, C = x.shape
+    if T != SEQ_LEN or C != 24:
+        raise InvalidInputError(f"fault detector: cycles of shape (B, {SEQ_LEN}, 24) expected, got {x.shape}")
+    dt = NOMINAL_CYCLE_S / (T - 1) if duration is None else \
+        (np.broadcast_to(np.asarray(duration, np.float64), (B,)) / (T - 1)).astype(np.float32)[:, None, None]
+    y = x @ _W  # (B, T, 13)
+    th = (_CUM @ y[..., :7]) * dt  # (B, T, 7) rad since the cycle's start (a cumulative sum as one product)
+    Z = np.concatenate([x, th, np.arctan2(y[..., 7:10], y[..., 10:])], axis=2)  # (B, T, 34)
+    mu = np.full(T, 1.0 / T, np.float32) @ Z  # (B, 34)
+    cov = np.matmul(Z.transpose(0, 2, 1), Z) * np.float32(1.0 / T) - mu[:, :, None] * mu[:, None, :]  # (B, 34, 34)
+    var = np.maximum(np.diagonal(cov, axis1=1, axis2=2), 1e-12)  # (B, 34)
+    V = np.concatenate([mu, np.sqrt(var), Z.max(axis=1), Z.min(axis=1)], axis=1)  # (B, 136)
+    den = var[:, _PAIRS_I] * var[:, _PAIRS_J]
+    corr = cov[:, _PAIRS_I, _PAIRS_J] / np.sqrt(np.maximum(den, 1e-10))  # (B, 6); ~0 where a signal is constant
+    thf = th.reshape(B, T * 7)[:, _THF]  # (B, 33): 30 joint-angle excursions, 3 net segment rotations
+    feats = np.concatenate([V[:, _LIN], thf, corr], axis=1).astype(np.float64)  # (B, 79)
+    m = V[:, _ACC].reshape(B, 4, 3)  # (B, S, 3) m/s^2: cycle-mean specific force
     mn = np.sqrt((m * m).sum(axis=-1))  # (B, S)
-    gcos = m[..., 1] / np.maximum(mn, 1e-9)
-    wz = gyr[..., 2]  # (B, T, S) sagittal rates
-    # trapezoid integral from heel strike: theta[:, 0] = 0
-    th = np.concatenate([np.zeros((B, 1, 4)), np.cumsum(0.5 * (wz[:, 1:] + wz[:, :-1]), axis=1)], axis=1) * dt
-    rel = np.stack([th[..., 1] - th[..., 0], th[..., 1] - th[..., 2], th[..., 3] - th[..., 2]], axis=-1)  # hip/knee/ankle
-    deg = np.degrees(rel)  # (B, T, 3) excursions from heel strike
-    # absolute sagittal angles: cycle-mean accelerometer tilt + integrated rate about its own mean
-    ab = np.arctan2(m[..., 0], m[..., 1])[:, None, :] + th - th.mean(axis=1, keepdims=True)  # (B, T, S) rad
-    knee = np.degrees(ab[..., 1] - ab[..., 2])  # (B, T)
-    ankle = np.degrees(ab[..., 3] - ab[..., 2])
-    tilt = np.arctan2(acc[..., 0], acc[..., 1])  # (B, T, S) accelerometer tilt about z
-    tcorr = _corr(tilt[..., 1:], th[..., 1:])  # (B, 3) thigh, shank, foot
-    ccorr = _corr(wz[..., [1, 2, 1]], wz[..., [2, 3, 3]])  # (B, 3) thigh-shank, shank-foot, thigh-foot
-    zs = np.stack([wz.mean(axis=1), wz.std(axis=1), wz.max(axis=1), wz.min(axis=1)], axis=-1)  # (B, S, 4)
-    asd = acc.std(axis=1)  # (B, S, 3)
-    ri = rotation_invariant(acc[:, :, 1:], gyr[:, :, 1:])  # (B, 3, 3)
-    feats = np.concatenate([m.reshape(B, -1), zs.reshape(B, -1), asd.reshape(B, -1) / GRAVITY,
-                            deg[:, ANGLE_POINTS - 1 if T == 101 else np.linspace(0, T - 1, 11)[1:].astype(int)].reshape(B, -1) / 30.0,
-                            tcorr, ccorr, np.degrees(th[:, -1, 1:]) / 30.0], axis=1)
-    return Quantities(acc_mean_g=mn, gravity_cos=gcos, gyro_max=np.abs(gyr).max(axis=(1, 2, 3)),
-                      shank_rate_sd=wz[..., 2].std(axis=1),
-                      knee_range_deg=np.stack([knee.min(axis=1), knee.max(axis=1)], axis=1),
-                      ankle_range_deg=np.stack([ankle.min(axis=1), ankle.max(axis=1)], axis=1),
-                      periodic_deg=np.abs(np.degrees(th[:, -1, 1:])).max(axis=1),
-                      feats=feats, rot_inv=ri)
+    pv = V[:, _PHYS_V]  # (B, 29): gyro max (12), min (12), shank rate sd, knee/ankle min, max (integrated)
+    # absolute knee/ankle: cycle-mean accelerometer tilt + the integrated rate about its own mean
+    pv[:, 25:] += np.arctan2(m[..., 0], m[..., 1]) @ _TILT_DIFF - mu[:, _KA_MEAN]
+    phys = np.concatenate([mn, m[..., 1] / np.maximum(mn, 1e-9), pv, thf[:, -3:]], axis=1).astype(np.float64)  # (B, 40)
+    ri = None
+    if with_rot_inv:
+        v = x.reshape(B, T, 4, 2, 3).astype(np.float64)
+        ri = rotation_invariant(v[:, :, 1:, 0], v[:, :, 1:, 1])
+    return Quantities(phys=phys, feats=feats, rot_inv=ri)
 
 
-def physics_reasons(q: Quantities, limits: dict = PHYSICS) -> list[list[str]]:
-    """The physics checks that fire for each cycle of ``q`` (module docstring)."""
-    lo, hi = limits["acc_mean_g"]
-    fired = {
-        "units": ((q.acc_mean_g < lo) | (q.acc_mean_g > hi)).any(axis=1) | (q.gyro_max > limits["gyro_max_rad_s"]),
-        "gravity": (q.gravity_cos < limits["gravity_cos_min"]).any(axis=1),
-        "no_gait": q.shank_rate_sd < limits["shank_rate_sd_min"],
-        "chain": (q.knee_range_deg[:, 0] < limits["knee_deg"][0]) | (q.knee_range_deg[:, 1] > limits["knee_deg"][1])
-                 | (q.knee_range_deg[:, 1] < limits["knee_flexion_min_deg"])
-                 | (q.ankle_range_deg[:, 0] < limits["ankle_deg"][0]) | (q.ankle_range_deg[:, 1] > limits["ankle_deg"][1]),
-        "periodic": q.periodic_deg > limits["periodic_max_deg"],
-    }
-    B = q.feats.shape[0]
-    return [[k for k, v in fired.items() if v[b]] for b in range(B)]
+def physics_reasons(q: Quantities, limits: tuple[np.ndarray, np.ndarray] | None = None) -> list[list[str]]:
+    """The physics checks that fire for each cycle of ``q`` (module docstring); ``limits`` from
+    physics_limits (default: PHYSICS)."""
+    lo, hi = physics_limits() if limits is None else limits
+    fired = ((q.phys < lo) | (q.phys > hi)) @ _GROUP  # (B, 5) columns out of range, per check
+    if not fired.any():
+        return [[] for _ in range(fired.shape[0])]
+    return [[PHYSICS_CHECKS[k] for k in np.flatnonzero(row)] for row in fired]
 
 
 # ---- the fitted detector ------------------------------------------------------------------------------
@@ -234,6 +279,10 @@ class FaultDetector:
     seg_sd: np.ndarray  # (3, 3)
     physics: dict = field(default_factory=lambda: dict(PHYSICS))
     raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "limits", physics_limits(self.physics))  # (lo, hi) per physics column
+        object.__setattr__(self, "_shift", self.mean @ self.whiten)
 
     # ---- file -------------------------------------------------------------------------------------
     def to_dict(self, **info) -> dict:
@@ -267,23 +316,29 @@ class FaultDetector:
     # ---- checks -----------------------------------------------------------------------------------
     def scores(self, feats: np.ndarray) -> np.ndarray:
         """(B, D) -> (B,) Mahalanobis distance."""
-        z = (feats - self.mean) @ self.whiten
+        z = feats @ self.whiten - self._shift  # = (feats - mean) @ whiten
         return np.sqrt((z * z).sum(axis=1))
 
     def envelope_joints(self, torque: np.ndarray, joints) -> list[list[str]]:
         """torque (B, T, J) N*m/kg -> per cycle the joints outside their per-phase envelope."""
-        out = (torque < self.env_lo) | (torque > self.env_hi)  # (B, T, J)
-        bad = out.any(axis=1)  # (B, J)
+        bad = ((torque < self.env_lo) | (torque > self.env_hi)).any(axis=1)  # (B, J)
+        if not bad.any():
+            return [[] for _ in range(bad.shape[0])]
         return [[f"torque_envelope:{joints[j]}" for j in np.flatnonzero(bad[b])] for b in range(bad.shape[0])]
 
     def check(self, x: np.ndarray, torque: np.ndarray | None = None, joints=("hip", "knee", "ankle"),
               duration=None) -> list[CycleStatus]:
         """Status of each cycle: x (B, T, 24) model-frame input, torque (B, T, J) N*m/kg the model's
         output for it (None: input checks only)."""
+        if x.shape[0] == 0:
+            return []
         q = quantities(x, duration)
-        reasons = physics_reasons(q, self.physics)
+        reasons = physics_reasons(q, self.limits)
         sc = self.scores(q.feats)
         env = self.envelope_joints(torque, joints) if torque is not None else [[] for _ in reasons]
+        over = sc > self.threshold
+        if not over.any() and not any(reasons) and not any(env):  # the common case: every cycle ok
+            return [CycleStatus("ok", (), s, self.threshold) for s in sc.tolist()]
         out = []
         for b, r in enumerate(reasons):
             r = r + (["score"] if sc[b] > self.threshold else []) + env[b]
@@ -318,6 +373,9 @@ def load_detector(manifest) -> FaultDetector | None:
     if not isinstance(entry, dict) or not isinstance(entry.get("file"), str) or not isinstance(entry.get("sha256"), str) \
             or Path(entry["file"]).name != entry["file"]:
         raise ModelLoadError(f"{where}: 'detector' must be {{'file': plain name, 'sha256': ...}}, got {entry!r}")
+    if tuple(manifest.channels) != CHANNELS:
+        raise ModelLoadError(f"{where}: the fault detector reads pdckd's channel order {CHANNELS[0]}..{CHANNELS[-1]}; "
+                             f"this export's channels differ ({list(manifest.channels)[:3]}...)")
     path = manifest.directory / entry["file"]
     if not path.is_file():
         raise ModelLoadError(f"{path}: fault detector file not found (listed in {where}); restore it or re-export")
@@ -342,8 +400,8 @@ def calibration_swap(det: FaultDetector, walking: np.ndarray, margin: float = 9.
     the identity by more than ``margin`` (sum of squared z-scores; 9 = a 3-sd difference), else None.
     A rotation cannot undo a swap, so calibrating on it would hide the fault."""
     w = np.asarray(walking, np.float64)
-    acc = w[None, :, _ACC].reshape(1, -1, 4, 3)[:, :, 1:]
-    gyr = w[None, :, _GYR].reshape(1, -1, 4, 3)[:, :, 1:]
+    v = w.reshape(1, -1, 4, 2, 3)  # (1, n, segment, acc|gyro, axis)
+    acc, gyr = v[:, :, 1:, 0], v[:, :, 1:, 1]
     st = rotation_invariant(acc, gyr)[0]  # (3, 3)
 
     def cost(p):
