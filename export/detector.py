@@ -1,7 +1,7 @@
 """Fit the runtime's fault detector (pdckd.runtime.faults) at export, and write it beside the models.
 
-    training cycles -> feature mean + shrunk covariance (Mahalanobis), torque envelope, per-segment
-    rotation-invariant statistics;  clean validation cycles (+ the model's torque for them) ->
+    training cycles -> feature mean + shrunk covariance (Mahalanobis), torque envelope;
+    clean validation cycles (+ the model's torque for them) ->
     the score threshold that makes the whole detector's false-alarm rate ``far`` (1 %)
 
 Why validation cycles fix the threshold: the training cycles are what the statistics were fitted
@@ -72,13 +72,10 @@ def fit_detector(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, va
     what the fit measured (validation false alarms per check) for the file and the log."""
     if len(train_x) < 2 or len(val_x) < 1:
         raise ExportError(f"fault detector: needs >= 2 training and >= 1 validation cycles, got {len(train_x)} / {len(val_x)}")
-    qt = quantities(train_x, with_rot_inv=True)
+    qt = quantities(train_x)
     mean, W = _whitening(qt.feats, shrink)
     lo, hi = _envelope(np.asarray(train_y, np.float64))
-    ri = qt.rot_inv  # (N, 3, 3)
-    seg_mean, seg_sd = ri.mean(axis=0), np.maximum(ri.std(axis=0), 1e-3)
-    det = FaultDetector(mean=mean, whiten=W, threshold=float("inf"), env_lo=lo, env_hi=hi,
-                        seg_mean=seg_mean, seg_sd=seg_sd, physics=dict(PHYSICS))
+    det = FaultDetector(mean=mean, whiten=W, threshold=float("inf"), env_lo=lo, env_hi=hi, physics=dict(PHYSICS))
     qv = quantities(val_x)
     phys = [bool(r) for r in physics_reasons(qv, det.limits)]
     env = [bool(r) for r in det.envelope_joints(np.asarray(val_torque, np.float32), joints)]
@@ -93,8 +90,7 @@ def fit_detector(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, va
     # threshold between the budget-th and (budget+1)-th highest remaining score: exactly `budget` above it
     thr = float(rest[budget] if budget < rest.size else 0.0)
     thr = float(np.nextafter(thr, np.inf))
-    det = FaultDetector(mean=mean, whiten=W, threshold=thr, env_lo=lo, env_hi=hi, seg_mean=seg_mean, seg_sd=seg_sd,
-                        physics=dict(PHYSICS))
+    det = FaultDetector(mean=mean, whiten=W, threshold=thr, env_lo=lo, env_hi=hi, physics=dict(PHYSICS))
     flagged = fixed | (sc > thr)
     info = {"fit": {"train_cycles": int(len(train_x)), "val_cycles": int(len(val_x)), "target_far": far,
                     "shrink": shrink, "features": int(mean.size),

@@ -54,7 +54,6 @@ import hashlib
 import json
 import logging
 from dataclasses import dataclass, field
-from itertools import permutations
 from pathlib import Path
 
 import numpy as np
@@ -170,19 +169,9 @@ class Quantities:
 
     phys: np.ndarray  # (B, 40) float64, columns PHYS_COLUMNS (m/s^2, cos, rad/s, rad)
     feats: np.ndarray  # (B, D) float64, the learned score's features
-    rot_inv: np.ndarray | None  # (B, 3, 3) rotation-invariant stats of thigh/shank/foot (calibration swap check)
 
     def column(self, name: str) -> np.ndarray:
         return self.phys[:, PHYS_COLUMNS.index(name)]
-
-
-def rotation_invariant(acc: np.ndarray, gyr: np.ndarray) -> np.ndarray:
-    """(B, T, S, 3) acc and gyro -> (B, S, 3): rms |gyro|, 95th-percentile |gyro|, sd of |acc| per
-    segment. Independent of how each sensor is rotated on its segment, so they compare a raw,
-    uncalibrated stream with the training cycles segment by segment (the swap check)."""
-    wn = np.sqrt((gyr * gyr).sum(axis=-1))  # (B, T, S)
-    an = np.sqrt((acc * acc).sum(axis=-1))
-    return np.stack([np.sqrt((wn * wn).mean(axis=1)), np.quantile(wn, 0.95, axis=1), an.std(axis=1)], axis=-1)
 
 
 # quantities() works on one signal matrix Z (B, T, 34): the 24 channels, 7 integrated sagittal angles
@@ -215,14 +204,13 @@ _CUM = np.tril(np.ones((SEQ_LEN, SEQ_LEN), np.float32))  # (T, T): _CUM @ v = cu
 _THF = np.concatenate([(ANGLE_POINTS[:, None] * 7 + np.arange(4, 7)).ravel(), (SEQ_LEN - 1) * 7 + np.arange(1, 4)])
 
 
-def quantities(x: np.ndarray, duration=None, *, with_rot_inv: bool = False) -> Quantities:
+def quantities(x: np.ndarray, duration=None) -> Quantities:
     """x (B, 101, 24) in the model's channel order and frames (after calibration); ``duration`` (B,)
     s or None (then NOMINAL_CYCLE_S, as at fit time). Built for batch-1 cost (numpy's per-call
     overhead dominates at these sizes): one product and one cumulative sum build the signal matrix,
     then one mean vector, one Gram matrix (every sd and correlation) and one max/min per column;
     ~45 numpy calls in all. The score's features are unscaled: the Mahalanobis distance (and the
-    shrinkage towards the diagonal) does not depend on their units.
-    ``with_rot_inv`` adds the rotation-invariant segment statistics (fit and calibration only)."""
+    shrinkage towards the diagonal) does not depend on their units."""
     x = np.asarray(x, np.float32)
     B, T, C = x.shape
     if T != SEQ_LEN or C != 24:
@@ -246,11 +234,7 @@ def quantities(x: np.ndarray, duration=None, *, with_rot_inv: bool = False) -> Q
     # absolute knee/ankle: cycle-mean accelerometer tilt + the integrated rate about its own mean
     pv[:, 25:] += np.arctan2(m[..., 0], m[..., 1]) @ _TILT_DIFF - mu[:, _KA_MEAN]
     phys = np.concatenate([mn, m[..., 1] / np.maximum(mn, 1e-9), pv, thf[:, -3:]], axis=1).astype(np.float64)  # (B, 40)
-    ri = None
-    if with_rot_inv:
-        v = x.reshape(B, T, 4, 2, 3).astype(np.float64)
-        ri = rotation_invariant(v[:, :, 1:, 0], v[:, :, 1:, 1])
-    return Quantities(phys=phys, feats=feats, rot_inv=ri)
+    return Quantities(phys=phys, feats=feats)
 
 
 def physics_reasons(q: Quantities, limits: tuple[np.ndarray, np.ndarray] | None = None) -> list[list[str]]:
@@ -267,16 +251,13 @@ def physics_reasons(q: Quantities, limits: tuple[np.ndarray, np.ndarray] | None 
 @dataclass(frozen=True)
 class FaultDetector:
     """The fitted detector of one export (``fault_detector.json``): feature mean and whitening
-    matrix of the training cycles, the score threshold, the torque envelope and the rotation-
-    invariant per-segment statistics (for :func:`calibration_swap`)."""
+    matrix of the training cycles, the score threshold and the torque envelope."""
 
     mean: np.ndarray  # (D,)
     whiten: np.ndarray  # (D, D): d = |(f - mean) @ whiten| is the Mahalanobis distance
     threshold: float  # score above it: suspect
     env_lo: np.ndarray  # (T, J) N*m/kg, margin included
     env_hi: np.ndarray  # (T, J)
-    seg_mean: np.ndarray  # (3, 3) thigh/shank/foot x rotation-invariant stats
-    seg_sd: np.ndarray  # (3, 3)
     physics: dict = field(default_factory=lambda: dict(PHYSICS))
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -291,8 +272,6 @@ class FaultDetector:
                                         "covariance); suspect above threshold",
                           "mean": self.mean.tolist(), "whiten": self.whiten.tolist(), "threshold": self.threshold},
                 "torque_envelope": {"margin": ENVELOPE_MARGIN, "lo": self.env_lo.tolist(), "hi": self.env_hi.tolist()},
-                "segments": {"names": ["thigh", "shank", "foot"], "stats": ["rms_gyro_norm", "p95_gyro_norm", "sd_acc_norm"],
-                             "mean": self.seg_mean.tolist(), "sd": self.seg_sd.tolist()},
                 **info}
 
     @classmethod
@@ -300,13 +279,12 @@ class FaultDetector:
         try:
             if d.get("format") != FORMAT or d.get("version") != VERSION:
                 raise ValueError(f"format {d.get('format')!r} version {d.get('version')!r}, expected {FORMAT!r} {VERSION}")
-            s, e, g = d["score"], d["torque_envelope"], d["segments"]
+            s, e = d["score"], d["torque_envelope"]
             det = cls(mean=np.asarray(s["mean"], np.float64), whiten=np.asarray(s["whiten"], np.float64),
                       threshold=float(s["threshold"]), env_lo=np.asarray(e["lo"], np.float32),
-                      env_hi=np.asarray(e["hi"], np.float32), seg_mean=np.asarray(g["mean"], np.float64),
-                      seg_sd=np.asarray(g["sd"], np.float64), physics={**PHYSICS, **d.get("physics", {})}, raw=d)
+                      env_hi=np.asarray(e["hi"], np.float32), physics={**PHYSICS, **d.get("physics", {})}, raw=d)
             D = det.mean.shape[0]
-            if det.whiten.shape != (D, D) or det.env_lo.shape != det.env_hi.shape or det.seg_mean.shape != (3, 3) \
+            if det.whiten.shape != (D, D) or det.env_lo.shape != det.env_hi.shape \
                     or not all(np.isfinite(a).all() for a in (det.mean, det.whiten, det.env_lo, det.env_hi)):
                 raise ValueError("inconsistent or non-finite arrays")
         except (TypeError, KeyError, ValueError) as err:
@@ -392,29 +370,72 @@ def load_detector(manifest) -> FaultDetector | None:
 
 
 # ---- calibration: a swap is not a rotation ----------------------------------------------------------
-def calibration_swap(det: FaultDetector, walking: np.ndarray, margin: float = 9.0) -> tuple[tuple[str, str], float] | None:
-    """Does the walking window (n, 24) raw sensor readings (any mounting rotation) look like two leg
-    IMUs swapped? Compares the rotation-invariant per-segment statistics (:func:`rotation_invariant`)
-    with the training cycles' under every assignment of the three leg sensors to thigh/shank/foot.
-    Returns ((segment a, segment b), cost gain) for the best non-identity assignment when it beats
-    the identity by more than ``margin`` (sum of squared z-scores; 9 = a 3-sd difference), else None.
-    A rotation cannot undo a swap, so calibrating on it would hide the fault."""
-    w = np.asarray(walking, np.float64)
-    v = w.reshape(1, -1, 4, 2, 3)  # (1, n, segment, acc|gyro, axis)
-    acc, gyr = v[:, :, 1:, 0], v[:, :, 1:, 1]
-    st = rotation_invariant(acc, gyr)[0]  # (3, 3)
+LEG_SWAPS = (("thigh", "shank"), ("shank", "foot"), ("thigh", "foot"))
 
-    def cost(p):
-        return float((((st[list(p)] - det.seg_mean) / det.seg_sd) ** 2).sum())
 
-    base = cost((0, 1, 2))
-    best = min((p for p in permutations(range(3)) if p != (0, 1, 2)), key=cost)
-    gain = base - cost(best)
-    if gain <= margin:
+def _swapped(x: np.ndarray, a: str, b: str) -> np.ndarray:
+    """x (n, 24) with the six channels of segments a and b exchanged."""
+    i, j = SEGMENTS.index(a) * 6, SEGMENTS.index(b) * 6
+    y = x.copy()
+    y[:, i:i + 6], y[:, j:j + 6] = x[:, j:j + 6], x[:, i:i + 6]
+    return y
+
+
+def cut_cycles(t: np.ndarray, x: np.ndarray, *, min_s: float = 0.6, max_s: float = 2.0,
+               channel: int = 17) -> np.ndarray:
+    """Gait cycles (K, 101, 24) float32 of a calibrated window t (n,) s, x (n, 24), cut between
+    consecutive heel strikes of the runtime's detector on the shank's sagittal rate and resampled
+    as the streaming runtime does (np.interp per channel)."""
+    from .segmentation import DetectorConfig, HeelStrikeDetector
+
+    det = HeelStrikeDetector(DetectorConfig())
+    hs: list[float] = []
+    for ti, gi in zip(t.tolist(), x[:, channel].tolist()):
+        h = det.update(ti, gi)
+        if h is not None:
+            if det.replaced and hs:
+                hs.pop()
+            hs.append(h)
+    out = []
+    for a, b in zip(hs[:-1], hs[1:]):
+        if min_s <= b - a <= max_s:
+            grid = np.linspace(a, b, SEQ_LEN)
+            out.append(np.stack([np.interp(grid, t, x[:, c]) for c in range(x.shape[1])], axis=1))
+    return np.asarray(out, np.float32).reshape(-1, SEQ_LEN, x.shape[1])
+
+
+def calibration_swap(det: "FaultDetector", fit, standing: np.ndarray, t_walk: np.ndarray,
+                     walking: np.ndarray) -> dict | None:
+    """Would calibrating on these windows fit a rotation to what is really a segment swap?
+
+    ``fit(standing, walking) -> Calibration`` (Calibration.fit with the channel order bound). The
+    windows are calibrated as given, cut into cycles and checked by the detector (input checks);
+    when most cycles are suspect, each swap of two leg IMUs is tried the same way. Returns
+    ``{"segments": (a, b), "suspect": share as given, "suspect_swapped": share after the swap,
+    "cycles": K}`` for the swap that makes most cycles plausible again, or None (no swap: either the
+    calibrated cycles look like gait, or no swap explains them, or the window has < 2 cycles).
+    A rotation cannot undo a swap; the runtime would otherwise calibrate and then flag every cycle."""
+    from .calibration import CalibrationError
+
+    def share(std, walk):
+        try:
+            cal = fit(std, walk)
+        except CalibrationError:
+            return None, 0
+        cyc = cut_cycles(t_walk, cal.apply(walk))
+        if cyc.shape[0] < 2:
+            return None, cyc.shape[0]
+        return float(np.mean([s.suspect for s in det.check(cyc)])), cyc.shape[0]
+
+    base, n = share(standing, walking)
+    if base is not None and base <= 0.5:
         return None
-    names = ("thigh", "shank", "foot")
-    moved = [i for i in range(3) if best[i] != i]
-    return (names[moved[0]], names[moved[-1]]), gain
+    best = None
+    for a, b in LEG_SWAPS:
+        sh, k = share(_swapped(standing, a, b), _swapped(walking, a, b))
+        if sh is not None and sh <= 0.5 and (best is None or sh < best["suspect_swapped"]):
+            best = {"segments": (a, b), "suspect": 1.0 if base is None else base, "suspect_swapped": sh, "cycles": k}
+    return best
 
 
 def sample_status(t: np.ndarray, cycles: list[tuple[float, CycleStatus]], prev: CycleStatus) -> tuple[np.ndarray, np.ndarray]:

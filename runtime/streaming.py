@@ -208,15 +208,18 @@ class StreamingEstimator:
             if not (np.isfinite(t).all() and (np.diff(t) > 0).all()):
                 raise InvalidInputError("calibrate: timestamps must be finite and strictly increasing")
             rel = t - t[0]
+            std, walk, ch = x[rel < standing_s], x[rel >= standing_s], self.channels
             det = self.estimator.detector
-            swap = calibration_swap(det, x[rel >= standing_s]) if det is not None else None
+            swap = calibration_swap(det, lambda s, w: Calibration.fit(s, w, ch), std, t[rel >= standing_s], walk) \
+                if det is not None else None
             if swap is not None:
-                (a, b), gain = swap
-                raise SegmentSwapError(f"calibrate: the walking window looks like the {a} and {b} IMUs swapped "
-                                       f"(their motion statistics fit the other segment better by {gain:.0f} squared sd); "
-                                       "a rotation cannot undo a swap: re-strap the sensors or fix the channel order, "
-                                       "then calibrate again", (a, b))
-            calibration = Calibration.fit(x[rel < standing_s], x[rel >= standing_s], self.channels)
+                a, b = swap["segments"]
+                raise SegmentSwapError(
+                    f"calibrate: the {a} and {b} IMUs look swapped: calibrated as given, "
+                    f"{100 * swap['suspect']:.0f} % of the {swap['cycles']} walking cycles fail the fault checks, with "
+                    f"the two exchanged {100 * swap['suspect_swapped']:.0f} %; a rotation cannot undo a swap: re-strap "
+                    "the sensors (or fix the channel order) and calibrate again", (a, b))
+            calibration = Calibration.fit(std, walk, ch)
         elif not isinstance(calibration, Calibration):
             raise InvalidInputError(f"calibration: expected a Calibration, got {type(calibration).__name__}")
         self.calibration = calibration
