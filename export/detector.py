@@ -94,7 +94,7 @@ def fit_detector(train_x: np.ndarray, train_y: np.ndarray, val_x: np.ndarray, va
     flagged = fixed | (sc > thr)
     info = {"fit": {"train_cycles": int(len(train_x)), "val_cycles": int(len(val_x)), "target_far": far,
                     "shrink": shrink, "features": int(mean.size),
-                    "val_false_alarms": {"any": int(flagged.sum()), "physics": int(np.sum(phys)),
+                    "val_false_alarms": {"any": int(flagged.sum()), "fixed_checks": int(fixed.sum()), "physics": int(np.sum(phys)),
                                          "torque_envelope": int(np.sum(env)), "score": int((sc > thr).sum()),
                                          "rate": float(flagged.mean())},
                     "train_score": {"p50": float(np.median(det.scores(qt.feats))), "max": float(det.scores(qt.feats).max())},

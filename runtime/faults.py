@@ -60,6 +60,7 @@ import numpy as np
 
 from .calibration import CalibrationError
 from .errors import InvalidInputError, ModelLoadError
+from .manifest import MANIFEST_NAME
 
 log = logging.getLogger(__name__)
 
@@ -343,7 +344,7 @@ def load_detector(manifest) -> FaultDetector | None:
     """The export's detector, verified against the manifest's sha256; None when the manifest lists
     none (an export from before issue 26: statuses are ``unchecked``)."""
     entry = manifest.raw.get("detector")
-    where = manifest.directory / "manifest.json"
+    where = manifest.directory / MANIFEST_NAME
     if entry is None:
         log.info("%s lists no fault detector: cycle status will be 'unchecked' (re-export, or add one with "
                  "`python -m pdckd.export.detector %s`)", where, manifest.directory)

@@ -215,6 +215,7 @@ def _literal_homes(text: str) -> list[str]:
     ("pdckd-student", "pdckd/core/checkpoint.py"),  # the student checkpoint format
     ("pdckd-onnx", "runtime/manifest.py"),  # the manifest format (the exporter imports it)
     ("manifest.json", "runtime/manifest.py"),
+    ("pdckd-fault-detector", "runtime/faults.py"),  # the fault detector file (the exporter imports it)
 ])
 def test_each_format_is_named_in_one_module(literal, home):
     assert _literal_homes(literal) == [home]

@@ -56,6 +56,9 @@ def test_using_the_runtime_never_loads_torch(tmp_path, tiny_artifacts, toy_strea
         est = rt.TorqueEstimator({str(art)!r})
         y = est.predict(np.zeros((2, 101, 24), np.float32), body_mass=70.0)
         assert y.shape == (2, 101, 3)
+        assert est.detector is not None  # the fault detector (pdckd.runtime.faults) is numpy-only too
+        y, st = est.predict(np.zeros((2, 101, 24), np.float32), return_status=True, policy="withhold")
+        assert [s.label for s in st] == ["suspect", "suspect"] and np.isnan(y).all()  # all-zero input: no gravity
         rt.TorqueEstimator({str(art)!r}, variant="int8").predict(np.zeros((101, 24)))
         step = rt.StepModel({str(art)!r})
         se = rt.StreamingEstimator(est, per_sample=True)
