@@ -87,15 +87,23 @@ def evaluate(est, val_x: np.ndarray, test_x: np.ndarray, test_y: np.ndarray, *, 
     return {"ood_threshold_before": ood_thr, "far": far, "rows": rows}
 
 
-def cost(est, x1: np.ndarray, runs: int = 300) -> dict:
-    """Batch-1 per-cycle time of the model and of the detector (input checks + torque envelope), interleaved."""
-    x1 = np.ascontiguousarray(x1[None].astype(np.float32))  # (1, T, C)
-    y1 = est.predict_checked(x1)
-    t = run_interleaved({"model": lambda: est.predict_checked(x1), "detector": lambda: est.cycle_status(x1, y1)},
-                        runs, rounds=20, warmup=20)
-    s = {k: summarize(v).to_dict() for k, v in t.items()}
-    return {"model": s["model"], "detector": s["detector"],
-            "ratio_p50": s["detector"]["p50_us"] / s["model"]["p50_us"], "target_ratio": 0.20}
+def cost(est, x: np.ndarray, runs: int = 300, batch: int = 32) -> dict:
+    """Per-cycle time of the model and of the detector (input checks + torque envelope), interleaved:
+    at batch 1 (a stream's cycle as it completes) and at ``batch`` cycles per call (a gateway's
+    push of many wearers), where numpy's per-call overhead is shared."""
+    out = {}
+    for b in (1, batch):
+        xb = np.ascontiguousarray(x[:b].astype(np.float32))  # (b, T, C)
+        yb = est.predict_checked(xb)
+        t = run_interleaved({"model": lambda: est.predict_checked(xb), "detector": lambda: est.cycle_status(xb, yb)},
+                            max(20, runs // b), rounds=20, warmup=10)
+        s = {k: summarize(v).to_dict() for k, v in t.items()}
+        out[f"batch_{b}"] = {"model": s["model"], "detector": s["detector"], "cycles_per_call": b,
+                             "model_us_per_cycle": s["model"]["p50_us"] / b,
+                             "detector_us_per_cycle": s["detector"]["p50_us"] / b,
+                             "ratio_p50": s["detector"]["p50_us"] / s["model"]["p50_us"]}
+    out["target_ratio"] = 0.20
+    return out
 
 
 def markdown(res: dict) -> str:
@@ -113,8 +121,11 @@ def markdown(res: dict) -> str:
     c = res.get("cost")
     if c:
         out.append("")
-        out.append(f"Cost per cycle (batch 1, p50): model {c['model']['p50_us']:.1f} µs, detector "
-                   f"{c['detector']['p50_us']:.1f} µs = {100 * c['ratio_p50']:.1f} % of the model's (target ≤ 20 %).")
+        for k, v in c.items():
+            if k.startswith("batch_"):
+                out.append(f"Cost per cycle at {v['cycles_per_call']} cycle(s) per call (p50): model "
+                           f"{v['model_us_per_cycle']:.1f} µs, detector {v['detector_us_per_cycle']:.1f} µs = "
+                           f"{100 * v['ratio_p50']:.1f} % of the model's (target ≤ 20 %).")
     return "\n".join(out) + "\n"
 
 
@@ -140,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     est = TorqueEstimator(a.model, threads=1)
     machine = machine_record(1)
     res = evaluate(est, va.x, te.x[:n], te.y[:n], seed=a.seed)
-    res["cost"] = cost(est, te.x[0], a.runs)
+    res["cost"] = cost(est, te.x[:n], a.runs)
     res.update({"data": {k: v for k, v in desc.items() if k != "report"}, "test_cycles": n, "val_cycles": len(va),
                 "model": str(a.model), "detector": est.manifest.raw.get("detector"), "machine": machine,
                 "command": "pdckd-bench faults " + " ".join(argv if argv is not None else sys.argv[2:])})
