@@ -21,7 +21,6 @@ Writes ``faults.json`` and ``faults.md`` into ``--out`` and prints the table.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 from pathlib import Path

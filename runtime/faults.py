@@ -44,6 +44,15 @@ under ``"detector"`` with its sha256 like the models). An export without one (ol
 status ``unchecked``, never an error; a listed file that is missing or whose hash differs is a
 ``ModelLoadError`` (tampering is not the same as absence).
 
+Calibration (:func:`calibration_swap`): a rotation cannot undo two swapped IMUs, so before
+``StreamingEstimator.calibrate`` fits one it calibrates the walking window as given and with each
+pair of leg IMUs exchanged, cuts cycles and checks them; a swap that turns mostly-suspect cycles
+into mostly-ok ones is reported (``SegmentSwapError``) instead of calibrated away.
+
+Cost: ~45 numpy calls per batch of cycles (measured by ``pdckd-bench faults``: 30 % of the
+model's time at one cycle per call on the 2-core bench machine, 13 % at 32;
+docs/results/2026-12-20_faults.md).
+
 Input frames: the model's (after calibration): x anterior, y along the segment to its proximal
 joint, z to the right = sagittal axis (docs/contracts.md). Run it on calibrated samples.
 """
@@ -68,7 +77,6 @@ GRAVITY = 9.80665
 FORMAT, VERSION = "pdckd-fault-detector", 1
 DETECTOR_FILE = "fault_detector.json"
 SEGMENTS = ("pelvis", "thigh", "shank", "foot")
-LEG = (1, 2, 3)  # thigh, shank, foot: indices into SEGMENTS
 #: pdckd's channel order (pdckd.schema.CHANNELS, repeated: the runtime imports only the base layer)
 CHANNELS = tuple(f"{s}_{k}_{a}" for s in SEGMENTS for k in ("acc", "gyro") for a in "xyz")
 
@@ -132,14 +140,6 @@ def check_policy(policy: str) -> str:
 
 
 # ---- features -------------------------------------------------------------------------------------
-def _corr(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Pearson correlation along axis 1 of (B, T, K) arrays -> (B, K); 0 where one side is constant."""
-    a = a - a.mean(axis=1, keepdims=True)
-    b = b - b.mean(axis=1, keepdims=True)
-    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
-    return np.where(den > 1e-12, (a * b).sum(axis=1) / np.maximum(den, 1e-12), 0.0)
-
-
 #: the columns of Quantities.phys, in order (units: m/s^2, cos, rad/s, rad), and the check each belongs to
 _GYRO_NAMES = [f"{sg}_gyro_{a}" for sg in SEGMENTS for a in "xyz"]
 PHYS_COLUMNS = (*(f"acc_mean_{sg}" for sg in SEGMENTS), *(f"gravity_cos_{sg}" for sg in SEGMENTS),
@@ -416,8 +416,6 @@ def calibration_swap(det: "FaultDetector", fit, standing: np.ndarray, t_walk: np
     "cycles": K}`` for the swap that makes most cycles plausible again, or None (no swap: either the
     calibrated cycles look like gait, or no swap explains them, or the window has < 2 cycles).
     A rotation cannot undo a swap; the runtime would otherwise calibrate and then flag every cycle."""
-    from .calibration import CalibrationError
-
     def share(std, walk):
         try:
             cal = fit(std, walk)

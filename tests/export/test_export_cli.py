@@ -47,8 +47,9 @@ def exported(trained, tmp_path_factory):
 def test_export_writes_verified_artifacts(exported, trained):
     out, man = exported
     ckpt, _ = trained
-    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "student.onnx", "student_int8.onnx", "student_step.onnx",
-                                                     "student_steps.onnx"]
+    assert sorted(p.name for p in out.iterdir()) == ["fault_detector.json", "manifest.json", "student.onnx",
+                                                     "student_int8.onnx", "student_step.onnx", "student_steps.onnx"]
+    assert man["detector"]["file"] == "fault_detector.json" and man["detector"]["format"] == "pdckd-fault-detector"
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")], "staging directory left behind"
     assert man["format"] == "pdckd-onnx" and man["format_version"] == 2
     assert man["models"]["steps"]["lengths"] == "seq_lens" and man["models"]["steps"]["state"]["shape"] == [1, "batch", HIDDEN]
