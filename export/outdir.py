@@ -27,10 +27,12 @@ import tempfile
 from pathlib import Path
 
 from .errors import OutputDirError
+from pdckd.runtime.faults import DETECTOR_FILE
+
 from .manifest import MANIFEST_NAME
 
 ARTIFACT_NAMES = frozenset({"student.onnx", "student_int8.onnx", "student_step.onnx", "student_steps.onnx", MANIFEST_NAME,
-                            "latency.png"})
+                            "latency.png", DETECTOR_FILE})
 
 
 def _entries(out: Path) -> list[str]:

@@ -111,7 +111,7 @@ def _fmt_cycle(c: Cycle, mass: float | None, ood_max: float | None = None) -> st
     peaks = "  ".join(f"{j} {v:+.2f}" for j, v in pk.items())
     flag = "  (beyond the training cycles' max: extrapolated)" if ood_max is not None and c.ood > ood_max else ""
     return (f"cycle {c.index:4d}  {c.start:9.3f}-{c.end:9.3f} s ({c.duration:.3f} s)  peak {units}: {peaks}  "
-            f"ood {c.ood:.1f}{flag}")
+            f"ood {c.ood:.1f}{flag}  status {c.status}")
 
 
 def _fmt_event(e: StreamEvent) -> str:

@@ -128,8 +128,8 @@ def test_default_out_is_the_checkpoint_dir_and_other_files_are_never_touched(tra
     man = json.loads((d / "manifest.json").read_text())
     assert set(man["models"]) == {"fp32", "step", "steps"} and verify_hashes(d, man) == []
     assert {n: sha256_file(d / n) for n in keep} == keep
-    assert sorted(p.name for p in d.iterdir()) == ["manifest.json", "notes.txt", "student.onnx", "student.pt",
-                                                   "student_step.onnx", "student_steps.onnx"]
+    assert sorted(p.name for p in d.iterdir()) == ["fault_detector.json", "manifest.json", "notes.txt", "student.onnx",
+                                                   "student.pt", "student_step.onnx", "student_steps.onnx"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], "staging directory left behind"
 
 

@@ -31,7 +31,8 @@ def test_replay_cli_prints_cycles_at_the_requested_pace(csv_path, tiny_artifacts
     cyc = [ln for ln in lines if ln.startswith("cycle")]
     assert len(cyc) >= 2
     assert re.match(r"cycle +\d+ +[\d.]+- +[\d.]+ s \([\d.]+ s\)  peak N\*m: hip [-+][\d.]+  knee [-+][\d.]+  "
-                    r"ankle [-+][\d.]+  ood [\d.]+(  \(beyond the training cycles' max: extrapolated\))?$", cyc[0]), cyc[0]
+                    r"ankle [-+][\d.]+  ood [\d.]+(  \(beyond the training cycles' max: extrapolated\))?  "
+                    r"status (ok|unchecked|suspect \([a-z_:, ]+\))$", cyc[0]), cyc[0]
     assert any(ln.startswith("event non_finite") for ln in lines)
     assert lines[-1].startswith("done: 1200 samples")
     # 6 s of stream at 20x real time: at least 0.3 s of pacing (plus interpreter start)
