@@ -29,12 +29,17 @@ from typing import Callable
 
 import numpy as np
 
+from . import lanes
 from .errors import InvalidInputError
 from .estimator import TorqueEstimator
 from .steps import StepsModel, run_tapes
 from .streaming import Cycle, PushResult, StreamConfig, StreamEvent, StreamingEstimator
 
 DEFAULT_MAX_BATCH = 16  # cycles per whole-cycle call: fastest per cycle here (see MultiStreamEstimator)
+#: fewest wearers with packets of one length that take the array path (runtime.lanes); fewer take
+#: each wearer's scalar loop, which is faster for them (measured: docs/results/2026-12-20_gateway_service.md)
+DEFAULT_MIN_LANES = 4
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class MultiStreamEstimator:
@@ -61,10 +66,13 @@ class MultiStreamEstimator:
                  config: StreamConfig = StreamConfig(), body_mass: float | Mapping | None = None,
                  per_sample: bool = False, on_cycle: Callable[[Hashable, Cycle], None] | None = None,
                  on_event: Callable[[Hashable, StreamEvent], None] | None = None, threads: int = 1,
-                 variant: str | None = None, max_batch: int = DEFAULT_MAX_BATCH):
+                 variant: str | None = None, max_batch: int = DEFAULT_MAX_BATCH,
+                 min_lanes: int = DEFAULT_MIN_LANES):
         if not (isinstance(max_batch, int) and max_batch >= 1):
             raise InvalidInputError(f"max_batch must be an integer >= 1, got {max_batch!r}")
-        self.max_batch = max_batch
+        if not (isinstance(min_lanes, int) and min_lanes >= 1):
+            raise InvalidInputError(f"min_lanes must be an integer >= 1, got {min_lanes!r}")
+        self.max_batch, self.min_lanes = max_batch, min_lanes
         self.estimator = model if isinstance(model, TorqueEstimator) else TorqueEstimator(model, threads=threads,
                                                                                          variant=variant)
         self.steps = StepsModel(self.estimator.manifest.directory, threads=threads) if per_sample else None
@@ -104,6 +112,39 @@ class MultiStreamEstimator:
             raise InvalidInputError(f"unknown wearer {wearer!r}; expected one of {self.wearers[:8]}"
                                     f"{' ...' if len(self.streams) > 8 else ''} (add it first)") from None
 
+    def _segment(self, streams: list, staged: list) -> None:
+        """Checks and segmentation of every wearer's packet: wearers whose packets share a length
+        (and dtype) and pass the block check together take the array path (runtime.lanes, bitwise
+        the scalar results), the rest (faults in progress, bad values, long or odd packets, small
+        groups) each wearer's own ``_ingest``."""
+        groups: dict[tuple, list[int]] = {}
+        scalar = []
+        for i, (w, s, t, x) in enumerate(streams):
+            n = t.shape[0]
+            if s._fault is None and 0 < n <= self.config.block and (s._stepper is None or s._stepper.trace is None):
+                groups.setdefault((n, x.dtype), []).append(i)
+            else:
+                scalar.append(i)
+        for idx in groups.values():
+            if len(idx) < self.min_lanes:
+                scalar.extend(idx)
+                continue
+            ss = [streams[i][1] for i in idx]
+            T = np.stack([streams[i][2] for i in idx])  # (G, n) s
+            X = np.stack([streams[i][3] for i in idx])  # (G, n, C)
+            ok = lanes.all_good(ss, T, X, ss[0]._limits, self.config.max_gap_s)
+            if not ok.all():
+                scalar.extend(i for i, o in zip(idx, ok) if not o)
+                keep = np.flatnonzero(ok)
+                if keep.size == 0:
+                    continue
+                idx = [idx[k] for k in keep]
+                ss, T, X = [streams[i][1] for i in idx], T[keep], X[keep]
+            lanes.run_lanes(ss, [staged[i][2] for i in idx], T, X)
+        for i in scalar:
+            w, s, t, x = streams[i]
+            s._ingest(t, x, validated=True, staged=staged[i][2])
+
     def push(self, packets: Mapping[Hashable, tuple]) -> dict[Hashable, PushResult]:
         """One tick: ``packets`` maps wearer -> (timestamps (n,), samples (n, C)), as
         StreamingEstimator.push takes them; wearers without a packet this tick are left out.
@@ -112,17 +153,23 @@ class MultiStreamEstimator:
         Raises InvalidInputError naming the wearer for an unknown wearer or a malformed packet
         (wrong shape/dtype, lengths that disagree); then no wearer's state has changed.
         """
+        c = len(self.estimator.channels)
         streams = []
         for w, pkt in packets.items():
             s = self._stream(w)
             try:
-                t, x = s._validate(*pkt)
+                t, x = pkt
+                if not (type(t) is np.ndarray and type(x) is np.ndarray and t.dtype == np.float64  # noqa: E721
+                        and x.dtype in _FLOATS and t.ndim == 1 and x.ndim == 2 and x.shape[1] == c
+                        and x.shape[0] == t.shape[0]):  # the gateway's packets skip the generic checks
+                    t, x = s._validate(t, x)
             except InvalidInputError as e:
                 raise InvalidInputError(f"wearer {w!r}: {e}") from None
             except (TypeError, ValueError):
                 raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
             streams.append((w, s, t, x))
-        staged = [(w, s, s._ingest(t, x, validated=True)) for w, s, t, x in streams]
+        staged = [(w, s, s._new_staged()) for w, s, _, _ in streams]
+        self._segment(streams, staged)
         # all cycles of the tick in one call; split back by wearer in order
         counts = [len(st.pending) for _, _, st in staged]
         y_all = None

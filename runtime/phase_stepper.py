@@ -94,7 +94,7 @@ class PhaseStepper:
         last output become HELD."""
         held = self.held
         # HELD is -1: index -1 of [y_steps; held] is the held output, others index this push's steps
-        out = np.concatenate([y_steps, held[None]])[np.asarray(refs, np.intp)] if refs else \
+        out = np.concatenate([y_steps, held[None]])[np.asarray(refs, np.intp)] if len(refs) else \
             np.empty((0, held.shape[0]), np.float32)
         if self.trace is not None:
             self.trace.extend((k, y_steps[r].copy()) for k, r in self._trace_pending)

@@ -62,16 +62,21 @@ class StreamConfig:
     min_cycle_s: float = 0.6  # plausibility limits of a stride (see module docstring)
     max_cycle_s: float = 2.0
     max_gap_s: float = 0.025  # > 5 periods at 200 Hz: a lost packet or two is bridged, more resets
-    acc_limit: float = 16 * GRAVITY  # m/s^2: |value| at or above = saturated (a +-16 g accelerometer)
-    gyro_limit: float = math.radians(2000.0)  # rad/s: a +-2000 deg/s gyroscope
+    # m/s^2 and rad/s: |value| at or above = saturated. None (the default) takes the model's
+    # manifest (``full_scale``: the sensor range the model was exported for, +-16 g / +-2000 deg/s
+    # unless the export said otherwise), so the stream and ``TorqueEstimator.predict`` agree on
+    # what a real reading is; a number overrides it for this stream only.
+    acc_limit: float | None = None
+    gyro_limit: float | None = None
     initial_cycle_s: float = 1.1  # per-sample mode: phase clock before a stride was measured
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     block: int = 256  # samples per processing block (bounds the buffer headroom a push needs)
     detector_channel: str = "shank_gyro_z"  # the shank's sagittal axis (schema.SAGITTAL_AXIS = z)
 
     def __post_init__(self) -> None:
-        if not (0 < self.min_cycle_s < self.max_cycle_s and self.max_gap_s > 0 and self.acc_limit > 0
-                and self.gyro_limit > 0 and self.initial_cycle_s > 0 and self.block >= 1):
+        if not (0 < self.min_cycle_s < self.max_cycle_s and self.max_gap_s > 0
+                and all(v is None or (isinstance(v, (int, float)) and v > 0) for v in (self.acc_limit, self.gyro_limit))
+                and self.initial_cycle_s > 0 and self.block >= 1):
             raise ValueError(f"invalid StreamConfig {self}")
 
 
@@ -152,8 +157,11 @@ class StreamingEstimator:
         self._gyro = np.array([i for i, c in enumerate(ch) if "_gyro_" in c], dtype=np.intp)
         # per-channel saturation limit; channels that are neither acc nor gyro: only finiteness
         self._limits = np.full(len(ch), np.inf)
-        self._limits[self._acc] = config.acc_limit
-        self._limits[self._gyro] = config.gyro_limit
+        fs = self.estimator.full_scale  # the manifest's sensor ranges (or the TorqueEstimator's override)
+        self.acc_limit = float(fs.acc if config.acc_limit is None else config.acc_limit)  # m/s^2
+        self.gyro_limit = float(fs.gyro if config.gyro_limit is None else config.gyro_limit)  # rad/s
+        self._limits[self._acc] = self.acc_limit
+        self._limits[self._gyro] = self.gyro_limit
         rate = self.estimator.sample_rate_hz
         cap = int(math.ceil((config.max_cycle_s + 1.0) * rate * 2)) + config.block
         self._ring = RingBuffer(cap, len(ch))
@@ -222,13 +230,16 @@ class StreamingEstimator:
         y_steps = run_tapes(self._stepper.model, [self._stepper.tape])[0] if self._stepper is not None else None
         return self._complete(st, y, y_steps)
 
-    def _ingest(self, timestamps, samples, *, validated: bool = False) -> "_Staged":
+    def _new_staged(self) -> "_Staged":
+        return _Staged([], [], [], [] if self._stepper is not None else None)
+
+    def _ingest(self, timestamps, samples, *, validated: bool = False, staged: "_Staged | None" = None) -> "_Staged":
         """Everything of a push up to the model calls: checks, segmentation, cycles to predict
         (``pending``), per-sample steps recorded on the tape. ``_complete`` finishes it; in between
         MultiStreamEstimator batches the model calls of many streams. ``validated``: the arrays
         come from ``_validate`` already."""
         t, x = (timestamps, samples) if validated else self._validate(timestamps, samples)
-        st = _Staged([], [], [], [] if self._stepper is not None else None)
+        st = self._new_staged() if staged is None else staged
         events, hs_out, pending, per = st.events, st.heel_strikes, st.pending, st.per
         n = t.shape[0]
         self.counts["samples"] += n
@@ -270,10 +281,15 @@ class StreamingEstimator:
                 self.on_event(e)
         samples = None
         if self._stepper is not None:
-            per = st.per
-            tq = self._stepper.finish(y_steps, [p[1] for p in per])  # (m, J)
-            samples = (SampleEstimates(np.array([p[0] for p in per]), tq, np.array([p[2] for p in per]))
-                       if per else self._empty_samples())
+            if st.per_arrays is not None:  # MultiStreamEstimator's array path: (t (m,), refs (m,), phase (m,))
+                ts, refs, ph = st.per_arrays
+                tq = self._stepper.finish(y_steps, refs)  # (m, J)
+                samples = SampleEstimates(ts, tq, ph) if ts.size else self._empty_samples()
+            else:
+                per = st.per
+                tq = self._stepper.finish(y_steps, [p[1] for p in per])  # (m, J)
+                samples = (SampleEstimates(np.array([p[0] for p in per]), tq, np.array([p[2] for p in per]))
+                           if per else self._empty_samples())
         return PushResult(cycles, st.events, st.heel_strikes, samples)
 
     # ---- internals --------------------------------------------------------------------------------
@@ -307,8 +323,8 @@ class StreamingEstimator:
             self._fault = None
         if kind is not None:
             what = {"invalid_timestamp": "non-finite timestamp", "non_finite": "NaN/inf in a sample",
-                    "saturated": f"sensor at its range limit (acc >= {self.config.acc_limit:.1f} m/s^2 or "
-                                 f"gyro >= {self.config.gyro_limit:.2f} rad/s)"}[kind]
+                    "saturated": f"sensor at its range limit (acc >= {self.acc_limit:.1f} m/s^2 or "
+                                 f"gyro >= {self.gyro_limit:.2f} rad/s)"}[kind]
             events.append(StreamEvent(kind, t, f"{what}; segmentation reset, samples dropped", 1))
             self._fault = [kind, t, 1]
 
@@ -337,8 +353,8 @@ class StreamingEstimator:
         tfin = np.isfinite(t)
         dfin = np.isfinite(x).all(axis=1)
         with np.errstate(invalid="ignore"):
-            sat = (np.abs(x[:, self._acc]) >= cfg.acc_limit).any(axis=1) | \
-                  (np.abs(x[:, self._gyro]) >= cfg.gyro_limit).any(axis=1)
+            sat = (np.abs(x[:, self._acc]) >= self.acc_limit).any(axis=1) | \
+                  (np.abs(x[:, self._gyro]) >= self.gyro_limit).any(axis=1)
         # each finite timestamp against the previous finite one (also across pushes)
         fi = np.flatnonzero(tfin)
         last_before = float("nan") if self._last_t is None else self._last_t
@@ -387,12 +403,17 @@ class StreamingEstimator:
         if self.calibration is not None:  # after the raw-value checks, before detector, buffer and model
             x = self.calibration.apply(x)
         self._ring.append(t, x)
-        g = x[:, self._g].tolist()
-        tl = t.tolist()
+        self._process_samples(t, x, 0, events, hs_out, pending, per)
+
+    def _process_samples(self, t: np.ndarray, x: np.ndarray, start: int, events, hs_out, pending, per) -> None:
+        """Detector and phase stepper over samples ``start:`` of a block already calibrated and in the
+        ring buffer (MultiStreamEstimator's array path hands a wearer over here mid-block)."""
+        g = x[start:, self._g].tolist()
+        tl = t[start:].tolist()
         det = self._det.update
         step = self._stepper
-        for i, ti in enumerate(tl):
-            hs = det(ti, g[i])
+        for i, ti in enumerate(tl, start):
+            hs = det(ti, g[i - start])
             if hs is not None:
                 self._heel_strike(hs, ti, events, hs_out, pending)
             if step is not None:
@@ -457,6 +478,7 @@ class _Staged:
     heel_strikes: list
     pending: list  # (start, end, imu (T, C) float32) of the cycles completed in this push
     per: list | None  # (t, tape reference, phase) per sample with an estimate (per-sample mode)
+    per_arrays: tuple | None = None  # the same as arrays (t (m,), refs (m,) intp, phase (m,)): the array path
 
     def cycle_inputs(self) -> np.ndarray:
         return np.stack([p[2] for p in self.pending])  # (K, T, C) float32

@@ -57,11 +57,12 @@ _wearer = st.tuples(st.floats(0.9, 1.4), st.lists(st.tuples(st.integers(0, 1100)
 
 @SLOW_OK
 @given(wearers=st.lists(_wearer, min_size=1, max_size=4), ticks=st.lists(st.integers(1, 60), min_size=1, max_size=6),
-       skip=st.integers(0, 7), per_sample=st.booleans(), mass=st.booleans())
-def test_multi_stream_equals_single_streams_exactly(est, toy_stream, wearers, ticks, skip, per_sample, mass):
+       skip=st.integers(0, 7), per_sample=st.booleans(), mass=st.booleans(), min_lanes=st.sampled_from([1, 2, 4]))
+def test_multi_stream_equals_single_streams_exactly(est, toy_stream, wearers, ticks, skip, per_sample, mass, min_lanes):
     data = [_stream(toy_stream, k, c, f) for k, (c, f) in enumerate(wearers)]
     masses = {k: 60.0 + 5 * k for k in range(len(data))} if mass else None
-    multi = MultiStreamEstimator(est, len(data), per_sample=per_sample, body_mass=masses, max_batch=1 + skip % 3)
+    multi = MultiStreamEstimator(est, len(data), per_sample=per_sample, body_mass=masses, max_batch=1 + skip % 3,
+                                 min_lanes=min_lanes)
     singles = [StreamingEstimator(est, per_sample=per_sample, body_mass=None if masses is None else masses[k])
                for k in range(len(data))]
     pos = [0] * len(data)
