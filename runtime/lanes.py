@@ -6,18 +6,19 @@ heel-strike state machine, phase-grid interpolation. Used by MultiStreamEstimato
 Why: after the model calls were batched (issue 14) each wearer's per-sample Python (a state
 machine step and a grid check per sample, ~5-10 µs) was the larger cost of a tick. Here the G
 wearers of a tick whose packets have the same length n are processed column by column: sample j
-of every wearer is one array operation per state-machine branch, so the Python cost of a tick
-is ~n x (a few dozen numpy calls), nearly independent of G.
+of a block is handled at once: (G, n) arrays, running maxima/minima along time, grid times of the
+whole block. The Python cost of a tick is a few dozen numpy calls plus ~5 µs per wearer
+(gathering and writing back its state), nearly independent of n.
 
 Contract: bitwise the results of each wearer's own StreamingEstimator. Every float operation is
 the scalar code's, in the same order, on the same IEEE types (float64 for times and the detector,
 the samples' dtype for the grid interpolation, as numpy's weak-scalar rule makes the scalar code
-do), so equal inputs give equal bits. The rare, branchy transitions are not duplicated: a wearer
-whose next sample would confirm a heel-strike candidate (TROUGH -> SEEK, then ``_accept``) or
-clear a stale swing history leaves the lanes *before* that sample; its state is written back to
-its StreamingEstimator and that wearer's scalar loop finishes the block (``_process_samples``).
-So the lanes handle only SEEK / PEAK / TROUGH tracking, the PEAK -> TROUGH crossing, phase-clock
-expiry and grid steps; heel strikes, cycles and stepper restarts stay in one place.
+do; maxima and minima are exact), so equal inputs give equal bits. The transitions are not
+duplicated: a wearer whose block holds any state change of the detector (SEEK -> PEAK, the
+crossing PEAK -> TROUGH, a confirmed candidate, a stale history) or the end of its phase clock
+is left untouched and handed back (``run_lanes`` returns it) to its own ``_ingest``. With about
+three transitions per ~220-sample stride, ~15 % of the wearers of a 10-sample tick take that
+path; everything else (tracking the state, grid steps, per-sample references) is array work.
 
 State lives in the StreamingEstimator objects between ticks (gathered into arrays at the start of
 a tick, written back at its end: ~3 µs per wearer), so every other use of a stream (faults,
@@ -50,197 +51,214 @@ def all_good(streams, T: np.ndarray, X: np.ndarray, limits: np.ndarray, max_gap:
     return ok
 
 
+
 def _opt(v, i, default=0.0):
     return default if v is None else v[i]
 
 
-def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> None:
+def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> list[int]:
     """Process one block (n <= config.block samples) of each of G wearers that passed ``all_good``.
 
     streams: G StreamingEstimators (same config, same model); staged: their _Staged of this push;
-    T (G, n) float64 s; X (G, n, C) raw samples (one dtype). Afterwards each wearer's state is as
-    if its own ``_ingest`` had run on the block; ``staged[g]`` holds its events, heel strikes,
-    pending cycles and, in per-sample mode, ``per_arrays`` (or ``per`` for a wearer that left the
-    lanes). Precondition: every stream's fault is None and ``_last_t`` may be set to T[:, -1].
+    T (G, n) float64 s; X (G, n, C) raw samples (one dtype). Returns the positions of the wearers
+    whose block holds a state transition: they are untouched, for the caller to run through
+    ``_ingest``. Every other wearer's state is afterwards as if its own ``_ingest`` had run on the
+    block, and ``staged[g]`` holds its (empty) events and, in per-sample mode, ``per_arrays``.
+    Precondition: every stream's fault is None.
     """
     G, n = T.shape
     s0 = streams[0]
     cfg = s0._det.cfg
     L1 = float(s0.estimator.seq_len - 1)
-    for g, s in enumerate(streams):  # counts and clock, as _ingest's fast path
-        s.counts["samples"] += n
-        s.counts["accepted"] += n
-        s._last_t = float(T[g, -1])
-    # calibration (per wearer: its own rotations), then the ring buffer
-    if any(s.calibration is not None for s in streams):
+    cal = [s.calibration for s in streams]
+    if any(c is not None for c in cal):  # per wearer: its own rotations; the detector sees calibrated data
         X = X.copy() if X.dtype == np.float64 else X.astype(np.result_type(X.dtype, np.float32))
-        for g, s in enumerate(streams):
-            if s.calibration is not None:
-                X[g] = s.calibration.apply(X[g])
-    for g, s in enumerate(streams):
-        s._ring.append(T[g], X[g])
+        for g, c in enumerate(cal):
+            if c is not None:
+                X[g] = c.apply(X[g])
     S = cfg.sign * X[:, :, s0._g].astype(np.float64)  # (G, n) detector input, as update() computes it
+    tl = T[:, -1]
 
-    # ---- gather: detector state (G,) arrays
+    # ---- detector: SEEK -> PEAK -> TROUGH within the block as array ops; a confirmation falls back
     dets = [s._det for s in streams]
-    rows = [(d._state, d._pk, d._pk_t, d._cross_t, d._zc_t, d._min, d._min_t, d._thr, d._last_peak_t,
-             bool(d._peaks), d._prev is not None, _opt(d._prev, 0), _opt(d._prev, 1),
-             d._before is not None, _opt(d._before, 0), _opt(d._before, 1),
-             d._after is not None, _opt(d._after, 0), _opt(d._after, 1)) for d in dets]
-    A = np.array(rows, np.float64).T  # (19, G)
-    st = A[0].astype(np.int64)
-    pk, pk_t, cross_t, zc_t, mn, mn_t, thr, last_pk_t = (A[i].copy() for i in range(1, 9))
-    has_peaks = A[9] > 0
-    prev_ok, prev_t, prev_s = A[10] > 0, A[11].copy(), A[12].copy()
-    bef_ok, bef_t, bef_s = A[13] > 0, A[14].copy(), A[15].copy()
-    aft_ok, aft_t, aft_s = A[16] > 0, A[17].copy(), A[18].copy()
+    A = np.array([(d._state, d._pk, d._pk_t, d._cross_t, d._zc_t, d._min, d._min_t, d._thr,
+                   d._last_peak_t if d._peaks else np.inf, d._prev is not None, _opt(d._prev, 0), _opt(d._prev, 1),
+                   d._before is not None, _opt(d._before, 0), _opt(d._before, 1),
+                   d._after is not None, _opt(d._after, 0), _opt(d._after, 1)) for d in dets], np.float64).T  # (18, G)
+    st, pk, pk_t, cross_t, zc_t, mn, mn_t, thr, last_pk_t = A[:9]
+    prev_ok, prev_t, prev_s = A[9] > 0, A[10], A[11]
+    bef_ok, bef_t, bef_s, aft_ok, aft_t, aft_s = A[12] > 0, A[13], A[14], A[15] > 0, A[16], A[17]
+    cols, r = np.arange(n), np.arange(G)
+    seek = st == SEEK
+    trans = seek & (tl - last_pk_t > cfg.stale_s)  # a stale history (conservative: t increases in the block)
+    # SEEK: the first sample above the threshold starts a swing peak
+    over = S > thr[:, None]
+    j1 = np.where(over.any(axis=1), over.argmax(axis=1), n)
+    go = seek & (j1 < n)
+    j1c = np.minimum(j1, n - 1)
+    pk = np.where(go, S[r, j1c], pk)
+    pk_t = np.where(go, T[r, j1c], pk_t)
+    st = np.where(go, PEAK, st)
+    a = np.where(go, j1 + 1, 0)  # first column of the current state's segment
+    # PEAK: running maximum; the first sample at or below crossing_level x peak ends the swing
+    inp = st == PEAK
+    seg = inp[:, None] & (cols >= a[:, None])
+    Sp = np.where(seg, S, -np.inf)
+    M = np.maximum.accumulate(np.concatenate([pk[:, None], Sp], axis=1), axis=1)  # (G, n+1): M[:, c] up to column c-1
+    crossm = seg & (S <= cfg.crossing_level * M[:, 1:])
+    j2 = np.where(crossm.any(axis=1), crossm.argmax(axis=1), n)
+    crossed = j2 < n
+    newmax = seg & (cols < j2[:, None]) & (Sp > M[:, :-1])
+    jm = np.where(newmax, cols, -1).max(axis=1)
+    pk_t = np.where(jm >= 0, T[r, np.maximum(jm, 0)], pk_t)
+    pk = np.where(inp, M[r, j2], pk)  # the peak up to the crossing (or the block's end)
+    j2c = np.minimum(j2, n - 1)
+    lv = cfg.crossing_level * pk
+    first = j2c == 0  # the sample before the crossing: the detector's stored one, else the block's
+    pv_ok = np.where(first, prev_ok, True)
+    pv_t = np.where(first, prev_t, T[r, j2c - 1])
+    pv_s = np.where(first, prev_s, S[r, j2c - 1])
+    tc, sc = T[r, j2c], S[r, j2c]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        zc = pv_t + (tc - pv_t) * (pv_s - lv) / (pv_s - sc)  # as update(): linear between the samples
+    zc_t = np.where(crossed, np.where(pv_ok & (pv_s > lv), zc, tc), zc_t)
+    cross_t, mn, mn_t = np.where(crossed, tc, cross_t), np.where(crossed, sc, mn), np.where(crossed, tc, mn_t)
+    bef_ok, bef_t, bef_s = np.where(crossed, pv_ok, bef_ok), np.where(crossed, pv_t, bef_t), np.where(crossed, pv_s, bef_s)
+    aft_ok = aft_ok & ~crossed
+    st = np.where(crossed, TROUGH, st)
+    a = np.where(crossed, j2 + 1, a)
+    # TROUGH: running minimum; a confirmation (rise above it, or the window's end) falls back
+    it = st == TROUGH
+    seg = it[:, None] & (cols >= a[:, None])
+    Sq = np.where(seg, S, np.inf)
+    Mn = np.minimum.accumulate(np.concatenate([mn[:, None], Sq], axis=1), axis=1)  # (G, n+1)
+    conf = seg & ((S >= Mn[:, 1:] + cfg.rise) | (T - cross_t[:, None] > cfg.trough_window_s))
+    trans |= conf.any(axis=1)
+    newmin = seg & (Sq < Mn[:, :-1])
+    jn = np.where(newmin, cols, -1).max(axis=1)
+    has = jn >= 0
+    jnc = np.maximum(jn, 0)
+    mn, mn_t = np.where(has, S[r, jnc], mn), np.where(has, T[r, jnc], mn_t)
+    bfirst = jnc == 0
+    bef_ok = np.where(has, np.where(bfirst, prev_ok, True), bef_ok)
+    bef_t = np.where(has, np.where(bfirst, prev_t, T[r, jnc - 1]), bef_t)
+    bef_s = np.where(has, np.where(bfirst, prev_s, S[r, jnc - 1]), bef_s)
+    # the sample after the last minimum; with no new minimum, the segment's first sample if none was held
+    ja = np.where(has, jnc + 1, np.where(aft_ok, n, a))
+    set_a = it & (ja < n)
+    jac = np.minimum(ja, n - 1)
+    aft_t, aft_s = np.where(set_a, T[r, jac], aft_t), np.where(set_a, S[r, jac], aft_s)
+    aft_ok = np.where(it & has, set_a, aft_ok | set_a)
 
-    alive = np.ones(G, bool)
-    start_at = np.full(G, n)  # column where a wearer's scalar loop takes over (n: never)
     sps = [s._stepper for s in streams] if s0._stepper is not None else None
     if sps is not None:
-        srows = [(sp._t0 is not None, 0.0 if sp._t0 is None else sp._t0, sp._k,
-                  NO_REF if sp._y is None else sp._y, sp.duration, sp._prev is not None,
-                  _opt(sp._prev, 0), sp.tape.n) for sp in sps]
-        B = np.array(srows, np.float64).T  # (8, G)
-        sa, t0, kk, yref, dur = B[0] > 0, B[1].copy(), B[2].astype(np.int64), B[3].astype(np.int64), B[4].copy()
-        sp_ok, sp_t, tn = B[5] > 0, B[6].copy(), B[7].astype(np.int64)
-        PX = np.zeros((G, X.shape[2]), X.dtype)  # (G, C) the stepper's previous sample
+        B = np.array([(sp._t0 is not None, 0.0 if sp._t0 is None else sp._t0, sp._k,
+                       NO_REF if sp._y is None else sp._y, sp.duration, sp._prev is not None,
+                       -np.inf if sp._prev is None else sp._prev[0], sp.tape.n) for sp in sps], np.float64).T
+        sa, t0, kk, yref, dur, sp_ok, sp_t, tn = B[0] > 0, B[1], B[2], B[3], B[4], B[5] > 0, B[6], B[7]
+        trans |= sa & (tl - t0 > sps[0].max_cycle_s)  # the phase clock runs out in this block
         for g, sp in enumerate(sps):
-            if sp._prev is not None:
-                if sp._prev[1].dtype != X.dtype or sp.trace is not None:  # mixed dtypes / tracing: scalar
-                    alive[g] = False
-                    start_at[g] = 0
-                else:
-                    PX[g] = sp._prev[1]
-        per_ref = np.full((G, n), NO_SAMPLE, np.int64)  # (G, n) tape reference per sample
-        per_ph = np.zeros((G, n))  # (G, n) phase per sample
-        stage_w: list[np.ndarray] = []  # grid inputs recorded: wearer indices (m,), rows (m, C)
-        stage_x: list[np.ndarray] = []
-        max_cycle = sps[0].max_cycle_s
-
-    def put_back(idx) -> None:
-        """Write the lanes' state of wearers ``idx`` into their objects (detector, stepper, tape)."""
-        for g in idx:
-            d = dets[g]
-            d._state, d._pk, d._pk_t, d._cross_t, d._zc_t = int(st[g]), float(pk[g]), float(pk_t[g]), \
-                float(cross_t[g]), float(zc_t[g])
-            d._min, d._min_t = float(mn[g]), float(mn_t[g])
-            d._prev = (float(prev_t[g]), float(prev_s[g])) if prev_ok[g] else None
-            d._before = (float(bef_t[g]), float(bef_s[g])) if bef_ok[g] else None
-            d._after = (float(aft_t[g]), float(aft_s[g])) if aft_ok[g] else None
-            if sps is None:
-                continue
-            sp = sps[g]
-            sp._t0 = float(t0[g]) if sa[g] else None
-            sp._k = int(kk[g])
-            sp._y = None if yref[g] == NO_REF else int(yref[g])
-            sp._prev = (float(sp_t[g]), PX[g]) if sp_ok[g] else None
-        if sps is not None and stage_w:
-            w_all = np.concatenate(stage_w)
-            x_all = np.concatenate(stage_x)
-            for g in idx:
-                sel = np.flatnonzero(w_all == g)
-                if sel.size:
-                    tp = sps[g].tape
-                    need = tp.n + sel.size
-                    while tp._x.shape[0] < need:
-                        tp._x = np.concatenate([tp._x, np.empty_like(tp._x)])
-                    if not tp._rows:
-                        tp._rows.append([0, False])
-                    tp._x[tp.n:need] = x_all[sel]  # cast to float32, as StepTape.add does
-                    tp.n = need
-
-    for j in range(n):
-        if not alive.any():
-            break
-        tj, sj = T[:, j], S[:, j]
-        seek, peak, tro = alive & (st == SEEK), alive & (st == PEAK), alive & (st == TROUGH)
-        lower = sj < mn
-        # eventful transitions at this sample leave the lanes (state written back before the sample)
-        ev = (seek & has_peaks & (tj - last_pk_t > cfg.stale_s)) | \
-             (tro & ((~lower & (sj >= mn + cfg.rise)) | (tj - cross_t > cfg.trough_window_s)))
-        if ev.any():
-            idx = np.flatnonzero(ev)
-            put_back(idx)
-            alive[idx] = False
-            start_at[idx] = j
-            seek &= alive
-            tro &= alive
-        # SEEK: a mid-swing candidate starts a peak
-        go = seek & (sj > thr)
-        st[go], pk[go], pk_t[go] = PEAK, sj[go], tj[go]
-        # PEAK: track the maximum; the crossing of crossing_level x peak ends the swing
-        up = peak & (sj > pk)
-        pk[up], pk_t[up] = sj[up], tj[up]
-        lv = cfg.crossing_level * pk
-        cr = peak & ~up & (sj <= lv)
-        if cr.any():
-            c = np.flatnonzero(cr)
-            interp = prev_ok[c] & (prev_s[c] > lv[c])
-            with np.errstate(divide="ignore", invalid="ignore"):
-                zc = prev_t[c] + (tj[c] - prev_t[c]) * (prev_s[c] - lv[c]) / (prev_s[c] - sj[c])
-            zc_t[c] = np.where(interp, zc, tj[c])
-            st[c], cross_t[c], mn[c], mn_t[c] = TROUGH, tj[c], sj[c], tj[c]
-            bef_ok[c], bef_t[c], bef_s[c], aft_ok[c] = prev_ok[c], prev_t[c], prev_s[c], False
-        # TROUGH: track the minimum (its bracketing samples for the "minimum" timing)
-        lw = tro & lower
-        if lw.any():
-            mn[lw], mn_t[lw] = sj[lw], tj[lw]
-            bef_ok[lw], bef_t[lw], bef_s[lw], aft_ok[lw] = prev_ok[lw], prev_t[lw], prev_s[lw], False
-        sa2 = tro & ~lower & ~aft_ok
-        aft_ok[sa2], aft_t[sa2], aft_s[sa2] = True, tj[sa2], sj[sa2]
-        prev_ok[alive], prev_t[alive], prev_s[alive] = True, tj[alive], sj[alive]
-
-        if sps is None:
-            continue
-        # phase stepper (PhaseStepper.advance): expiry, then every grid time up to t
-        act = alive & sa
-        exp = act & (tj - t0 > max_cycle)
-        if exp.any():
-            sa[exp], kk[exp], yref[exp], sp_ok[exp] = False, 0, NO_REF, False
-            act &= ~exp
-        idx = np.flatnonzero(act)
-        if idx.size:
-            xj = X[idx, j]  # (m, C)
-            ti, pt, pok, px = tj[idx], sp_t[idx], sp_ok[idx], PX[idx]
-            t0i, di, ki = t0[idx], dur[idx], kk[idx]
-            while True:
-                tg = t0i + ki * di / L1  # as _grid_time: t0 + k * D / (seq_len - 1)
-                m = tg <= ti
-                if not m.any():
-                    break
-                sel = np.flatnonzero(m)
-                xg = xj[sel].copy()  # no previous sample: the sample itself
-                held = pok[sel] & (tg[sel] <= pt[sel])
-                xg[held] = px[sel][held]  # grid point at/before the previous sample
-                lin = pok[sel] & ~held
-                if lin.any():
-                    li = sel[lin]
-                    w = (tg[li] - pt[li]) / (ti[li] - pt[li])  # float64, as in advance()
-                    w = w.astype(xj.dtype)  # numpy's weak-scalar rule: a float times a float32 array is float32
-                    xg[lin] = px[li] + w[:, None] * (xj[li] - px[li])
-                wg = idx[sel]
-                stage_w.append(wg)
-                stage_x.append(xg)
-                yref[wg] = tn[wg]
-                tn[wg] += 1
-                ki[sel] += 1
-            kk[idx] = ki
-            sp_t[idx], PX[idx], sp_ok[idx] = ti, xj, True
-            rec = idx[yref[idx] != NO_REF]
-            per_ref[rec, j] = yref[rec]
-            per_ph[rec, j] = np.maximum(kk[rec] - 1, 0) / L1
-
-    put_back(np.flatnonzero(alive))
-    for g, s in enumerate(streams):
-        stg = staged[g]
+            if sp._prev is not None and sa[g] and sp._prev[1].dtype != X.dtype:  # mixed dtypes: scalar
+                trans[g] = True
+    back = np.flatnonzero(trans)
+    keep = np.flatnonzero(~trans)
+    if keep.size == 0:
+        return back.tolist()
+    if back.size:  # the lanes go on with the wearers that stay
+        k_ = keep
+        T, X, S, tl = T[k_], X[k_], S[k_], tl[k_]
         if sps is not None:
-            r = per_ref[g]
-            keep = r != NO_SAMPLE
-            if start_at[g] == n:
-                stg.per_arrays = (T[g][keep], r[keep], per_ph[g][keep])
-            else:  # the scalar loop appends to the list form: the lanes' part first
-                stg.per.extend(zip(T[g][keep].tolist(), r[keep].tolist(), per_ph[g][keep].tolist()))
-        if start_at[g] < n:
-            s._process_samples(T[g], X[g], int(start_at[g]), stg.events, stg.heel_strikes, stg.pending, stg.per)
+            sa, t0, kk, yref, dur, sp_ok, sp_t, tn = (a[k_] for a in (sa, t0, kk, yref, dur, sp_ok, sp_t, tn))
+    G = keep.size
+    for i, g in enumerate(keep):  # counts, clock and ring buffer, as _ingest's fast path
+        s = streams[g]
+        s.counts["samples"] += n
+        s.counts["accepted"] += n
+        s._last_t = float(tl[i])
+        s._ring.append(T[i], X[i])
+
+    # ---- detector write-back
+    V = np.stack([st, pk, pk_t, cross_t, zc_t, mn, mn_t, bef_t, bef_s, aft_t, aft_s])[:, keep].T.tolist()
+    F = np.stack([bef_ok, aft_ok])[:, keep].T.tolist()
+    Tl = T.tolist()
+    last_s = S[:, -1].tolist()
+    for i, g in enumerate(keep):
+        d = dets[g]
+        v, f = V[i], F[i]
+        d._state, d._pk, d._pk_t, d._cross_t, d._zc_t, d._min, d._min_t = int(v[0]), v[1], v[2], v[3], v[4], v[5], v[6]
+        d._before = (v[7], v[8]) if f[0] else None
+        d._after = (v[9], v[10]) if f[1] else None
+        d._prev = (Tl[i][-1], last_s[i])
+
+    if sps is None:
+        return back.tolist()
+    # ---- phase stepper: every grid time t0 + k * D / (seq_len - 1) up to the block's last sample
+    act = np.flatnonzero(sa)  # positions (in the kept wearers) with a running phase clock
+    per_ref = np.full((G, n), NO_SAMPLE, np.int64)  # (G, n) tape reference per sample
+    per_ph = np.zeros((G, n))  # (G, n) phase per sample
+    if act.size:
+        ta, ka, t0a, da = T[act], kk[act], t0[act], dur[act]  # (m, n), (m,) ...
+        tla = tl[act]
+        nmax = int(np.max(np.floor((tla - t0a) * L1 / da) - ka)) + 3  # grid steps a block can hold, with margin
+        K = max(nmax, 1)
+        kg = ka[:, None] + np.arange(K)  # (m, K) grid indices
+        tg = t0a[:, None] + kg * da[:, None] / L1  # (m, K) as _grid_time
+        valid = tg <= tla[:, None]
+        cnt = valid.sum(axis=1)  # (m,) steps taken in this block
+        # the sample that takes grid step k: the first with t >= tg (the previous one took all <= its t)
+        si = (ta[:, None, :] < tg[:, :, None]).sum(axis=2)  # (m, K) in 0..n (n: beyond, invalid)
+        si = np.minimum(si, n - 1)
+        # previous sample of si: si - 1 in the block, or the stepper's stored one for si = 0
+        Xa = X[act]  # (m, n, C)
+        PX = np.empty((act.size, X.shape[2]), X.dtype)
+        for i, g in enumerate(keep[act]):
+            p = sps[g]._prev
+            PX[i] = 0 if p is None else p[1]
+        Xe = np.concatenate([PX[:, None], Xa], axis=1)  # (m, n+1, C)
+        Te = np.concatenate([sp_t[act][:, None], ta], axis=1)  # (m, n+1)
+        pok = np.concatenate([sp_ok[act][:, None], np.ones((act.size, n), bool)], axis=1)  # (m, n+1)
+        r = np.arange(act.size)[:, None]
+        xi, px = Xa[r, si], Xe[r, si]  # (m, K, C) the sample, the one before
+        ti, pt, ok = ta[r, si], Te[r, si], pok[r, si]  # (m, K)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = ((tg - pt) / (ti - pt)).astype(X.dtype)  # float64 as in advance(); a float times a float32
+        xg = px + w[:, :, None] * (xi - px)  # array is float32 (numpy's weak-scalar rule), as there
+        held = ok & (tg <= pt)
+        xg = np.where(held[:, :, None], px, xg)  # grid point at/before the previous sample
+        xg = np.where(ok[:, :, None], xg, xi)  # no previous sample: the sample itself
+        # per sample: steps taken up to and including it; its reference is the last of them
+        upto = np.cumsum(np.eye(n + 1, n, dtype=np.int64)[np.where(valid, si, n)].sum(axis=1), axis=1)  # (m, n)
+        tna, ya = tn[act].astype(np.int64), yref[act].astype(np.int64)
+        refs = np.where(upto > 0, tna[:, None] + upto - 1, ya[:, None])
+        rows_act = act
+        per_ref[rows_act] = np.where(refs != NO_REF, refs, NO_SAMPLE)
+        per_ph[rows_act] = np.maximum(ka[:, None] + upto - 1, 0) / L1
+        cl = cnt.tolist()
+        for i, g in enumerate(keep[act]):
+            sp = sps[g]
+            c = cl[i]
+            if c:
+                tp = sp.tape
+                need = tp.n + c
+                while tp._x.shape[0] < need:
+                    tp._x = np.concatenate([tp._x, np.empty_like(tp._x)])
+                if not tp._rows:
+                    tp._rows.append([0, False])
+                tp._x[tp.n:need] = xg[i, :c]  # cast to float32, as StepTape.add does
+                tp.n = need
+                sp._k += c
+                sp._y = need - 1
+            sp._prev = (Tl[act[i]][-1], Xa[i, -1])
+    full = (per_ref != NO_SAMPLE).all(axis=1).tolist()  # (G,) every sample has an estimate (views, no masks)
+    empty = (per_ref == NO_SAMPLE).all(axis=1).tolist()
+    e0, e1 = T[:0, 0], per_ref[:0, 0]
+    for i, g in enumerate(keep):
+        if full[i]:
+            staged[g].per_arrays = (T[i], per_ref[i], per_ph[i])
+        elif empty[i]:
+            staged[g].per_arrays = (e0, e1, e0)
+        else:
+            r = per_ref[i]
+            m = r != NO_SAMPLE
+            staged[g].per_arrays = (T[i][m], r[m], per_ph[i][m])
+    return back.tolist()

@@ -140,7 +140,8 @@ class MultiStreamEstimator:
                     continue
                 idx = [idx[k] for k in keep]
                 ss, T, X = [streams[i][1] for i in idx], T[keep], X[keep]
-            lanes.run_lanes(ss, [staged[i][2] for i in idx], T, X)
+            back = lanes.run_lanes(ss, [staged[i][2] for i in idx], T, X)
+            scalar.extend(idx[b] for b in back)
         for i in scalar:
             w, s, t, x = streams[i]
             s._ingest(t, x, validated=True, staged=staged[i][2])
@@ -153,6 +154,16 @@ class MultiStreamEstimator:
         Raises InvalidInputError naming the wearer for an unknown wearer or a malformed packet
         (wrong shape/dtype, lengths that disagree); then no wearer's state has changed.
         """
+        if len(packets) == 1:  # one wearer this tick: exactly its own StreamingEstimator's push
+            (w, pkt), = packets.items()
+            s = self._stream(w)
+            try:
+                t, x = pkt
+                return {w: s.push(t, x)}
+            except InvalidInputError as e:
+                raise InvalidInputError(f"wearer {w!r}: {e}") from None
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
         c = len(self.estimator.channels)
         streams = []
         for w, pkt in packets.items():

@@ -65,10 +65,17 @@ class RingBuffer:
     def window(self, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray] | None:
         """Samples covering [t0, t1] for interpolation: from the last sample at or before t0 to the
         first at or after t1 (copies, time order). None when the buffer no longer (or not yet)
-        covers the interval."""
+        covers the interval. Only the times are gathered to search; the samples of the window
+        alone are copied (a cycle is ~1/5 of the buffer: copying all of it was most of the cost of
+        a heel strike)."""
         if not self._len or self.oldest_time() > t0 or self.newest_time() < t1:
             return None
-        t, x = self.last(self._len)
+        first = (self._head - self._len) % self.capacity
+        if first + self._len <= self.capacity:  # contiguous: search the slice itself
+            t = self._t[first: first + self._len]
+        else:
+            t = np.concatenate([self._t[first:], self._t[: self._head]])
         i0 = int(np.searchsorted(t, t0, side="right")) - 1
         i1 = int(np.searchsorted(t, t1, side="left"))
-        return t[i0: i1 + 1], x[i0: i1 + 1]
+        idx = (first + np.arange(i0, i1 + 1)) % self.capacity
+        return self._t[idx], self._x[idx]

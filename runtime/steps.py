@@ -20,12 +20,16 @@ from __future__ import annotations
 
 import os
 
+import logging
+
 import numpy as np
 
 from .errors import ModelLoadError, ModelOutputError
 from .estimator import check_io
 from .session import SessionSettings
 from .step import RecurrentModel
+
+log = logging.getLogger(__name__)
 
 STEPS_VARIANT = "steps"
 
@@ -49,6 +53,22 @@ class StepsModel(RecurrentModel):
         self.input_name = data_in[0]
         check_io(self._session, mf, {self.input_name: 3, self.lens_name: 1, self.state_name: 3}, {outs[0]: 3, outs[1]: 3})
         self._outs = outs
+        self._one: "StepModel | None | bool" = None  # the one-step model, opened on the first one-step call
+
+    def one_step(self) -> "StepModel | None":
+        """The exported one-step model (``student_step.onnx``, same GRU op and weights: bitwise the
+        same output as a one-step row here, checked at export) for pushes that carry a single grid
+        step: its call costs ~15 µs against ~22 µs for this graph's (loop, lengths), measured:
+        docs/results/2026-12-15_gateway.md. None when the directory has no verified step model."""
+        if self._one is None:
+            from .step import StepModel
+
+            try:
+                self._one = StepModel(self.manifest.directory, settings=self.settings)
+            except ModelLoadError as e:
+                log.info("no one-step model beside %s (%s); one-step pushes use the steps model", self.model_file.path, e)
+                self._one = False
+        return self._one or None
 
     def run(self, x: np.ndarray, lens: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """x (T, R, C) float32 C-contiguous, finite, raw units (checked by the caller: the streams
@@ -114,9 +134,14 @@ def run_tapes(model: StepsModel, tapes: list[StepTape]) -> list[np.ndarray]:
         k, s, e, z = rows[0]
         tp = tapes[k]
         h = np.zeros((model.layers, 1, model.hidden), np.float32) if z else np.ascontiguousarray(tp.h[:, None])
-        y, h_out = model.run(tp._x[s:e].reshape(e - s, 1, -1), np.array([e - s], np.int32), h)
+        one = model.one_step() if e - s == 1 else None
         out = [np.empty((0, J), np.float32)] * len(tapes)
-        out[k] = y[:, 0]  # (n, J)
+        if one is not None:  # a one-sample packet: the cheaper one-step graph, same bits
+            y, h_out = one.step_checked_input(tp._x[s:e], h)  # (1, J), (L, 1, H)
+            out[k] = y
+        else:
+            y, h_out = model.run(tp._x[s:e].reshape(e - s, 1, -1), np.array([e - s], np.int32), h)
+            out[k] = y[:, 0]  # (n, J)
         tp.h = h_out[:, 0]
     else:
         out = [np.empty((tp.n, J), np.float32) for tp in tapes]
