@@ -34,3 +34,18 @@ class ModelOutputError(PdckdRuntimeError, RuntimeError):
 class MissingExtraError(PdckdRuntimeError, ImportError):
     """An optional feature needs a dependency the base install (numpy + onnxruntime) lacks; the
     message names the extra to install, e.g. ``pip install 'pdckd[train]'``."""
+
+
+class PacketError(PdckdRuntimeError, ValueError):
+    """A datagram the gateway cannot use (pdckd.runtime.packet): ``reason`` is the counter it is
+    refused under ("truncated", "malformed", "wrong_channels"), ``wearer`` the id when the header
+    was readable. The message names the field that was wrong and what was expected."""
+
+    def __init__(self, message: str, *, reason: str = "malformed", wearer: int | None = None):
+        super().__init__(message)
+        self.reason, self.wearer = reason, wearer
+
+
+class GatewayConfigError(PdckdRuntimeError, ValueError):
+    """The gateway service was started with an unusable option (listen address, wearer list,
+    calibration file); the message names the option and the expected form."""
