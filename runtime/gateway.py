@@ -165,6 +165,7 @@ class Gateway(asyncio.DatagramProtocol):
         self._shed_ids: set[int] = set()
         self.cpu0 = time.process_time()
         self.wall0 = time.monotonic()
+        self._active: list | None = None  # [cpu, wall] at the first tick with packets, then at the latest
 
     # ---- receive ---------------------------------------------------------------------------------
     def connection_made(self, transport) -> None:
@@ -307,6 +308,10 @@ class Gateway(asyncio.DatagramProtocol):
             self.counts["ticks"] += 1
             self.counts["samples"] += sum(p[0].shape[0] for p in packets.values())
             self.tick_ms.append((timing.now_ns() - t_start) / 1e6)
+            cw = [time.process_time(), time.monotonic()]
+            if self._active is None:
+                self._active = cw + cw
+            self._active[2:] = cw
         self._shed_rule(0.0 if oldest is None else (t_start - oldest) / 1e9)
 
     def _publish(self, wid: int, seq: int, now: float, r) -> None:
@@ -372,7 +377,10 @@ class Gateway(asyncio.DatagramProtocol):
                             "max": max(self.tick_ms) if self.tick_ms else None},
                 "queue_ms": {"p50": pct(self.queue_ms, 50), "p99": pct(self.queue_ms, 99),
                              "max": max(self.queue_ms) if self.queue_ms else None},
-                "cpu_s": cpu, "wall_s": wall, "pid": os.getpid()}
+                "cpu_s": cpu, "wall_s": wall, "pid": os.getpid(),
+                # from the first to the last tick with packets: the CPU the served load cost
+                "active_cpu_s": 0.0 if self._active is None else self._active[2] - self._active[0],
+                "active_wall_s": 0.0 if self._active is None else self._active[3] - self._active[1]}
 
 
 async def serve(gw_args: dict, listen: tuple[str, int], *, subscribe: list[tuple[str, int]] = (),

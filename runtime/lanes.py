@@ -210,10 +210,8 @@ def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> list
         si = np.minimum(si, n - 1)
         # previous sample of si: si - 1 in the block, or the stepper's stored one for si = 0
         Xa = X[act]  # (m, n, C)
-        PX = np.empty((act.size, X.shape[2]), X.dtype)
-        for i, g in enumerate(keep[act]):
-            p = sps[g]._prev
-            PX[i] = 0 if p is None else p[1]
+        zero = np.zeros(X.shape[2], X.dtype)
+        PX = np.stack([zero if sps[g]._prev is None else sps[g]._prev[1] for g in keep[act].tolist()])  # (m, C)
         Xe = np.concatenate([PX[:, None], Xa], axis=1)  # (m, n+1, C)
         Te = np.concatenate([sp_t[act][:, None], ta], axis=1)  # (m, n+1)
         pok = np.concatenate([sp_ok[act][:, None], np.ones((act.size, n), bool)], axis=1)  # (m, n+1)

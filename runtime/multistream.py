@@ -37,8 +37,10 @@ from .streaming import Cycle, PushResult, StreamConfig, StreamEvent, StreamingEs
 
 DEFAULT_MAX_BATCH = 16  # cycles per whole-cycle call: fastest per cycle here (see MultiStreamEstimator)
 #: fewest wearers with packets of one length that take the array path (runtime.lanes); fewer take
-#: each wearer's scalar loop, which is faster for them (measured: docs/results/2026-12-20_gateway_service.md)
-DEFAULT_MIN_LANES = 4
+#: each wearer's scalar loop, which is faster for them: the array path costs a fixed ~100 numpy
+#: calls per tick, and on the loaded 2-core machine it was slower at 8 wearers and faster from 32
+#: (measured: docs/results/2026-12-20_gateway_service.md, "Array path vs scalar loop")
+DEFAULT_MIN_LANES = 16
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 
