@@ -122,7 +122,9 @@ def _stop_gateways(gws: list[dict]) -> list[dict]:
         except subprocess.TimeoutExpired:
             g["proc"].kill()
             raise BenchError(f"gateway on port {g['port']} did not stop on SIGTERM within 30 s") from None
-        out.append(json.loads(g["stats"].read_text(encoding="utf-8")))
+        rec = json.loads(g["stats"].read_text(encoding="utf-8"))
+        rec["exit_code"] = g["proc"].returncode
+        out.append(rec)
     return out
 
 
@@ -246,6 +248,7 @@ def run_load(model: Path, n: int, procs: int, cfg: LoadSettings, streams=None) -
         # µs of gateway CPU per wearer-second of 200 Hz data (the gateways' active windows)
         "cpu_per_wearer_us_per_s": float(sum(c / max(s["active_wall_s"], 1e-9) for c, s in zip(cpu, stats)) / n * 1e6),
         "gateway_tick_ms": [s["tick_ms"] for s in stats], "shed": counts.get("wearers_shed", 0),
+        "gateway_exit_codes": [s["exit_code"] for s in stats],
     }
     lost = (sent["packets"] - rec["accepted"]) if cfg.clean else None  # kernel drops and refusals alike
     rec["lost_packets"] = lost

@@ -253,7 +253,7 @@ class Gateway(asyncio.DatagramProtocol):
                 try:
                     self.multi.streams[wid].calibrate(calibration=Calibration.load(path))
                     self.counts["calibrated"] += 1
-                except PdckdRuntimeError as e:  # a bad file: served uncalibrated, said so
+                except (PdckdRuntimeError, OSError, ValueError) as e:  # a bad file: served uncalibrated, said so
                     self.counts["calibration_errors"] += 1
                     log.error("wearer %d: calibration %s not usable (%s); served uncalibrated", wid, path, e)
         return w
