@@ -117,3 +117,74 @@ def test_bad_packet_names_the_wearer_and_changes_nothing(est, toy_stream):
         multi.push({"centre": (t[:10], x[:10])})
     with pytest.raises(InvalidInputError, match="already present"):
         multi.add("left")
+
+
+def _rotation(seed: int) -> np.ndarray:
+    q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    return q if np.linalg.det(q) > 0 else -q
+
+
+@pytest.mark.parametrize("case", ["calibrated_float64", "minimum_timing", "one_sample_packets", "odd_lengths"])
+def test_array_path_equals_single_streams_exactly(est, toy_stream, case):
+    """The array path (runtime.lanes) on many wearers at once, with what changes its arithmetic:
+    per-wearer calibration and float64 samples, the detector's "minimum" timing, one-sample
+    packets (the one-step model), wearers whose packet lengths differ (groups per length)."""
+    from pdckd.runtime import Calibration, DetectorConfig, StreamConfig
+    from pdckd.runtime.calibration import SEGMENTS
+
+    n = 18
+    cfg = StreamConfig(detector=DetectorConfig(timing="minimum")) if case == "minimum_timing" else StreamConfig()
+    data = [_stream(toy_stream, k, 0.95 + 0.03 * k, [(400 + 7 * k, 3, "nan")] if k % 5 == 0 else []) for k in range(n)]
+    if case == "calibrated_float64":
+        data = [(t, x.astype(np.float64)) for t, x in data]
+    multi = MultiStreamEstimator(est, n, per_sample=True, config=cfg, min_lanes=2)
+    singles = [StreamingEstimator(est, per_sample=True, config=cfg) for _ in range(n)]
+    if case == "calibrated_float64":
+        for k in range(0, n, 2):
+            cal = Calibration({s: _rotation(10 * k + i) for i, s in enumerate(SEGMENTS)})
+            multi.streams[k].calibrate(calibration=cal)
+            singles[k].calibrate(calibration=cal)
+    size = {"one_sample_packets": lambda k: 1, "odd_lengths": lambda k: 7 + k % 3}.get(case, lambda k: 10)
+    pos, cycles, used = [0] * n, 0, []
+    from pdckd.runtime import lanes
+
+    real = lanes.run_lanes
+    lanes.run_lanes = lambda *a: used.append(len(a[0])) or real(*a)
+    try:
+        while pos[0] < min(d[0].size for d in data) - 12:
+            packets = {}
+            for k, (t, x) in enumerate(data):
+                m = size(k)
+                packets[k] = (t[pos[k]: pos[k] + m], x[pos[k]: pos[k] + m])
+                pos[k] += m
+            res = multi.push(packets)
+            for k, p in packets.items():
+                ref = singles[k].push(*p)
+                _assert_same(res[k], ref)
+                cycles += len(ref.cycles)
+            if case == "one_sample_packets" and pos[0] > 500:
+                break
+    finally:
+        lanes.run_lanes = real
+    assert sum(used) > 0 and (cycles > 0 or case == "one_sample_packets")
+
+
+def test_saturation_limits_come_from_the_manifest(tiny_artifacts, toy_stream):
+    """StreamConfig's limits default to the manifest's full scale (or the TorqueEstimator's
+    override): a reading at 20 g saturates a 16 g stream, not a 32 g one."""
+    from pdckd.runtime import FullScale
+
+    t, x = _stream(toy_stream, 0, 1.1, [])
+    x = x.copy()
+    x[300, 0] = 20 * 9.80665
+    narrow = TorqueEstimator(tiny_artifacts)
+    wide = TorqueEstimator(tiny_artifacts, full_scale=FullScale.from_units(32, 4000))
+    assert StreamingEstimator(narrow).acc_limit == narrow.manifest.full_scale.acc
+    kinds = {name: [e.kind for e in StreamingEstimator(e_).push(t[:600], x[:600]).events]
+             for name, e_ in (("narrow", narrow), ("wide", wide))}
+    assert "saturated" in kinds["narrow"] and "saturated" not in kinds["wide"]
+    for e_ in (narrow, wide):
+        m = MultiStreamEstimator(e_, 2, min_lanes=1)
+        r = m.push({0: (t[:600], x[:600]), 1: (t[:600], x[:600])})
+        assert [ev.kind for ev in r[0].events] == kinds["narrow" if e_ is narrow else "wide"]
