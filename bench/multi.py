@@ -22,6 +22,7 @@ inside one run, so they hold on a shared machine better than the absolute figure
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -37,7 +38,7 @@ RATE_HZ = 200.0
 
 @dataclass(frozen=True)
 class MultiSettings:
-    wearers: tuple[int, ...] = (1, 8, 32, 128)
+    wearers: tuple[int, ...] = (1, 8, 32, 128, 512)
     tick_samples: int = 10  # 50 ms at 200 Hz: a radio packet
     steps_per_tick: int = 5  # phase-grid steps in 50 ms: 101 per ~1.1 s stride
     seconds: float = 10.0  # end-to-end: stream length per wearer
@@ -46,10 +47,12 @@ class MultiSettings:
     rounds: int = 10
     push_runs: int = 400  # per-sample section: timed pushes per path
     threads: int = 1  # the runtime's default
+    big_seconds: float = 4.0  # end-to-end stream length from ``big_n`` wearers on (the N=512 point: CPU, not detail)
+    big_n: int = 256
 
     @classmethod
     def quick(cls) -> "MultiSettings":
-        return cls(seconds=4.0, e2e_rounds=2, call_runs=15, rounds=5, push_runs=150)
+        return cls(wearers=(1, 8, 32, 128), seconds=4.0, e2e_rounds=2, call_runs=15, rounds=5, push_runs=150)
 
 
 def _stats(ns: np.ndarray, per: float = 1.0) -> dict:
@@ -130,27 +133,32 @@ def _end_to_end(model_dir: Path, n: int, cfg: MultiSettings) -> dict:
     from pdckd.runtime import MultiStreamEstimator, StreamingEstimator, TorqueEstimator
     from pdckd.runtime.steps import StepsModel
 
-    data = _demo_streams(n, cfg.seconds)
+    data = _demo_streams(n, cfg.big_seconds if n >= cfg.big_n else cfg.seconds)
     est = TorqueEstimator(model_dir, threads=cfg.threads, variant="fp32")
     shared_steps = StepsModel(model_dir, threads=cfg.threads)
     m, ts = data[0][0].size, cfg.tick_samples
     passes = {"batched": [], "separate": []}  # per pass: list of tick ns
+    cpu = {"batched": [], "separate": []}  # per pass: process CPU ns (fair on a shared machine: waits excluded)
     exact, cycles, samples = True, 0, 0
     for _ in range(cfg.e2e_rounds):
         multi = MultiStreamEstimator(est, n, per_sample=True, threads=cfg.threads)
         singles = [StreamingEstimator(est, per_sample=shared_steps) for _ in range(n)]
         t_multi, t_single = [], []
+        c_multi = c_single = 0
         cycles = samples = 0
         for i in range(0, m, ts):
             packets = {k: (t[i:i + ts], x[i:i + ts]) for k, (t, x) in enumerate(data)}
             for o in ((0, 1) if (i // ts) % 2 else (1, 0)):  # alternate which goes first
+                c0 = time.process_time_ns()
                 t0 = timing.now_ns()
                 if o == 0:
                     rm = multi.push(packets)
                     t_multi.append(timing.now_ns() - t0)
+                    c_multi += time.process_time_ns() - c0
                 else:
                     rs = [s.push(*packets[k]) for k, s in enumerate(singles)]
                     t_single.append(timing.now_ns() - t0)
+                    c_single += time.process_time_ns() - c0
             for k in range(n):
                 a, b = rm[k], rs[k]
                 cycles += len(a.cycles)
@@ -160,6 +168,8 @@ def _end_to_end(model_dir: Path, n: int, cfg: MultiSettings) -> dict:
                 exact &= np.array_equal(a.samples.torque, b.samples.torque)
         passes["batched"].append(t_multi)
         passes["separate"].append(t_single)
+        cpu["batched"].append(c_multi)
+        cpu["separate"].append(c_single)
     data_s = n * m / RATE_HZ
     rec = {"wearers": n, "seconds_per_wearer": m / RATE_HZ, "ticks": m // ts + (m % ts > 0), "passes": cfg.e2e_rounds,
            "cycles": cycles, "per_sample_estimates": samples, "bitwise_equal": bool(exact)}
@@ -170,7 +180,11 @@ def _end_to_end(model_dir: Path, n: int, cfg: MultiSettings) -> dict:
         rec[name] = {"wall_s": wall, "wall_s_all_passes": walls, "samples_per_s": n * m / wall,
                      "cycles_per_s": cycles / wall, "real_time_factor": data_s / wall,
                      "tick_ms": {k.replace("_us", "_ms"): v / 1e3 for k, v in _stats(pp[best]).items() if k != "n"}}
+        cs = min(cpu[name]) / 1e9  # least-CPU pass
+        rec[name].update(cpu_s=cs, cpu_s_all_passes=[c / 1e9 for c in cpu[name]], us_cpu_per_sample=cs / (n * m) * 1e6,
+                         wearers_per_core=data_s / cs)  # wearer-seconds of 200 Hz data per CPU-second
     rec["speedup"] = rec["separate"]["wall_s"] / rec["batched"]["wall_s"]
+    rec["speedup_cpu"] = rec["separate"]["cpu_s"] / rec["batched"]["cpu_s"]
     return rec
 
 
@@ -200,9 +214,11 @@ def multi_wearer(model_dir: Path, cfg: MultiSettings, progress: Callable[[str], 
     per_core = big["batched"]["real_time_factor"]  # wearer-seconds per second on one core
     out["real_time"] = {
         "wearers_one_core": per_core, "wearers_two_cores": 2.0 * per_core,
+        "wearers_one_core_cpu": big["batched"]["wearers_per_core"],
         "basis": f"end-to-end at N={max(cfg.wearers)}: wearer-seconds of 200 Hz data processed per second by one "
-                 "Python thread (one MultiStreamEstimator, per-sample mode, one core); two cores = two gateway "
-                 "processes with half the wearers each (Python runs one core per process), assumed to scale x2"}
+                 "Python thread (one MultiStreamEstimator, per-sample mode, one core; wall clock, and per CPU-second "
+                 "in wearers_one_core_cpu, which a shared machine's waits do not inflate); two cores: measured "
+                 "through the gateway service with two processes (pdckd.bench.gateway_load), not extrapolated"}
     out["load_average_end"] = load_average()
     return out
 
@@ -288,3 +304,54 @@ def per_sample(model_dir: Path, cfg: MultiSettings, progress: Callable[[str], No
     rec["one_step_call_us"] = {k: _stats(v) for k, v in s.items()}
     rec["load_average_end"] = load_average()
     return rec
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The gateway sections alone: ``python -m pdckd.bench.multi --model models/ [--quick]
+    [--load N ...] [--json OUT.json] [--png OUT.png]``; ``--load`` adds the loopback service sweep
+    (pdckd.bench.gateway_load) with one and two gateway processes."""
+    import argparse
+    import json
+    import sys
+
+    from pdckd.io import atomic_write_json
+
+    from . import plot, table, targets
+    from .machine import machine_record
+
+    ap = argparse.ArgumentParser(prog="python -m pdckd.bench.multi", description=main.__doc__)
+    ap.add_argument("--model", type=Path, default=Path("models"))
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--load", type=int, nargs="*", default=None, help="wearer counts of the service sweep")
+    ap.add_argument("--load-seconds", type=float, default=4.0)
+    ap.add_argument("--json", type=Path)
+    ap.add_argument("--png", type=Path)
+    a = ap.parse_args(argv)
+    say = lambda m: print(f"bench.multi: {m}", file=sys.stderr, flush=True)  # noqa: E731
+    cfg = MultiSettings.quick() if a.quick else MultiSettings()
+    doc = {"machine": machine_record(cfg.threads), "per_sample": per_sample(a.model, cfg, say),
+           "multi_wearer": multi_wearer(a.model, cfg, say)}
+    if a.load:
+        from .gateway_load import LoadSettings, sweep
+
+        doc["service"] = {"load_average_start": load_average()}
+        doc["service"].update(sweep(a.model, sorted(a.load), [1, 2], LoadSettings(seconds=a.load_seconds), say))
+        doc["service"]["load_average_end"] = load_average()
+    doc["targets"] = [t for t in targets.evaluate_gateway(doc)]
+    print(table.per_sample_table(doc))
+    print(table.multi_wearer_table(doc))
+    print(table.targets_table(doc))
+    if a.json:
+        atomic_write_json(a.json, doc)
+    if a.png:
+        plot.gateway_png(doc, a.png)
+        if "service" in doc:
+            from .gateway_load import plot as load_plot
+
+            load_plot(doc["service"], a.png.with_name(f"{a.png.stem}_service.png"))
+    print(json.dumps({t["name"]: [t["measured"], t["met"]] for t in doc["targets"]}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

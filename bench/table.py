@@ -150,13 +150,15 @@ def multi_wearer_table(doc: dict) -> str:
                     f"{r['steps_speedup_vs_old_path']:.2f} | {r['tick_model_speedup']:.2f} |")
     rows += ["", f"End to end ({s['seconds']:g} s of demo data per wearer, per-sample mode, segmentation included; "
                  f"least-time of {s.get('e2e_rounds', 1)} passes):", "",
-             "| N | samples/s batched | samples/s separate | x | cycles/s batched | real-time factor batched | "
-             "real-time factor separate | tick p50 / p99 ms batched | bitwise equal |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+             "| N | samples/s batched | samples/s separate | x (wall) | µs CPU/sample batched | separate | x (CPU) | "
+             "wearers per core (CPU) | cycles/s batched | tick p50 / p99 ms batched | bitwise equal |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for n, r in m["end_to_end"].items():
         b, sp = r["batched"], r["separate"]
-        rows.append(f"| {n} | {b['samples_per_s']:,.0f} | {sp['samples_per_s']:,.0f} | {r['speedup']:.2f} | "
-                    f"{b['cycles_per_s']:,.1f} | {b['real_time_factor']:.1f} | {sp['real_time_factor']:.1f} | "
+        cpu = (f"{b['us_cpu_per_sample']:.2f} | {sp['us_cpu_per_sample']:.2f} | {r['speedup_cpu']:.2f} | "
+               f"{b['wearers_per_core']:,.0f}") if "speedup_cpu" in r else "– | – | – | –"
+        rows.append(f"| {n} | {b['samples_per_s']:,.0f} | {sp['samples_per_s']:,.0f} | {r['speedup']:.2f} | {cpu} | "
+                    f"{b['cycles_per_s']:,.1f} | "
                     f"{b['tick_ms']['p50_ms']:.2f} / {b['tick_ms']['p99_ms']:.2f} | {'yes' if r['bitwise_equal'] else '**NO**'} |")
     rt = m["real_time"]
     rows += ["", f"200 Hz wearers served in real time: {rt['wearers_one_core']:.0f} on one core, "

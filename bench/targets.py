@@ -49,12 +49,7 @@ def evaluate(doc: dict) -> list[dict]:
         out.append(_target("per-sample path p50 (one wearer)", "<= 10 us per 200 Hz sample", new, "us", new <= 10.0,
                            f"old path {ps['phase_grid']['old_us_per_sample']['p50_us']:.1f} us in the same run; "
                            f"{ps['tick_samples']}-sample packets"))
-    mw = doc.get("multi_wearer")
-    if mw is not None and "32" in mw["model_calls"]:
-        r = mw["model_calls"]["32"]["tick_model_speedup"]
-        out.append(_target("N=32 wearers: batched vs separate calls", ">= 3x throughput", r, "x", r >= 3.0,
-                           "a tick's model work (steps + 1/22 of a cycle per wearer), batched vs the old separate calls; "
-                           f"end to end (segmentation included) {mw['end_to_end']['32']['speedup']:.2f}x"))
+    out += evaluate_gateway(doc)
     cold_b = next((b for b in ("student.runtime", "student.ort_fp32")
                    if doc["latency"].get(b, {}).get("status") == "ok"), None)
     cold = doc["latency"][cold_b]["cold_start"]["total_ms"] if cold_b else None
@@ -62,6 +57,43 @@ def evaluate(doc: dict) -> list[dict]:
                        None if cold is None else cold <= 100.0,
                        f"{cold_b}, median of {doc['latency'][cold_b]['cold_start']['repeats']}" if cold_b
                        else _why(doc, "student.ort_fp32")))
+    return out
+
+
+def evaluate_gateway(doc: dict) -> list[dict]:
+    """The gateway sections' targets (issues 14 and 22), all ratios inside one run."""
+    out = []
+    mw = doc.get("multi_wearer")
+    if mw is not None and "32" in mw["model_calls"]:
+        r = mw["model_calls"]["32"]["tick_model_speedup"]
+        out.append(_target("N=32 wearers: batched vs separate calls", ">= 3x throughput", r, "x", r >= 3.0,
+                           "a tick's model work (steps + 1/22 of a cycle per wearer), batched vs the old separate calls"))
+    e2e = (mw or {}).get("end_to_end", {})
+    if "32" in e2e:
+        r = e2e["32"].get("speedup_cpu", e2e["32"]["speedup"])
+        out.append(_target("N=32 end to end vs separate estimators", ">= 3x", r, "x", r >= 3.0,
+                           f"CPU time, same run, interleaved tick by tick (wall clock {e2e['32']['speedup']:.2f}x)"))
+    if "1" in e2e:
+        r = e2e["1"].get("speedup_cpu", e2e["1"]["speedup"])
+        out.append(_target("N=1: MultiStreamEstimator vs StreamingEstimator", ">= 1.0x (not slower)", r, "x", r >= 1.0,
+                           f"CPU time, same run (wall clock {e2e['1']['speedup']:.2f}x)"))
+    if e2e:
+        big = max(e2e, key=int)
+        w = e2e[big]["batched"].get("wearers_per_core")
+        if w is not None:
+            out.append(_target("wearers per core at 200 Hz", ">= 1000", w, "wearers", w >= 1000.0,
+                               f"end to end at N={big}, per-sample mode: wearer-seconds per CPU-second"))
+    ps = doc.get("per_sample")
+    if ps is not None and "one_step_call_us" in ps:
+        c = ps["one_step_call_us"]
+        new, old = c["new_one_step"]["p50_us"], c["old_session_run"]["p50_us"]
+        out.append(_target("one-sample packet (one grid step) vs the old step call", "<= old p50", new / old, "x",
+                           new <= old, f"new {new:.1f} us vs old {old:.1f} us p50, same run"))
+    svc = doc.get("service")
+    if svc is not None:
+        for p, n in svc["capacity"].items():
+            out.append(_target(f"service capacity, {p} gateway process(es)", "largest N with p99 <= 50 ms, no loss",
+                               n, "wearers", None, "loopback, measured with the load generator in the same run"))
     return out
 
 

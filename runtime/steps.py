@@ -54,6 +54,8 @@ class StepsModel(RecurrentModel):
         check_io(self._session, mf, {self.input_name: 3, self.lens_name: 1, self.state_name: 3}, {outs[0]: 3, outs[1]: 3})
         self._outs = outs
         self._one: "StepModel | None | bool" = None  # the one-step model, opened on the first one-step call
+        self._h0 = np.zeros((self.layers, 1, self.hidden), np.float32)  # (L, 1, H) zero state, read only
+        self._lens = [np.array([k], np.int32) for k in range(64)]  # seq_lens of one row, read only
 
     def one_step(self) -> "StepModel | None":
         """The exported one-step model (``student_step.onnx``, same GRU op and weights: bitwise the
@@ -126,9 +128,22 @@ def run_tapes(model: StepsModel, tapes: list[StepTape]) -> list[np.ndarray]:
     """Run every tape's recorded steps in one call; returns per tape its outputs (n_i, J) in step
     order and leaves each tape cleared, holding the state after its last step."""
     if len(tapes) == 1 and len(tapes[0]._rows) == 1 and tapes[0].n:  # one stream, one row: most pushes
-        rows = [(0, 0, tapes[0].n, tapes[0]._rows[0][1])]
-    else:
-        rows = [(k, s, e, z) for k, tp in enumerate(tapes) for (s, e, z) in tp.rows() if e > s]
+        tp = tapes[0]
+        n = tp.n
+        h = model._h0 if tp._rows[0][1] else np.ascontiguousarray(tp.h[:, None])  # (L, 1, H)
+        one = model.one_step() if n == 1 else None
+        if one is not None:  # a one-sample packet: the one-step graph, same bits
+            y, h_out = one._session.run(one._outs, {one.input_name: tp._x[:1], one.state_name: h})  # (1, J), (L, 1, H)
+            if not np.isfinite(y).all():  # a non-finite state shows in the torque (see StepsModel.run)
+                raise ModelOutputError(f"{one.model_file.path}: step model produced non-finite output for finite input")
+        else:
+            y, h_out = model.run(tp._x[:n].reshape(n, 1, -1), model._lens[n] if n < 64 else np.array([n], np.int32), h)
+            y = y[:, 0]  # (n, J)
+        tp.h = h_out[:, 0]
+        tp.n = 0
+        tp._rows = []
+        return [y]
+    rows = [(k, s, e, z) for k, tp in enumerate(tapes) for (s, e, z) in tp.rows() if e > s]
     J = len(model.joints)
     if len(rows) == 1:  # one stream, one row (most single-wearer pushes): no packing, no copies
         k, s, e, z = rows[0]
