@@ -27,11 +27,14 @@ calibration, reset, ``counts``) keeps working unchanged.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from .phase_stepper import HELD
 from .segmentation import PEAK, SEEK, TROUGH
 
-NO_REF = -2  # stepper reference "no estimate" (None in PhaseStepper); HELD is -1, tape indices >= 0
+NO_REF = -2  # stepper reference "no estimate" (None in PhaseStepper); HELD is -1, step indices >= 0
 NO_SAMPLE = -3  # per-sample record slot without an estimate
 
 
@@ -56,15 +59,80 @@ def _opt(v, i, default=0.0):
     return default if v is None else v[i]
 
 
-def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> list[int]:
+def cnt_all(G: int, act: np.ndarray, cnt: np.ndarray) -> np.ndarray:
+    out = np.zeros(G, np.int64)
+    out[act] = cnt
+    return out
+
+
+@dataclass
+class LaneSteps:
+    """What ``run_lanes`` leaves for the tick's model call and for ``finish``: the kept wearers
+    (positions ``pos`` (G,) in the streams given), their per-sample references (G, n) (this push's
+    step index, HELD, or NO_SAMPLE) and phases, and the grid steps as model rows: ``x`` (K, R, C)
+    float32 (zero past a row's length), ``lens`` (R,) int32 >= 1, ``h`` (L, R, H) the rows' states;
+    ``step_row`` (G,) a wearer's row (-1: none), ``cnt`` (G,) its steps."""
+
+    pos: np.ndarray
+    T: np.ndarray
+    per_ref: np.ndarray | None
+    per_ph: np.ndarray | None
+    step_row: np.ndarray | None
+    cnt: np.ndarray | None
+    x: np.ndarray | None
+    lens: np.ndarray | None
+    h: np.ndarray | None
+
+
+def finish(ls: LaneSteps, streams: list, y: np.ndarray | None, h_out: np.ndarray | None) -> list:
+    """PushResults of the kept wearers, in ``ls.pos`` order, from the model call's outputs for the
+    lanes' rows (y (K, R, J), h_out (L, R, H)); updates each stepper's held output and state as
+    PhaseStepper.finish and run_tapes do. A kept wearer had no transition: no cycle, event or heel
+    strike, so only its per-sample estimates remain."""
+    from .streaming import PushResult, SampleEstimates
+
+    G = ls.pos.size
+    if ls.per_ref is None:  # cycles only
+        return [PushResult([], [], [], None) for _ in range(G)]
+    sps = [streams[g]._stepper for g in ls.pos.tolist()]
+    J = sps[0].held.shape[0]
+    K = 0 if y is None else y.shape[0]
+    Y = np.empty((G, K + 1, J), np.float32)  # (G, K+1, J): this push's outputs per wearer, then the held one
+    Y[:, K] = np.stack([sp.held for sp in sps])
+    rows = np.flatnonzero(ls.step_row >= 0)
+    if rows.size:
+        Y[rows, :K] = y.transpose(1, 0, 2)  # rows are in wearer order
+    ref = np.where(ls.per_ref == HELD, K, ls.per_ref)  # (G, n)
+    tq = Y[np.arange(G)[:, None], np.maximum(ref, 0)]  # (G, n, J)
+    has = ls.per_ref != NO_SAMPLE
+    full, empty = has.all(axis=1).tolist(), (~has).all(axis=1).tolist()
+    cnt, srow = ls.cnt.tolist(), ls.step_row.tolist()
+    e_t, e_y, e_p = np.empty(0), np.empty((0, J), np.float32), np.empty(0)
+    out = []
+    for i, sp in enumerate(sps):
+        if cnt[i]:
+            sp.held = Y[i, cnt[i] - 1].copy()
+            sp.tape.h = h_out[:, srow[i]]
+        if full[i]:
+            se = SampleEstimates(ls.T[i], tq[i], ls.per_ph[i])
+        elif empty[i]:
+            se = SampleEstimates(e_t, e_y, e_p)
+        else:
+            m = has[i]
+            se = SampleEstimates(ls.T[i][m], tq[i][m], ls.per_ph[i][m])
+        out.append(PushResult([], [], [], se))
+    return out
+
+
+def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> "tuple[list[int], LaneSteps | None]":
     """Process one block (n <= config.block samples) of each of G wearers that passed ``all_good``.
 
     streams: G StreamingEstimators (same config, same model); staged: their _Staged of this push;
     T (G, n) float64 s; X (G, n, C) raw samples (one dtype). Returns the positions of the wearers
-    whose block holds a state transition: they are untouched, for the caller to run through
-    ``_ingest``. Every other wearer's state is afterwards as if its own ``_ingest`` had run on the
-    block, and ``staged[g]`` holds its (empty) events and, in per-sample mode, ``per_arrays``.
-    Precondition: every stream's fault is None.
+    whose block holds a state transition (untouched, for the caller to run through ``_ingest``)
+    and a LaneSteps for the others (None if none is left): their grid steps go into the tick's
+    model call, then ``finish`` makes their results. Every kept wearer's state is then as if its
+    own ``_ingest`` and ``_complete`` had run. Precondition: every stream's fault is None.
     """
     G, n = T.shape
     s0 = streams[0]
@@ -157,13 +225,14 @@ def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> list
                        -np.inf if sp._prev is None else sp._prev[0], sp.tape.n) for sp in sps], np.float64).T
         sa, t0, kk, yref, dur, sp_ok, sp_t, tn = B[0] > 0, B[1], B[2], B[3], B[4], B[5] > 0, B[6], B[7]
         trans |= sa & (tl - t0 > sps[0].max_cycle_s)  # the phase clock runs out in this block
+        trans |= tn != 0  # a tape with steps already recorded (not in a tick: pushes clear them)
         for g, sp in enumerate(sps):
             if sp._prev is not None and sa[g] and sp._prev[1].dtype != X.dtype:  # mixed dtypes: scalar
                 trans[g] = True
     back = np.flatnonzero(trans)
     keep = np.flatnonzero(~trans)
     if keep.size == 0:
-        return back.tolist()
+        return back.tolist(), None
     if back.size:  # the lanes go on with the wearers that stay
         k_ = keep
         T, X, S, tl = T[k_], X[k_], S[k_], tl[k_]
@@ -191,7 +260,7 @@ def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> list
         d._prev = (Tl[i][-1], last_s[i])
 
     if sps is None:
-        return back.tolist()
+        return back.tolist(), LaneSteps(keep, T, None, None, None, None, None, None, None)
     # ---- phase stepper: every grid time t0 + k * D / (seq_len - 1) up to the block's last sample
     act = np.flatnonzero(sa)  # positions (in the kept wearers) with a running phase clock
     per_ref = np.full((G, n), NO_SAMPLE, np.int64)  # (G, n) tape reference per sample
@@ -226,37 +295,26 @@ def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> list
         xg = np.where(ok[:, :, None], xg, xi)  # no previous sample: the sample itself
         # per sample: steps taken up to and including it; its reference is the last of them
         upto = np.cumsum(np.eye(n + 1, n, dtype=np.int64)[np.where(valid, si, n)].sum(axis=1), axis=1)  # (m, n)
-        tna, ya = tn[act].astype(np.int64), yref[act].astype(np.int64)
-        refs = np.where(upto > 0, tna[:, None] + upto - 1, ya[:, None])
-        rows_act = act
-        per_ref[rows_act] = np.where(refs != NO_REF, refs, NO_SAMPLE)
-        per_ph[rows_act] = np.maximum(ka[:, None] + upto - 1, 0) / L1
+        ya = yref[act].astype(np.int64)
+        # references: this push's step index (0..cnt-1), HELD (-1: the output held from earlier), or none
+        refs = np.where(upto > 0, upto - 1, np.where(ya == NO_REF, NO_SAMPLE, HELD)[:, None])
+        per_ref[act] = refs
+        per_ph[act] = np.maximum(ka[:, None] + upto - 1, 0) / L1
         cl = cnt.tolist()
-        for i, g in enumerate(keep[act]):
+        rows = [i for i, c in enumerate(cl) if c]  # positions in act with grid steps: rows of the model call
+        for i, g in enumerate(keep[act].tolist()):
             sp = sps[g]
-            c = cl[i]
-            if c:
-                tp = sp.tape
-                need = tp.n + c
-                while tp._x.shape[0] < need:
-                    tp._x = np.concatenate([tp._x, np.empty_like(tp._x)])
-                if not tp._rows:
-                    tp._rows.append([0, False])
-                tp._x[tp.n:need] = xg[i, :c]  # cast to float32, as StepTape.add does
-                tp.n = need
-                sp._k += c
-                sp._y = need - 1
+            if cl[i]:
+                sp._k += cl[i]
+                sp._y = HELD  # after the call the newest output is held (PhaseStepper.finish)
             sp._prev = (Tl[act[i]][-1], Xa[i, -1])
-    full = (per_ref != NO_SAMPLE).all(axis=1).tolist()  # (G,) every sample has an estimate (views, no masks)
-    empty = (per_ref == NO_SAMPLE).all(axis=1).tolist()
-    e0, e1 = T[:0, 0], per_ref[:0, 0]
-    for i, g in enumerate(keep):
-        if full[i]:
-            staged[g].per_arrays = (T[i], per_ref[i], per_ph[i])
-        elif empty[i]:
-            staged[g].per_arrays = (e0, e1, e0)
-        else:
-            r = per_ref[i]
-            m = r != NO_SAMPLE
-            staged[g].per_arrays = (T[i][m], r[m], per_ph[i][m])
-    return back.tolist()
+        step_row = np.full(G, -1)
+        if rows:
+            ra = np.asarray(rows)
+            step_row[act[ra]] = np.arange(ra.size)
+            xs = np.where(valid[ra, :, None], xg[ra], 0).astype(np.float32)  # (R, K, C): cast as StepTape.add; padding 0
+            lanes_x = np.ascontiguousarray(xs.transpose(1, 0, 2))  # (K, R, C) time-major, the model's layout
+            lanes_h = np.stack([sps[g].tape.h for g in keep[act[ra]].tolist()], axis=1)  # (L, R, H)
+            return back.tolist(), LaneSteps(keep, T, per_ref, per_ph, step_row, cnt_all(G, act, cnt), lanes_x,
+                                            cnt[ra].astype(np.int32), lanes_h)
+    return back.tolist(), LaneSteps(keep, T, per_ref, per_ph, np.full(G, -1), np.zeros(G, np.int64), None, None, None)

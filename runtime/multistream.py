@@ -114,11 +114,12 @@ class MultiStreamEstimator:
             raise InvalidInputError(f"unknown wearer {wearer!r}; expected one of {self.wearers[:8]}"
                                     f"{' ...' if len(self.streams) > 8 else ''} (add it first)") from None
 
-    def _segment(self, streams: list, staged: list) -> None:
+    def _segment(self, streams: list, staged: list) -> list:
         """Checks and segmentation of every wearer's packet: wearers whose packets share a length
         (and dtype) and pass the block check together take the array path (runtime.lanes, bitwise
-        the scalar results), the rest (faults in progress, bad values, long or odd packets, small
-        groups) each wearer's own ``_ingest``."""
+        the scalar results), the rest (faults in progress, bad values, transitions, long or odd
+        packets, small groups) each wearer's own ``_ingest``. Returns the array path's groups:
+        [(indices into ``streams``, LaneSteps)]."""
         groups: dict[tuple, list[int]] = {}
         scalar = []
         for i, (w, s, t, x) in enumerate(streams):
@@ -127,6 +128,7 @@ class MultiStreamEstimator:
                 groups.setdefault((n, x.dtype), []).append(i)
             else:
                 scalar.append(i)
+        done = []
         for idx in groups.values():
             if len(idx) < self.min_lanes:
                 scalar.extend(idx)
@@ -142,11 +144,14 @@ class MultiStreamEstimator:
                     continue
                 idx = [idx[k] for k in keep]
                 ss, T, X = [streams[i][1] for i in idx], T[keep], X[keep]
-            back = lanes.run_lanes(ss, [staged[i][2] for i in idx], T, X)
+            back, ls = lanes.run_lanes(ss, [staged[i][2] for i in idx], T, X)
             scalar.extend(idx[b] for b in back)
+            if ls is not None:
+                done.append(([idx[p] for p in ls.pos.tolist()], ss, ls))
         for i in scalar:
             w, s, t, x = streams[i]
             s._ingest(t, x, validated=True, staged=staged[i][2])
+        return done
 
     def push(self, packets: Mapping[Hashable, tuple]) -> dict[Hashable, PushResult]:
         """One tick: ``packets`` maps wearer -> (timestamps (n,), samples (n, C)), as
@@ -182,7 +187,11 @@ class MultiStreamEstimator:
                 raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
             streams.append((w, s, t, x))
         staged = [(w, s, s._new_staged()) for w, s, _, _ in streams]
-        self._segment(streams, staged)
+        done = self._segment(streams, staged)
+        in_lanes = {i for idx, _, _ in done for i in idx}
+        if in_lanes:  # the array path's wearers are finished below, from their LaneSteps
+            staged_all = staged
+            staged = [st for i, st in enumerate(staged_all) if i not in in_lanes]
         # all cycles of the tick in one call; split back by wearer in order
         counts = [len(st.pending) for _, _, st in staged]
         y_all = None
@@ -193,10 +202,23 @@ class MultiStreamEstimator:
         offs = [0, *accumulate(counts)]  # plain ints: np.r_/cumsum cost more than a small tick's model call
         # all per-sample grid steps of the tick in one call
         y_steps = [None] * len(staged)
+        blocks = [ls for _, _, ls in done if ls.x is not None]
+        lane_out = []
         if self.steps is not None:
-            y_steps = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged])
-        out = {}
+            if blocks:
+                y_steps, lane_out = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged],
+                                              [(ls.x, ls.lens, ls.h) for ls in blocks])
+            else:
+                y_steps = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged])
+        res: dict = {}
         for i, (w, s, st) in enumerate(staged):
             y = None if y_all is None or not counts[i] else y_all[offs[i]: offs[i + 1]]
-            out[w] = s._complete(st, y, y_steps[i])
-        return out
+            res[w] = s._complete(st, y, y_steps[i])
+        if in_lanes:
+            it = iter(lane_out)
+            for idx, ss, ls in done:
+                y, h_out = next(it) if ls.x is not None else (None, None)
+                for i, r in zip(idx, lanes.finish(ls, ss, y, h_out)):
+                    res[staged_all[i][0]] = r
+            res = {w: res[w] for w, _, _ in staged_all}  # the packets' order
+        return res

@@ -124,9 +124,15 @@ class StepTape:
         self._rows = []
 
 
-def run_tapes(model: StepsModel, tapes: list[StepTape]) -> list[np.ndarray]:
+def run_tapes(model: StepsModel, tapes: list[StepTape], extra: list | None = None):
     """Run every tape's recorded steps in one call; returns per tape its outputs (n_i, J) in step
-    order and leaves each tape cleared, holding the state after its last step."""
+    order and leaves each tape cleared, holding the state after its last step.
+
+    ``extra``: more rows already packed, [(x (K, R, C) float32, lens (R,) int32, h (L, R, H))]
+    (MultiStreamEstimator's array path, runtime.lanes); they share the call and the return value
+    becomes (tape outputs, [(y (K', R, J), h_out (L, R, H)) per block]) (K' >= K: the call's length)."""
+    if extra:
+        return _run_with_blocks(model, tapes, extra)
     if len(tapes) == 1 and len(tapes[0]._rows) == 1 and tapes[0].n:  # one stream, one row: most pushes
         tp = tapes[0]
         n = tp.n
@@ -177,3 +183,44 @@ def run_tapes(model: StepsModel, tapes: list[StepTape]) -> list[np.ndarray]:
             tp.h = np.zeros_like(tp.h)
         tp.clear()
     return out
+
+
+def _run_with_blocks(model: StepsModel, tapes: list[StepTape], extra: list) -> tuple[list, list]:
+    rows = [(k, s, e, z) for k, tp in enumerate(tapes) for (s, e, z) in tp.rows() if e > s]
+    J = len(model.joints)
+    out = [np.empty((tp.n, J), np.float32) for tp in tapes]
+    if not rows and len(extra) == 1:  # only the array path's rows: no packing
+        x, lens, h = extra[0]
+        y, h_out = model.run(x, lens, h)
+        blocks = [(y, h_out)]
+    else:
+        T = max([e - s for _, s, e, _ in rows] + [b[0].shape[0] for b in extra])
+        R = len(rows) + sum(b[0].shape[1] for b in extra)
+        C = extra[0][0].shape[2]
+        x = np.zeros((T, R, C), np.float32)  # (T, R, C); zero padding
+        h = np.zeros((model.layers, R, model.hidden), np.float32)  # (L, R, H)
+        lens = np.empty(R, np.int32)
+        for r, (k, s, e, z) in enumerate(rows):
+            x[: e - s, r] = tapes[k]._x[s:e]
+            lens[r] = e - s
+            if not z:
+                h[:, r] = tapes[k].h
+        r0 = len(rows)
+        spans = []
+        for bx, bl, bh in extra:
+            r1 = r0 + bx.shape[1]
+            x[: bx.shape[0], r0:r1] = bx
+            lens[r0:r1] = bl
+            h[:, r0:r1] = bh
+            spans.append((r0, r1))
+            r0 = r1
+        y, h_out = model.run(x, lens, h)  # (T, R, J), (L, R, H)
+        for r, (k, s, e, _) in enumerate(rows):
+            out[k][s:e] = y[: e - s, r]
+            tapes[k].h = h_out[:, r]
+        blocks = [(y[:, a:b], h_out[:, a:b]) for a, b in spans]
+    for tp in tapes:
+        if tp._rows and tp._rows[-1][1] and tp._rows[-1][0] == tp.n:
+            tp.h = np.zeros_like(tp.h)
+        tp.clear()
+    return out, blocks
