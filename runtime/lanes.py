@@ -239,25 +239,38 @@ def run_lanes(streams: list, staged: list, T: np.ndarray, X: np.ndarray) -> "tup
         if sps is not None:
             sa, t0, kk, yref, dur, sp_ok, sp_t, tn = (a[k_] for a in (sa, t0, kk, yref, dur, sp_ok, sp_t, tn))
     G = keep.size
-    for i, g in enumerate(keep):  # counts, clock and ring buffer, as _ingest's fast path
+    tll = tl.tolist()
+    for i, g in enumerate(keep.tolist()):  # counts, clock and ring buffer, as _ingest's fast path
         s = streams[g]
-        s.counts["samples"] += n
-        s.counts["accepted"] += n
-        s._last_t = float(tl[i])
-        s._ring.append(T[i], X[i])
+        c = s.counts
+        c["samples"] += n
+        c["accepted"] += n
+        s._last_t = tll[i]
+        r = s._ring
+        h = r._head
+        if h + n <= r.capacity:  # RingBuffer.append, inlined for the common case
+            r._t[h:h + n] = T[i]
+            r._x[h:h + n] = X[i]
+            r._head = (h + n) % r.capacity
+            r._len = min(r._len + n, r.capacity)
+        else:
+            r.append(T[i], X[i])
 
     # ---- detector write-back
     V = np.stack([st, pk, pk_t, cross_t, zc_t, mn, mn_t, bef_t, bef_s, aft_t, aft_s])[:, keep].T.tolist()
     F = np.stack([bef_ok, aft_ok])[:, keep].T.tolist()
     Tl = T.tolist()
     last_s = S[:, -1].tolist()
-    for i, g in enumerate(keep):
+    only_prev = (seek & ~go)[keep].tolist()  # stayed in SEEK all block: nothing but the previous sample changed
+    for i, g in enumerate(keep.tolist()):
         d = dets[g]
+        d._prev = (Tl[i][-1], last_s[i])
+        if only_prev[i]:
+            continue
         v, f = V[i], F[i]
         d._state, d._pk, d._pk_t, d._cross_t, d._zc_t, d._min, d._min_t = int(v[0]), v[1], v[2], v[3], v[4], v[5], v[6]
         d._before = (v[7], v[8]) if f[0] else None
         d._after = (v[9], v[10]) if f[1] else None
-        d._prev = (Tl[i][-1], last_s[i])
 
     if sps is None:
         return back.tolist(), LaneSteps(keep, T, None, None, None, None, None, None, None)
