@@ -66,7 +66,7 @@ class LoadSettings:
     reorder: float = 0.0
     garbage: float = 0.0
     max_packets: int = 2_000_000
-    tick_ms: float = 10.0
+    tick_ms: float = 20.0  # the gateway's default
     seed: int = 0
     check: bool = False
 

@@ -1,7 +1,7 @@
 """Reference gateway service: IMU packets over UDP in, joint torques out, many wearers on one core.
 
     python -m pdckd.runtime.gateway --model models/ --listen 127.0.0.1:9750 [--wearers 0-255]
-        [--tick-ms 10] [--calibration DIR] [--subscribe 127.0.0.1:9751] [--stats-json PATH]
+        [--tick-ms 20] [--calibration DIR] [--subscribe 127.0.0.1:9751] [--stats-json PATH]
         [--duration S] [--max-packets N]
 
 Standard library asyncio + numpy + onnxruntime (the runtime's dependencies) only. The wire format
@@ -18,7 +18,7 @@ What it does, per datagram (``datagram_received``; never raises, every refusal i
    ``late`` (out of order by more than a tick: the stream has moved on and samples are never
    inserted into its past); otherwise the packet waits for the next tick.
 
-Every ``--tick-ms`` (10 ms) one tick: each wearer's waiting packets, sorted by seq (reordering
+Every ``--tick-ms`` (20 ms) one tick: each wearer's waiting packets, sorted by seq (reordering
 within a tick is repaired), concatenated and pushed for all wearers in one
 ``MultiStreamEstimator.push`` (per-sample mode). A hole in the seqs is counted as a ``seq_gap``
 (``lost_packets`` = the seqs never seen): the samples before and after are not glued together;
@@ -32,8 +32,9 @@ transport's queue holds more than 1 MiB) the message is dropped and counted
 (``publish_dropped``): a slow subscriber never stalls the tick.
 
 Load shedding (the rule): at each tick the gateway measures its *backlog*, the age of the oldest
-waiting packet. If it exceeds ``--shed-ms`` (30 ms: with a 10 ms tick the torque would leave
-later than the 50 ms latency target), the newest-admitted 10 % of the active wearers (at least
+waiting packet. If it exceeds ``--shed-ms`` (40 ms: with a 20 ms tick a packet normally waits
+at most 20 ms; at 40 ms plus a tick's processing its torque would leave later than the 50 ms
+latency target), the newest-admitted 10 % of the active wearers (at least
 one) are shed: their packets are refused (``shed``) and their streams reset, so the others keep
 gap-free streams and their latency instead of every wearer degrading at once. A shed wearer is
 re-admitted (oldest shed first, 5 % at a time) after the backlog stayed below a third of
@@ -136,8 +137,8 @@ class Gateway(asyncio.DatagramProtocol):
         per_sample: per-sample torques as well as cycles (the steps model).
     """
 
-    def __init__(self, model, *, wearers: Iterable[int] | None = None, tick_s: float = 0.010,
-                 shed_s: float = 0.030, calibration_dir: str | os.PathLike | None = None, per_sample: bool = True,
+    def __init__(self, model, *, wearers: Iterable[int] | None = None, tick_s: float = 0.020,
+                 shed_s: float = 0.040, calibration_dir: str | os.PathLike | None = None, per_sample: bool = True,
                  max_packets: int | None = None, shard: tuple[int, int] | None = None):
         self.estimator = model if isinstance(model, TorqueEstimator) else TorqueEstimator(model, threads=1)
         self.multi = MultiStreamEstimator(self.estimator, [], per_sample=per_sample)
@@ -442,8 +443,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--listen", default="127.0.0.1:9750", help="HOST:PORT to receive IMU packets on (UDP)")
     ap.add_argument("--wearers", default="0-255", help="wearer ids served, e.g. 0-31,40 (others: unknown_wearer)")
     ap.add_argument("--shard", help="K/P: serve only wearer ids with id %% P == K (P gateway processes)")
-    ap.add_argument("--tick-ms", type=float, default=10.0, help="ms between ticks (default 10)")
-    ap.add_argument("--shed-ms", type=float, default=30.0, help="backlog age that sheds wearers (default 30)")
+    ap.add_argument("--tick-ms", type=float, default=20.0,
+                    help="ms between ticks (default 20: 40 %% of the wearers of 10-sample packets share a tick, "
+                         "enough for the array path; the wait stays below half the 50 ms latency target)")
+    ap.add_argument("--shed-ms", type=float, default=40.0, help="backlog age that sheds wearers (default 40)")
     ap.add_argument("--calibration", help="folder of wearer_<id>.json calibrations")
     ap.add_argument("--subscribe", action="append", default=[], help="HOST:PORT to publish torques to (repeatable)")
     ap.add_argument("--no-per-sample", action="store_true", help="cycles only (no steps model)")
