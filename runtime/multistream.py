@@ -9,7 +9,11 @@ docs/results/2026-12-15_gateway.md). Here each wearer keeps its own segmentation
 StreamingEstimator that is never called directly), and one ``push`` per tick
 
 1. checks every wearer's packet (a malformed one raises before any wearer's state changes),
-2. segments every wearer's samples (cycles completed, per-sample grid steps recorded),
+2. segments every wearer's samples (cycles completed, per-sample grid steps recorded): wearers
+   whose packets share a length (at least ``min_lanes`` of them) run as array operations over all
+   of them at once (pdckd.runtime.lanes: value checks, heel-strike state machine, phase-grid
+   interpolation), the rest, and any wearer whose block holds a heel strike, a fault or the end of
+   its phase clock, through its own scalar loop,
 3. predicts all cycles completed in this tick, of all wearers, in ONE call of the whole-cycle
    model, and runs all per-sample grid steps of all wearers in ONE call of the steps model,
 4. hands each wearer its results, and fires callbacks (``on_cycle(wearer, cycle)``,
@@ -17,7 +21,10 @@ StreamingEstimator that is never called directly), and one ``push`` per tick
 
 The results are exactly (bitwise) those of one StreamingEstimator per wearer fed the same
 packets: onnxruntime computes each batch row independently, so a cycle's torque does not depend
-on the cycles it shares a call with (tested with hypothesis against single streams).
+on the cycles it shares a call with, and the array path repeats the scalar code's float
+operations in the same order and types (tested with hypothesis against single streams, with and
+without the array path). A tick with a single wearer is exactly that wearer's
+``StreamingEstimator.push``.
 """
 
 from __future__ import annotations
@@ -55,6 +62,8 @@ class MultiStreamEstimator:
         per_sample: also estimate a torque for every sample (the steps model, one call per tick).
         on_cycle / on_event: callbacks ``f(wearer, cycle)`` / ``f(wearer, event)``.
         threads: intra-op threads of the shared sessions when built from a path.
+        min_lanes: fewest wearers with packets of one length that take the array path (results
+            are the same either way; see DEFAULT_MIN_LANES for the measured default).
         max_batch: cycles per whole-cycle call (more are split into calls of this size; results are
             the same). The default 16 was the fastest per cycle on the 2-core machine; larger
             batches got slower again (the GRU's input projections of a big batch leave the cache;
