@@ -208,7 +208,7 @@ def multi_wearer(model_dir: Path, cfg: MultiSettings, progress: Callable[[str], 
         say(f"multi-wearer model calls, N={n}")
         out["model_calls"][str(n)] = _model_calls(est, steps, stepm, n, cfg, xcyc, xstep)
     for n in cfg.wearers:
-        say(f"multi-wearer end to end, N={n} ({cfg.seconds:g} s of data each)")
+        say(f"multi-wearer end to end, N={n} ({cfg.big_seconds if n >= cfg.big_n else cfg.seconds:g} s of data each)")
         out["end_to_end"][str(n)] = _end_to_end(model_dir, n, cfg)
     big = out["end_to_end"][str(max(cfg.wearers))]
     per_core = big["batched"]["real_time_factor"]  # wearer-seconds per second on one core

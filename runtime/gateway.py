@@ -79,6 +79,7 @@ REFUSALS = ("truncated", "malformed", "wrong_channels", "unknown_wearer", "dupli
 RECENT_SEQS = 256  # duplicates are recognised among a wearer's last this many seqs
 HALF = pk.SEQ_MOD // 2
 PUBLISH_QUEUE_LIMIT = 1 << 20  # bytes waiting in the transport: beyond, messages are dropped
+STATS_WINDOW = 200_000  # tick and queue times kept for the percentiles
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -158,8 +159,9 @@ class Gateway(asyncio.DatagramProtocol):
         self.counts: Counter = Counter()  # gateway-wide: received, accepted, refusals, published, ...
         self.unknown_ids: Counter = Counter()  # refused unknown ids (first 64 distinct)
         self.transport: asyncio.DatagramTransport | None = None
-        self.tick_ms: list[float] = []  # processing time per tick (ms), for the stats
-        self.queue_ms: list[float] = []  # age of a packet when its tick started (ms)
+        # bounded (a service runs for days): the latest STATS_WINDOW values
+        self.tick_ms: deque[float] = deque(maxlen=STATS_WINDOW)  # processing time per tick (ms)
+        self.queue_ms: deque[float] = deque(maxlen=STATS_WINDOW)  # age of a wearer's oldest packet at its tick (ms)
         self._calm_since: float | None = None
         self._admissions = 0
         self.stopped = asyncio.Event()  # set by signals, --max-packets, or the owner
@@ -368,7 +370,7 @@ class Gateway(asyncio.DatagramProtocol):
     # ---- report ----------------------------------------------------------------------------------
     def stats(self) -> dict:
         def pct(v, q):
-            return float(np.percentile(v, q)) if v else None
+            return float(np.percentile(np.fromiter(v, float, len(v)), q)) if v else None
         cpu, wall = time.process_time() - self.cpu0, time.monotonic() - self.wall0
         return {"counts": dict(self.counts), "refusals": {r: self.counts[r] for r in REFUSALS},
                 "wearers": len(self.wearers), "shed_now": len(self._shed_ids), "subscribers": len(self.subscribers),

@@ -92,10 +92,22 @@ class StepTape:
     thread-safe: one per stream. Memory: a float32 buffer that grows to the largest push seen."""
 
     def __init__(self, layers: int, hidden: int, n_channels: int, capacity: int = 64):
+        self._one = None  # StepStream of the one-step model for one-step pushes (made on the first)
+        self._h_bound = False  # the state lives in that StepStream's current buffer (no copy needed)
         self.h = np.zeros((layers, hidden), np.float32)  # (L, H): state before the first row
         self._x = np.empty((capacity, n_channels), np.float32)  # (cap, C) grid inputs of this push
         self.n = 0  # steps recorded
         self._rows: list[list] = []  # [start, zero_state]; row i spans [start_i, start_{i+1})
+
+    @property
+    def h(self) -> np.ndarray:
+        """(L, H) float32: the recurrent state before the next row (a view: copy to keep it)."""
+        return self._h
+
+    @h.setter
+    def h(self, v: np.ndarray) -> None:
+        self._h = v
+        self._h_bound = False
 
     def reset(self) -> None:
         """The next step starts from the zero state (a heel strike, or a fault)."""
@@ -136,16 +148,14 @@ def run_tapes(model: StepsModel, tapes: list[StepTape], extra: list | None = Non
     if len(tapes) == 1 and len(tapes[0]._rows) == 1 and tapes[0].n:  # one stream, one row: most pushes
         tp = tapes[0]
         n = tp.n
-        h = model._h0 if tp._rows[0][1] else np.ascontiguousarray(tp.h[:, None])  # (L, 1, H)
         one = model.one_step() if n == 1 else None
-        if one is not None:  # a one-sample packet: the one-step graph, same bits
-            y, h_out = one._session.run(one._outs, {one.input_name: tp._x[:1], one.state_name: h})  # (1, J), (L, 1, H)
-            if not np.isfinite(y).all():  # a non-finite state shows in the torque (see StepsModel.run)
-                raise ModelOutputError(f"{one.model_file.path}: step model produced non-finite output for finite input")
+        if one is not None:  # a one-sample packet: the one-step graph through IO binding, same bits
+            y = _one_step(one, tp, tp._rows[0][1])  # (1, J), valid until the tape's next run
         else:
+            h = model._h0 if tp._rows[0][1] else np.ascontiguousarray(tp.h[:, None])  # (L, 1, H)
             y, h_out = model.run(tp._x[:n].reshape(n, 1, -1), model._lens[n] if n < 64 else np.array([n], np.int32), h)
             y = y[:, 0]  # (n, J)
-        tp.h = h_out[:, 0]
+            tp.h = h_out[:, 0]
         tp.n = 0
         tp._rows = []
         return [y]
@@ -224,3 +234,25 @@ def _run_with_blocks(model: StepsModel, tapes: list[StepTape], extra: list) -> t
             tp.h = np.zeros_like(tp.h)
         tp.clear()
     return out, blocks
+
+
+def _one_step(one, tp: StepTape, zero: bool) -> np.ndarray:
+    """One step of ``tp`` through a StepStream (pre-bound buffers, two state buffers in turn: the
+    old per-step path's mechanics, ~2 numpy calls around the onnxruntime call). The state stays in
+    the stream's buffer between one-step pushes; another path that sets ``tp.h`` unbinds it."""
+    ss = tp._one
+    if ss is None:
+        ss = tp._one = one.stream()
+    cur = ss._h[ss._cur]  # (L, 1, H): the buffer the next run reads
+    if zero:
+        cur.fill(0.0)
+    elif not tp._h_bound:
+        cur[:, 0] = tp.h
+    ss._x[0] = tp._x[0]
+    one._session.run_with_iobinding(ss._bind[ss._cur])
+    ss._cur = 1 - ss._cur
+    if not np.isfinite(ss._y).all():  # a non-finite state shows in the torque (see StepsModel.run)
+        raise ModelOutputError(f"{one.model_file.path}: step model produced non-finite output for finite input")
+    tp.h = ss._h[ss._cur][:, 0]  # (L, H) view of the output state
+    tp._h_bound = True
+    return ss._y
