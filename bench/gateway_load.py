@@ -152,7 +152,7 @@ def run_load(model: Path, n: int, procs: int, cfg: LoadSettings, streams=None) -
         lat_ms: list[float] = []
         got_msgs = 0
         got: dict[int, list] = {w: [] for w in range(n)} if cfg.check else {}
-        sent = {"packets": 0, "datagrams": 0, "lost_on_purpose": 0, "duplicated": 0, "reordered": 0, "garbage": 0}
+        sent = {"packets": 0, "lost_on_purpose": 0, "duplicated": 0, "reordered": 0, "garbage": 0}
         held: dict[int, bytes] = {}  # reordered packet waiting for the wearer's next one
         offs = (np.arange(n) / n) * period  # staggered over the packet period
         order = np.argsort(offs, kind="stable")
