@@ -80,6 +80,7 @@ RECENT_SEQS = 256  # duplicates are recognised among a wearer's last this many s
 HALF = pk.SEQ_MOD // 2
 PUBLISH_QUEUE_LIMIT = 1 << 20  # bytes waiting in the transport: beyond, messages are dropped
 STATS_WINDOW = 200_000  # tick and queue times kept for the percentiles
+MAX_SUBSCRIBERS = 64  # more subscribe requests are refused (counted): the list cannot grow without bound
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -233,8 +234,11 @@ class Gateway(asyncio.DatagramProtocol):
 
     def _control(self, kind: int, addr) -> None:
         if kind == pk.KIND_SUBSCRIBE:
-            self.subscribers.setdefault(addr, 0)
-            self.counts["subscribe"] += 1
+            if addr in self.subscribers or len(self.subscribers) < MAX_SUBSCRIBERS:
+                self.subscribers.setdefault(addr, 0)
+                self.counts["subscribe"] += 1
+            else:
+                self.counts["subscribe_refused"] += 1
         elif kind == pk.KIND_UNSUBSCRIBE:
             self.subscribers.pop(addr, None)
             self.counts["unsubscribe"] += 1
@@ -262,6 +266,14 @@ class Gateway(asyncio.DatagramProtocol):
         return w
 
     # ---- tick ------------------------------------------------------------------------------------
+    def safe_tick(self) -> None:
+        """``tick`` that never raises: the service outlives a bug in one tick (counted, logged)."""
+        try:
+            self.tick()
+        except Exception:  # noqa: BLE001
+            self.counts["tick_errors"] += 1
+            log.exception("tick failed; the service goes on")
+
     def tick(self) -> None:
         """Push every wearer's waiting packets in one MultiStreamEstimator call and publish."""
         t_start = timing.now_ns()
@@ -424,11 +436,11 @@ async def serve(gw_args: dict, listen: tuple[str, int], *, subscribe: list[tuple
                 await asyncio.wait_for(gw.stopped.wait(), delay)
             except asyncio.TimeoutError:
                 pass
-            gw.tick()
+            gw.safe_tick()
             if t_end is not None and loop.time() >= t_end:
                 break
         await asyncio.sleep(0)  # datagrams already read by the loop
-        gw.tick()  # the last waiting packets
+        gw.safe_tick()  # the last waiting packets
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:

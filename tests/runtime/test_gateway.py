@@ -169,7 +169,24 @@ def test_no_datagram_makes_the_service_raise(gw, data):
     gw.tick()
     assert gw.counts["internal_error"] == 0 and gw.counts["tick_errors"] == 0
     assert gw.counts["received"] == sum(gw.counts[k] for k in gwm.REFUSALS) + gw.counts["accepted"] + \
-        sum(gw.counts[k] for k in ("subscribe", "unsubscribe", "stats_requests"))
+        sum(gw.counts[k] for k in ("subscribe", "subscribe_refused", "unsubscribe", "stats_requests"))
+
+
+def test_a_failing_tick_is_counted_and_the_service_goes_on(gw, stream, monkeypatch):
+    gw.datagram_received(_imu(stream, 0, 0), ("127.0.0.1", 5))
+    monkeypatch.setattr(gw.multi, "push", lambda packets: 1 / 0)
+    gw.safe_tick()
+    assert gw.counts["tick_errors"] == 1
+    monkeypatch.undo()
+    gw.datagram_received(_imu(stream, 0, 1), ("127.0.0.1", 5))
+    gw.safe_tick()
+    assert gw.counts["ticks"] == 1 and gw.counts["published"] == 1
+
+
+def test_subscribers_are_bounded(gw):
+    for port in range(gwm.MAX_SUBSCRIBERS + 5):
+        gw.datagram_received(pk.encode_control(pk.KIND_SUBSCRIBE), ("127.0.0.1", 10000 + port))
+    assert len(gw.subscribers) == gwm.MAX_SUBSCRIBERS and gw.counts["subscribe_refused"] == 6  # one was there
 
 
 def test_config_errors_name_the_option():
