@@ -65,8 +65,15 @@ class SoakStream:
     """Packets of an endless stream: trials end to end, looped, with faults injected on the fly.
     Generates chunk by chunk, so the benchmark's own memory stays flat."""
 
-    def __init__(self, trials, seconds: float, rates: FaultRates, chunk: int, cfg: StreamConfig, seed: int):
+    def __init__(self, trials, seconds: float, rates: FaultRates, chunk: int, cfg: StreamConfig, seed: int,
+                 gyro_limit: float | None = None):
         self.trials, self.seconds, self.chunk, self.cfg = trials, seconds, chunk, cfg
+        # rad/s a saturated gyro reads: the stream's limit (StreamConfig's, else the manifest's full scale)
+        self.gyro_limit = cfg.gyro_limit if gyro_limit is None else gyro_limit
+        if self.gyro_limit is None:
+            from pdckd.runtime import FullScale
+
+            self.gyro_limit = FullScale().gyro
         self.rng = np.random.default_rng([seed, 1])  # faults: the same schedule whatever the packet sizes
         self.chunk_rng = np.random.default_rng([seed, 2])
         self.rate = 200.0
@@ -129,7 +136,7 @@ class SoakStream:
                     sat = (g + int(rng.integers(3, 20)), 6 * int(rng.integers(0, 4)) + 3 + int(rng.integers(0, 3)))
                     self.fault_windows.append((g / rate, sat[0] / rate))
                 if sat is not None:
-                    x[j, sat[1]] = cfg.gyro_limit
+                    x[j, sat[1]] = self.gyro_limit
                     if g >= sat[0]:
                         sat = None
                 if g in f["non_monotonic"] and last_t is not None:
@@ -212,8 +219,8 @@ def run_soak(model: Path, *, hours: float = 1.0, chunk: int = 10, per_sample: bo
     cfg = StreamConfig()
     trials = _trials(size, seed)
     seconds = hours * 3600.0
-    src = SoakStream(trials, seconds, rates, chunk, cfg, seed)
     se = StreamingEstimator(est, config=cfg, per_sample=per_sample)
+    src = SoakStream(trials, seconds, rates, chunk, cfg, seed, gyro_limit=se.gyro_limit)
     n_cycles = 0
     heel = []
     event_counts: dict[str, int] = {}
