@@ -111,7 +111,7 @@ def finish(ls: LaneSteps, streams: list, y: np.ndarray | None, h_out: np.ndarray
     out = []
     for i, sp in enumerate(sps):
         if cnt[i]:
-            sp.held = Y[i, cnt[i] - 1].copy()
+            sp.held = Y[i, cnt[i] - 1]  # a view: Y is this tick's own array and is never written again
             sp.tape.h = h_out[:, srow[i]]
         if full[i]:
             se = SampleEstimates(ls.T[i], tq[i], ls.per_ph[i])
