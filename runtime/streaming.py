@@ -50,7 +50,6 @@ from .steps import StepsModel, run_tapes
 
 log = logging.getLogger(__name__)
 
-GRAVITY = 9.80665
 #: kinds of StreamEvent
 EVENT_KINDS = ("gap", "non_monotonic", "invalid_timestamp", "non_finite", "saturated", "recovered",
                "implausible_cycle", "buffer_overrun")
