@@ -9,7 +9,11 @@ docs/results/2026-12-15_gateway.md). Here each wearer keeps its own segmentation
 StreamingEstimator that is never called directly), and one ``push`` per tick
 
 1. checks every wearer's packet (a malformed one raises before any wearer's state changes),
-2. segments every wearer's samples (cycles completed, per-sample grid steps recorded),
+2. segments every wearer's samples (cycles completed, per-sample grid steps recorded): wearers
+   whose packets share a length (at least ``min_lanes`` of them) run as array operations over all
+   of them at once (pdckd.runtime.lanes: value checks, heel-strike state machine, phase-grid
+   interpolation), the rest, and any wearer whose block holds a heel strike, a fault or the end of
+   its phase clock, through its own scalar loop,
 3. predicts all cycles completed in this tick, of all wearers, in ONE call of the whole-cycle
    model, and runs all per-sample grid steps of all wearers in ONE call of the steps model,
 4. hands each wearer its results, and fires callbacks (``on_cycle(wearer, cycle)``,
@@ -17,7 +21,10 @@ StreamingEstimator that is never called directly), and one ``push`` per tick
 
 The results are exactly (bitwise) those of one StreamingEstimator per wearer fed the same
 packets: onnxruntime computes each batch row independently, so a cycle's torque does not depend
-on the cycles it shares a call with (tested with hypothesis against single streams).
+on the cycles it shares a call with, and the array path repeats the scalar code's float
+operations in the same order and types (tested with hypothesis against single streams, with and
+without the array path). A tick with a single wearer is exactly that wearer's
+``StreamingEstimator.push``.
 """
 
 from __future__ import annotations
@@ -29,12 +36,19 @@ from typing import Callable
 
 import numpy as np
 
+from . import lanes
 from .errors import InvalidInputError
 from .estimator import TorqueEstimator
 from .steps import StepsModel, run_tapes
 from .streaming import Cycle, PushResult, StreamConfig, StreamEvent, StreamingEstimator
 
 DEFAULT_MAX_BATCH = 16  # cycles per whole-cycle call: fastest per cycle here (see MultiStreamEstimator)
+#: fewest wearers with packets of one length that take the array path (runtime.lanes); fewer take
+#: each wearer's scalar loop, which is faster for them: the array path costs a fixed ~100 numpy
+#: calls per tick, and on the loaded 2-core machine it was slower at 8 wearers and faster from 32
+#: (measured: docs/results/2026-12-20_gateway_service.md, "Array path vs scalar loop")
+DEFAULT_MIN_LANES = 16
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class MultiStreamEstimator:
@@ -48,6 +62,8 @@ class MultiStreamEstimator:
         per_sample: also estimate a torque for every sample (the steps model, one call per tick).
         on_cycle / on_event: callbacks ``f(wearer, cycle)`` / ``f(wearer, event)``.
         threads: intra-op threads of the shared sessions when built from a path.
+        min_lanes: fewest wearers with packets of one length that take the array path (results
+            are the same either way; see DEFAULT_MIN_LANES for the measured default).
         max_batch: cycles per whole-cycle call (more are split into calls of this size; results are
             the same). The default 16 was the fastest per cycle on the 2-core machine; larger
             batches got slower again (the GRU's input projections of a big batch leave the cache;
@@ -61,10 +77,13 @@ class MultiStreamEstimator:
                  config: StreamConfig = StreamConfig(), body_mass: float | Mapping | None = None,
                  per_sample: bool = False, on_cycle: Callable[[Hashable, Cycle], None] | None = None,
                  on_event: Callable[[Hashable, StreamEvent], None] | None = None, threads: int = 1,
-                 variant: str | None = None, max_batch: int = DEFAULT_MAX_BATCH):
+                 variant: str | None = None, max_batch: int = DEFAULT_MAX_BATCH,
+                 min_lanes: int = DEFAULT_MIN_LANES):
         if not (isinstance(max_batch, int) and max_batch >= 1):
             raise InvalidInputError(f"max_batch must be an integer >= 1, got {max_batch!r}")
-        self.max_batch = max_batch
+        if not (isinstance(min_lanes, int) and min_lanes >= 1):
+            raise InvalidInputError(f"min_lanes must be an integer >= 1, got {min_lanes!r}")
+        self.max_batch, self.min_lanes = max_batch, min_lanes
         self.estimator = model if isinstance(model, TorqueEstimator) else TorqueEstimator(model, threads=threads,
                                                                                          variant=variant)
         self.steps = StepsModel(self.estimator.manifest.directory, threads=threads) if per_sample else None
@@ -104,6 +123,45 @@ class MultiStreamEstimator:
             raise InvalidInputError(f"unknown wearer {wearer!r}; expected one of {self.wearers[:8]}"
                                     f"{' ...' if len(self.streams) > 8 else ''} (add it first)") from None
 
+    def _segment(self, streams: list, staged: list) -> list:
+        """Checks and segmentation of every wearer's packet: wearers whose packets share a length
+        (and dtype) and pass the block check together take the array path (runtime.lanes, bitwise
+        the scalar results), the rest (faults in progress, bad values, transitions, long or odd
+        packets, small groups) each wearer's own ``_ingest``. Returns the array path's groups:
+        [(indices into ``streams``, LaneSteps)]."""
+        groups: dict[tuple, list[int]] = {}
+        scalar = []
+        for i, (w, s, t, x) in enumerate(streams):
+            n = t.shape[0]
+            if s._fault is None and 0 < n <= self.config.block and (s._stepper is None or s._stepper.trace is None):
+                groups.setdefault((n, x.dtype), []).append(i)
+            else:
+                scalar.append(i)
+        done = []
+        for idx in groups.values():
+            if len(idx) < self.min_lanes:
+                scalar.extend(idx)
+                continue
+            ss = [streams[i][1] for i in idx]
+            T = np.stack([streams[i][2] for i in idx])  # (G, n) s
+            X = np.stack([streams[i][3] for i in idx])  # (G, n, C)
+            ok = lanes.all_good(ss, T, X, ss[0]._limits, self.config.max_gap_s)
+            if not ok.all():
+                scalar.extend(i for i, o in zip(idx, ok) if not o)
+                keep = np.flatnonzero(ok)
+                if keep.size == 0:
+                    continue
+                idx = [idx[k] for k in keep]
+                ss, T, X = [streams[i][1] for i in idx], T[keep], X[keep]
+            back, ls = lanes.run_lanes(ss, [staged[i][2] for i in idx], T, X)
+            scalar.extend(idx[b] for b in back)
+            if ls is not None:
+                done.append(([idx[p] for p in ls.pos.tolist()], ss, ls))
+        for i in scalar:
+            w, s, t, x = streams[i]
+            s._ingest(t, x, validated=True, staged=staged[i][2])
+        return done
+
     def push(self, packets: Mapping[Hashable, tuple]) -> dict[Hashable, PushResult]:
         """One tick: ``packets`` maps wearer -> (timestamps (n,), samples (n, C)), as
         StreamingEstimator.push takes them; wearers without a packet this tick are left out.
@@ -112,17 +170,37 @@ class MultiStreamEstimator:
         Raises InvalidInputError naming the wearer for an unknown wearer or a malformed packet
         (wrong shape/dtype, lengths that disagree); then no wearer's state has changed.
         """
+        if len(packets) == 1:  # one wearer this tick: exactly its own StreamingEstimator's push
+            (w, pkt), = packets.items()
+            s = self._stream(w)
+            try:
+                t, x = pkt
+                return {w: s.push(t, x)}
+            except InvalidInputError as e:
+                raise InvalidInputError(f"wearer {w!r}: {e}") from None
+            except (TypeError, ValueError):
+                raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
+        c = len(self.estimator.channels)
         streams = []
         for w, pkt in packets.items():
             s = self._stream(w)
             try:
-                t, x = s._validate(*pkt)
+                t, x = pkt
+                if not (type(t) is np.ndarray and type(x) is np.ndarray and t.dtype == np.float64  # noqa: E721
+                        and x.dtype in _FLOATS and t.ndim == 1 and x.ndim == 2 and x.shape[1] == c
+                        and x.shape[0] == t.shape[0]):  # the gateway's packets skip the generic checks
+                    t, x = s._validate(t, x)
             except InvalidInputError as e:
                 raise InvalidInputError(f"wearer {w!r}: {e}") from None
             except (TypeError, ValueError):
                 raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
             streams.append((w, s, t, x))
-        staged = [(w, s, s._ingest(t, x, validated=True)) for w, s, t, x in streams]
+        staged = [(w, s, s._new_staged()) for w, s, _, _ in streams]
+        done = self._segment(streams, staged)
+        in_lanes = {i for idx, _, _ in done for i in idx}
+        if in_lanes:  # the array path's wearers are finished below, from their LaneSteps
+            staged_all = staged
+            staged = [st for i, st in enumerate(staged_all) if i not in in_lanes]
         # all cycles of the tick in one call; split back by wearer in order
         counts = [len(st.pending) for _, _, st in staged]
         y_all = None
@@ -133,10 +211,23 @@ class MultiStreamEstimator:
         offs = [0, *accumulate(counts)]  # plain ints: np.r_/cumsum cost more than a small tick's model call
         # all per-sample grid steps of the tick in one call
         y_steps = [None] * len(staged)
+        blocks = [ls for _, _, ls in done if ls.x is not None]
+        lane_out = []
         if self.steps is not None:
-            y_steps = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged])
-        out = {}
+            if blocks:
+                y_steps, lane_out = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged],
+                                              [(ls.x, ls.lens, ls.h) for ls in blocks])
+            else:
+                y_steps = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged])
+        res: dict = {}
         for i, (w, s, st) in enumerate(staged):
             y = None if y_all is None or not counts[i] else y_all[offs[i]: offs[i + 1]]
-            out[w] = s._complete(st, y, y_steps[i])
-        return out
+            res[w] = s._complete(st, y, y_steps[i])
+        if in_lanes:
+            it = iter(lane_out)
+            for idx, ss, ls in done:
+                y, h_out = next(it) if ls.x is not None else (None, None)
+                for i, r in zip(idx, lanes.finish(ls, ss, y, h_out)):
+                    res[staged_all[i][0]] = r
+            res = {w: res[w] for w, _, _ in staged_all}  # the packets' order
+        return res
