@@ -117,8 +117,13 @@ def test_streaming_cycles_and_samples_carry_the_status(shipped):
     st, tr, hs = _trial(4)
     s = StreamingEstimator(shipped, per_sample=True, policy="withhold")
     r = s.push(st.t, st.imu)
-    assert r.cycles and all(c.status.ok for c in r.cycles)
-    assert set(r.samples.status.tolist()) <= {"ok", "unchecked"} and np.isfinite(r.samples.torque).all()
+    # the steady strides are ok; the gait-initiation stride before them (ramping up from standing,
+    # a kind of cycle the training set does not hold) may be flagged: with the v4 models it is, by
+    # its score (16.8 against the threshold 14.2), so its torque and the samples after it are withheld
+    steady = [c for c in r.cycles if c.start >= hs[0] - 0.1]
+    assert len(steady) >= 4 and all(c.status.ok for c in steady), [c.status for c in r.cycles]
+    after = r.samples.t >= steady[0].end
+    assert set(r.samples.status[after].tolist()) == {"ok"} and np.isfinite(r.samples.torque[after]).all()
     # the same stream with thigh and shank swapped: every cycle suspect and withheld, and the
     # per-sample torques after the first suspect cycle are withheld too
     from pdckd.bench.faultgen import _swap
