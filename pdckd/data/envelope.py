@@ -197,18 +197,22 @@ def cycles_outside(cycles, grf_n_per_kg: np.ndarray) -> dict[str, float]:
     return out
 
 
-def activity_outside(rows: list[dict]) -> dict[str, float]:
-    """Per activity: the largest share of cycles outside mean ± 3 SD over its features (cycle-weighted
-    over its bins) — the number the tests bound."""
+def feature_outside(rows: list[dict]) -> dict[tuple[str, str], float]:
+    """(activity, feature) -> share of cycles outside mean ± 3 SD, cycle-weighted over the bins."""
     acc: dict[tuple[str, str], list[float]] = {}
     for r in rows:
-        k = (r["activity"], r["feature"])
-        acc.setdefault(k, [0.0, 0.0])
-        acc[k][0] += r["outside_3sd"] * r["n"]
-        acc[k][1] += r["n"]
+        a = acc.setdefault((r["activity"], r["feature"]), [0.0, 0.0])
+        a[0] += r["outside_3sd"] * r["n"]
+        a[1] += r["n"]
+    return {k: bad / n for k, (bad, n) in acc.items()}
+
+
+def activity_outside(rows: list[dict]) -> dict[str, float]:
+    """Per activity: the largest share of cycles outside mean ± 3 SD over its features
+    (:func:`feature_outside`) — the worst feature, which the tests bound."""
     out: dict[str, float] = {}
-    for (act, _), (bad, n) in acc.items():
-        out[act] = max(out.get(act, 0.0), bad / n)
+    for (act, _), share in feature_outside(rows).items():
+        out[act] = max(out.get(act, 0.0), share)
     return out
 
 

@@ -43,12 +43,7 @@ def default():
 @pytest.fixture(scope="module")
 def shares(default):
     """(activity, feature) -> share of cycles outside mean ± 3 SD, pooled over the condition bins."""
-    acc: dict = {}
-    for r in E.envelope_table(default.cycles, default.cycle_grf):
-        a = acc.setdefault((r["activity"], r["feature"]), [0.0, 0])
-        a[0] += r["outside_3sd"] * r["n"]
-        a[1] += r["n"]
-    return {k: bad / n for k, (bad, n) in acc.items()}
+    return E.feature_outside(E.envelope_table(default.cycles, default.cycle_grf))
 
 
 CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside (v4)"))
