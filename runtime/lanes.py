@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .faults import sample_status
 from .phase_stepper import HELD
 from .segmentation import PEAK, SEEK, TROUGH
 
@@ -118,12 +119,12 @@ def finish(ls: LaneSteps, streams: list, y: np.ndarray | None, h_out: np.ndarray
             se = SampleEstimates(e_t, e_y, e_p, e_s)
         else:
             ti, yi, pi = (ls.T[i], tq[i], ls.per_ph[i]) if full[i] else (ls.T[i][has[i]], tq[i][has[i]], ls.per_ph[i][has[i]])
-            # no cycle ends in an array-path block: every sample carries the last emitted cycle's status
-            # (faults.sample_status with no cycles), withheld under the "withhold" policy
-            last = ests[i]._last_status
-            if last.suspect and ests[i].policy == "withhold":
-                yi = np.full_like(yi, np.nan)
-            se = SampleEstimates(ti, yi, pi, np.array([last.label])[np.zeros(ti.size, np.intp)])
+            # no cycle ends in an array-path block: every sample carries the last emitted cycle's status,
+            # withheld under the "withhold" policy, as StreamingEstimator._complete does
+            labels, hold = sample_status(ti, [], ests[i]._last_status)
+            if ests[i].policy == "withhold" and hold.any():
+                yi = np.where(hold[:, None], np.float32(np.nan), yi)
+            se = SampleEstimates(ti, yi, pi, labels)
         out.append(PushResult([], [], [], se))
     return out
 

@@ -37,18 +37,20 @@ def _assert_same(a, b):
     assert len(a.cycles) == len(b.cycles)
     for c, d in zip(a.cycles, b.cycles):
         assert (c.index, c.start, c.end) == (d.index, d.start, d.end)
-        assert np.array_equal(c.torque, d.torque) and np.array_equal(c.imu, d.imu)
+        assert np.array_equal(c.torque, d.torque, equal_nan=True) and np.array_equal(c.imu, d.imu)  # NaN: withheld
         assert (c.torque_nm is None) == (d.torque_nm is None)
         if c.torque_nm is not None:
             assert np.array_equal(c.torque_nm, d.torque_nm)
         assert c.ood == d.ood and np.isfinite(c.ood)
+        assert c.status == d.status
     assert [(e.kind, e.t, e.detail, e.n_samples) for e in a.events] == [(e.kind, e.t, e.detail, e.n_samples) for e in b.events]
     assert a.heel_strikes == b.heel_strikes
     assert (a.samples is None) == (b.samples is None)
     if a.samples is not None:
         assert np.array_equal(a.samples.t, b.samples.t)
-        assert np.array_equal(a.samples.torque, b.samples.torque)
+        assert np.array_equal(a.samples.torque, b.samples.torque, equal_nan=True)  # NaN: withheld
         assert np.array_equal(a.samples.phase, b.samples.phase)
+        assert np.array_equal(a.samples.status, b.samples.status)
 
 
 _wearer = st.tuples(st.floats(0.9, 1.4), st.lists(st.tuples(st.integers(0, 1100), st.integers(1, 30),
@@ -125,11 +127,13 @@ def _rotation(seed: int) -> np.ndarray:
     return q if np.linalg.det(q) > 0 else -q
 
 
-@pytest.mark.parametrize("case", ["calibrated_float64", "minimum_timing", "one_sample_packets", "odd_lengths"])
-def test_array_path_equals_single_streams_exactly(est, toy_stream, case):
+@pytest.mark.parametrize("case", ["calibrated_float64", "minimum_timing", "one_sample_packets", "odd_lengths",
+                                  "withhold_policy"])
+def test_array_path_equals_single_streams_exactly(est, tiny_artifacts, toy_stream, case):
     """The array path (runtime.lanes) on many wearers at once, with what changes its arithmetic:
     per-wearer calibration and float64 samples, the detector's "minimum" timing, one-sample
-    packets (the one-step model), wearers whose packet lengths differ (groups per length)."""
+    packets (the one-step model), wearers whose packet lengths differ (groups per length), and the
+    "withhold" policy (suspect cycles and the samples after them NaN, statuses equal)."""
     from pdckd.runtime import Calibration, DetectorConfig, StreamConfig
     from pdckd.runtime.calibration import SEGMENTS
 
@@ -138,6 +142,8 @@ def test_array_path_equals_single_streams_exactly(est, toy_stream, case):
     data = [_stream(toy_stream, k, 0.95 + 0.03 * k, [(400 + 7 * k, 3, "nan")] if k % 5 == 0 else []) for k in range(n)]
     if case == "calibrated_float64":
         data = [(t, x.astype(np.float64)) for t, x in data]
+    if case == "withhold_policy":
+        est = TorqueEstimator(tiny_artifacts, threads=1, policy="withhold")
     multi = MultiStreamEstimator(est, n, per_sample=True, config=cfg, min_lanes=2)
     singles = [StreamingEstimator(est, per_sample=True, config=cfg) for _ in range(n)]
     if case == "calibrated_float64":
@@ -168,6 +174,8 @@ def test_array_path_equals_single_streams_exactly(est, toy_stream, case):
     finally:
         lanes.run_lanes = real
     assert sum(used) > 0 and (cycles > 0 or case == "one_sample_packets")
+    if case == "withhold_policy":  # the policy acted: some samples were withheld on both paths
+        assert any(s.counts["cycles_suspect"] for s in singles)
 
 
 def test_saturation_limits_come_from_the_manifest(tiny_artifacts, toy_stream):
