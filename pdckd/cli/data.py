@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pdckd.errors import PdckdError
-from pdckd.io import atomic_write_json
+from pdckd.io import atomic_write_json, atomic_write_text
 from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS, SAMPLE_RATE_HZ, TORQUE_UNITS
 
 
@@ -199,8 +199,6 @@ def envelope_main(argv: list[str]) -> int:
             doc["spectrum"] = E.label_spectrum(data.config, trials)
         atomic_write_json(args.out / "envelope.json", doc, indent=1)
         text = E.format_table(rows)
-        from pdckd.io import atomic_write_text
-
         atomic_write_text(args.out / "envelope.md", text + "\n")
         E.plot_envelope(data.cycles, data.cycle_grf, args.out / "envelope.png")
     except (PdckdError, OSError) as e:

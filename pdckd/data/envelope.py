@@ -150,6 +150,22 @@ def condition_bins(activity: str, cond: np.ndarray) -> list[tuple[str, np.ndarra
     return out
 
 
+def _binned(cycles, grf_n_per_kg: np.ndarray):
+    """Per activity present and each of its non-empty condition bins: (activity, bin name, peak
+    features (n, F), outside mean ± 3 SD (n, F) bool, reference, source)."""
+    if cycles.speed is None:
+        raise DataError("the envelope bins cycles by their condition: these cycles carry none")
+    feats = peak_features(cycles.y, np.asarray(grf_n_per_kg) / GRAVITY)  # (N, F)
+    for a in sorted(int(x) for x in np.unique(cycles.activity)):
+        name = ACTIVITIES[a]
+        sel = cycles.activity == a
+        for bin_name, mask, ref, src in condition_bins(name, np.asarray(getattr(cycles, REFERENCE[name][0]))[sel]):
+            if mask.any():
+                f = feats[sel][mask]
+                mean, sd = (np.array([ref[fn][k] for fn in FEATURE_NAMES]) for k in (0, 1))
+                yield name, bin_name, f, np.abs(f - mean) > 3 * sd, ref, src
+
+
 def envelope_table(cycles, grf_n_per_kg: np.ndarray) -> list[dict]:
     """One row per activity × condition bin × feature present in ``cycles`` (a GaitCycles with its
     conditions): n, p1/p50/p99, reference mean/sd and the share of cycles outside mean ± 3 SD.
@@ -158,43 +174,25 @@ def envelope_table(cycles, grf_n_per_kg: np.ndarray) -> list[dict]:
         cycles: GaitCycles with ``speed``, ``incline_deg``, ``step_height_m``.
         grf_n_per_kg: (N, 101, 2) the right foot's ground force per kg (``SyntheticData.cycle_grf``).
     """
-    if cycles.speed is None:
-        raise DataError("the envelope bins cycles by their condition: these cycles carry none")
-    feats = peak_features(cycles.y, np.asarray(grf_n_per_kg) / GRAVITY)
     rows = []
-    for a in sorted(int(x) for x in np.unique(cycles.activity)):
-        name = ACTIVITIES[a]
-        sel = cycles.activity == a
-        var = REFERENCE[name][0]
-        for bin_name, mask, ref, src in condition_bins(name, np.asarray(getattr(cycles, var))[sel]):
-            if not mask.any():
-                continue
-            f = feats[sel][mask]
-            for i, fname in enumerate(FEATURE_NAMES):
-                mean, sd = ref[fname]
-                v = f[:, i]
-                rows.append({"activity": name, "bin": bin_name, "feature": fname, "n": int(v.size),
-                             "p1": float(np.percentile(v, 1)), "p50": float(np.median(v)),
-                             "p99": float(np.percentile(v, 99)), "ref_mean": mean, "ref_sd": sd,
-                             "outside_3sd": float(np.mean(np.abs(v - mean) > 3 * sd)), "source": src})
+    for name, bin_name, f, out, ref, src in _binned(cycles, grf_n_per_kg):
+        for i, fname in enumerate(FEATURE_NAMES):
+            v = f[:, i]
+            rows.append({"activity": name, "bin": bin_name, "feature": fname, "n": int(v.size),
+                         "p1": float(np.percentile(v, 1)), "p50": float(np.median(v)),
+                         "p99": float(np.percentile(v, 99)), "ref_mean": ref[fname][0], "ref_sd": ref[fname][1],
+                         "outside_3sd": float(out[:, i].mean()), "source": src})
     return rows
 
 
 def cycles_outside(cycles, grf_n_per_kg: np.ndarray) -> dict[str, float]:
     """Per activity: the share of cycles with at least one peak feature outside its reference's mean ± 3 SD."""
-    if cycles.speed is None:
-        raise DataError("the envelope bins cycles by their condition: these cycles carry none")
-    feats = peak_features(cycles.y, np.asarray(grf_n_per_kg) / GRAVITY)  # (N, F)
-    out = {}
-    for a in sorted(int(x) for x in np.unique(cycles.activity)):
-        name = ACTIVITIES[a]
-        sel = cycles.activity == a
-        bad = np.zeros(int(sel.sum()), dtype=bool)
-        for _, mask, ref, _ in condition_bins(name, np.asarray(getattr(cycles, REFERENCE[name][0]))[sel]):
-            mean, sd = (np.array([ref[f][k] for f in FEATURE_NAMES]) for k in (0, 1))
-            bad[mask] = (np.abs(feats[sel][mask] - mean) > 3 * sd).any(1)
-        out[name] = float(bad.mean())
-    return out
+    acc: dict[str, list[int]] = {}
+    for name, _, _, out, _, _ in _binned(cycles, grf_n_per_kg):
+        a = acc.setdefault(name, [0, 0])
+        a[0] += int(out.any(1).sum())
+        a[1] += out.shape[0]
+    return {name: bad / n for name, (bad, n) in acc.items()}
 
 
 def feature_outside(rows: list[dict]) -> dict[tuple[str, str], float]:
