@@ -82,7 +82,9 @@ GRF_AP_SLOPE = 0.7  # relative growth of braking/propulsive peaks per m/s (Nilss
 SPEED_MODEL_RANGE = (0.4, 2.0)  # m/s where the linear speed relations are used (bounded extrapolation)
 #: relative hip/knee excursion change per degree of stair inclination (Riener et al. 2002 Gait Posture
 #: 15:32: knee/hip flexion at contact and peak knee flexion grow with inclination, ~1 deg per deg)
-STAIR_EXCURSION_SLOPE = {"stair_ascent": (0.015, 0.015), "stair_descent": (0.005, 0.015)}  # (hip, knee)
+#: (v5: the stair-ascent knee's stance minimum rose from 1 to 23 deg, so its excursion about the minimum
+#: shrank from 62.6 to 40.6 deg at contact; 0.015 x 62.6 / 40.6 = 0.023 keeps ~1 deg per deg at contact)
+STAIR_EXCURSION_SLOPE = {"stair_ascent": (0.015, 0.023), "stair_descent": (0.005, 0.015)}  # (hip, knee)
 
 
 @dataclass(frozen=True)

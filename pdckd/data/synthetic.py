@@ -73,7 +73,7 @@ from .split import split_counts, split_labels
 log = logging.getLogger(__name__)
 
 #: bump when the generator's output changes for a given config (invalidates caches)
-GENERATOR_VERSION = 4
+GENERATOR_VERSION = 5
 LEVEL_GROUND = ("level_walk", "treadmill")  # activities whose floor is level by construction
 
 

@@ -56,8 +56,8 @@ def test_named_and_synthetic_subjects_share_the_rule():
 def test_key_changes_exactly_where_the_split_rule_changed_the_arrays():
     # default and quick sets keep their identity (the shipped teacher's data key, tests/core/test_fingerprint.py);
     # generator v4 (2026-12-20) gave them new keys, and the teacher was retrained on them
-    assert SIZES["default"].key() == "937b79e9254a5457"
-    assert SIZES["quick"].key() == "ab0d2e0bc4eaf124"
+    assert SIZES["default"].key() == "381dc7289fe73e50"
+    assert SIZES["quick"].key() == "d0a760a98f866346"
     from dataclasses import asdict
     import hashlib
     import json
