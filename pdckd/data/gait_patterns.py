@@ -355,7 +355,10 @@ _KEYPOINTS: dict[str, dict] = {
                (70, 1.05), (78, 1.12), (85, 1.0), (91, 0.7), (96, 0.35), (100, 0)),
         grf_ap=((0, 0), (5, -0.044), (12, -0.03), (25, -0.079), (40, -0.047), (55, 0.061), (70, 0.13),
                 (82, 0.16), (92, 0.19), (100, 0)),
-        cop=((0, 0.42), (10, 0.46), (30, 0.52), (50, 0.58), (70, 0.66), (85, 0.75), (100, 0.82)),
+        # v5: the CoP starts at the midfoot (0.25 of foot length, v4 0.42): with the flexed late-stance knee
+        # above, the early knee extensor fell to 0.68 N m/kg (Bovi 2011: 1.16); a CoP further behind the knee
+        # in weight acceptance gives it back (0.88)
+        cop=((0, 0.25), (10, 0.31), (30, 0.45), (50, 0.58), (70, 0.66), (85, 0.75), (100, 0.82)),
         pelvis_tilt=1.5, pelvis_tilt_mean=-9.6, pelvis_obliquity=3.0, pelvis_rotation=3.0,
     ),
     "stair_descent": dict(  # forefoot landing, heel lowered, body lowered on a flexing knee

@@ -94,12 +94,10 @@ def test_streamed_cycles_equal_predict_on_the_same_cycles(streams, streamed, est
         if got < gt.size - 1 - 1:  # more than one stride lost in this stream
             lost.add((s.subject, ACTIVITIES[s.activity]))
     assert n >= 4 * len(streams), n  # 4 labelled strides per quick stream (plus gait initiation)
-    # Known detector failure on generator v4 (2026-12-20): in this subject's stair ascent the shank's
-    # sagittal rate at contact stays near 0 (the knee hyperextends to -8 deg in late stance), so the
-    # swing never "ends" below crossing_level x peak until the stance bump falls half a stride later
-    # and every heel strike is stamped ~0.65 s early (3 of 22 stair-ascent streams of the default
-    # set). Listed exactly, so that a fix or a new failure both show here.
-    assert lost == {(3, "stair_ascent")}, lost
+    # Generator v4 (2026-12-20) lost this set's (3, stair_ascent): its knee hyperextended to -8 deg in
+    # late stance, the shank's sagittal rate at contact stayed near 0, and every heel strike was stamped
+    # ~0.65 s early (3 of 22 default-set stair-ascent streams). v5's late-stance knee (23-26 deg) fixed it.
+    assert lost == set(), lost
 
 
 # ---- the detector on hand-made signals --------------------------------------------------------------
