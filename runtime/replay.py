@@ -1,7 +1,7 @@
 """Gateway example: replay a recorded IMU stream (CSV) through StreamingEstimator at real-time pace.
 
     python -m pdckd.runtime.replay stream.csv [--model DIR] [--speed 1.0] [--chunk 10] [--mass KG]
-    python -m pdckd.runtime.replay --write-demo demo.csv [--seconds 30]   # numpy only (pdckd.runtime.demo)
+    python -m pdckd.runtime.replay --write-demo demo.csv [--seconds 20]   # the shipped demo walk (numpy only)
     pdckd-data stream demo.csv [--seconds 30]                             # physics-based; needs pdckd[train]
 
 The CSV has a header ``t`` plus the model's 24 channel names (any column order; extra columns are
@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pdckd.errors import PdckdError
 from pdckd.io import atomic_write_text
 from pdckd.paths import SHIPPED_MODELS
 
@@ -91,14 +92,24 @@ def write_csv(path: Path, t: np.ndarray, x: np.ndarray, channels) -> Path:
     return atomic_write_text(path, buf.getvalue())
 
 
-def write_demo(path: Path, seconds: float, stream_index: int = 0) -> Path:
-    """A demo CSV of numpy-only gait-like signals (pdckd.runtime.demo; works with the base install).
-    The physics-based synthetic streams are written by ``pdckd-data stream`` (the data layer's job)."""
-    from pdckd.schema import CHANNELS
+def write_demo(path: Path, seconds: float | None = None) -> Path:
+    """The shipped physics-based demo walk (:func:`pdckd.runtime.demo.demo_walk`: a synthetic test
+    subject standing, then walking) as a replay CSV, its first ``seconds`` (all of it by default).
 
-    from .demo import demo_stream
+    Raises:
+        DataError: the demo file is missing or malformed, or ``seconds`` is not > 0.
+    """
+    from pdckd.errors import DataError
+    from pdckd.schema import CHANNELS, SAMPLE_RATE_HZ
 
-    t, x = demo_stream(seconds, seed=stream_index)
+    from .demo import demo_walk
+
+    t, x, _ = demo_walk()
+    if seconds is not None:
+        if not (seconds > 0):
+            raise DataError(f"--seconds must be > 0, got {seconds}")
+        n = min(t.size, int(round(seconds * SAMPLE_RATE_HZ)))
+        t, x = t[:n], x[:n]
     return write_csv(path, t, x, CHANNELS)
 
 
@@ -161,19 +172,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--chunk", type=int, default=10, help="samples per pushed packet (10 = 50 ms at 200 Hz)")
     ap.add_argument("--mass", type=float, default=None, help="body mass in kg: print peaks in N*m")
     ap.add_argument("--write-demo", type=Path, default=None, metavar="PATH",
-                    help="write a demo CSV (numpy-only gait-like signals) and exit")
+                    help="write the shipped demo walk (20 s of a physics-based synthetic walker) as a CSV and exit")
     ap.add_argument("--synthetic", action="store_true", help=argparse.SUPPRESS)  # moved: pdckd-data stream
-    ap.add_argument("--seconds", type=float, default=30.0, help="length of the demo CSV")
+    ap.add_argument("--seconds", type=float, default=None, help="length of the demo CSV (default: all 20 s)")
     a = ap.parse_args(argv)
     if a.synthetic:  # the runtime never imports the data layer; the physics-based stream is its command's
         print("error: --synthetic moved: the physics-based demo stream is written by "
               "`pdckd-data stream PATH [--seconds S]` (needs pip install 'pdckd[train]'); "
-              "--write-demo alone writes the numpy-only demo", file=sys.stderr)
+              "--write-demo alone writes the shipped physics-based demo walk", file=sys.stderr)
         return 2
     if a.write_demo is not None:
         try:
             p = write_demo(a.write_demo, a.seconds)
-        except (PdckdRuntimeError, OSError) as e:
+        except (PdckdError, OSError) as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
         print(f"wrote {p}")

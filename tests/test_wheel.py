@@ -51,12 +51,13 @@ def test_wheel_holds_every_module_and_data_file_and_nothing_else(wheel):
         names = [n for n in z.namelist() if not n.split("/")[0].endswith(".dist-info")]
     assert {n.split("/")[0] for n in names} == {"pdckd"}
     have = set(names)
-    want = {f for f in _source_files() if f.endswith(".py") or f.endswith(".toml") or f.endswith(".json")}
+    want = {f for f in _source_files() if f.endswith((".py", ".toml", ".json")) or f.endswith("/demo_walk.npz")}
     assert sorted(want - have) == [], "in the source tree, missing from the wheel"
     assert sorted(have - _source_files()) == [], "in the wheel, not in the source tree"
-    # the package data the code opens by path: the shipped column maps and the CI gate's baseline
+    # the package data the code opens by path: the shipped column maps, the CI gate's baseline and the
+    # runtime's demo walk (the README's runtime-only snippet reads it)
     assert {"pdckd/data/maps/camargo2021.toml", "pdckd/data/maps/scherpereel2023.toml",
-            "pdckd/bench/baseline.json"} <= have
+            "pdckd/bench/baseline.json", "pdckd/runtime/demo_walk.npz"} <= have
 
 
 def test_every_module_imports_from_the_installed_wheel(wheel, tmp_path):

@@ -171,6 +171,24 @@ def stream_main(argv: list[str]) -> int:
     return 0
 
 
+def demo_walk_main(argv: list[str]) -> int:
+    """``pdckd-data demo-walk [OUT.npz]``: write the runtime's shipped demo walk (``runtime/demo_walk.npz``:
+    20 s of the default set's first test-split subject walking, :mod:`pdckd.data.demo_walk`)."""
+    from pdckd.data.demo_walk import write_demo_walk
+    from pdckd.runtime.demo import DEMO_WALK
+
+    p = argparse.ArgumentParser(prog="pdckd-data demo-walk", description=demo_walk_main.__doc__)
+    p.add_argument("out", type=Path, nargs="?", default=DEMO_WALK, help=f"npz to write (default {DEMO_WALK})")
+    args = p.parse_args(argv)
+    try:
+        path = write_demo_walk(args.out)
+    except (PdckdError, OSError) as e:
+        print(f"pdckd-data demo-walk: error: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
 def envelope_main(argv: list[str]) -> int:
     """``pdckd-data envelope``: every cycle's peaks against the published per-condition ranges
     (pdckd.data.envelope): per activity × condition bin, p1/p50/p99 beside the reference and the share
@@ -224,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         return import_main(argv[1:])
     if argv and argv[0] == "stream":
         return stream_main(argv[1:])
+    if argv and argv[0] == "demo-walk":
+        return demo_walk_main(argv[1:])
     p = argparse.ArgumentParser(prog="pdckd-data", description=__doc__)
     p.add_argument("--size", choices=("default", "quick"), default="default")
     p.add_argument("--seed", type=int, default=0)

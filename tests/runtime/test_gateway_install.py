@@ -71,9 +71,14 @@ def test_readme_runtime_example_runs_end_to_end(gateway):
     r = _run(["bash", "-c", f"set -eo pipefail; {cmd}"], work, env)
     assert r.returncode == 0, f"{cmd}\n{r.stdout}\n{r.stderr}"
     assert "Traceback" not in r.stderr
-    cycles = re.findall(r"^cycle +\d+ .* ood [\d.]+", r.stdout, re.M)
-    assert len(cycles) >= 10, r.stdout  # the demo's 30 s at ~1.1 s per stride, all detected and predicted
-    assert re.search(r"^done: 6000 samples, \d+ cycles, 0 events", r.stdout, re.M), r.stdout
+    cycles = re.findall(r"^cycle +\d+ .* ood [\d.]+.*$", r.stdout, re.M)
+    assert len(cycles) >= 12, r.stdout  # the demo walk: ~16 s of walking at ~1.1 s per stride, all detected
+    assert re.search(r"^done: 4000 samples, \d+ cycles, 0 events", r.stdout, re.M), r.stdout
+    # a walker, not noise: every stride after gait initiation is ok and its peaks are human (< 2 N·m/kg)
+    steady = cycles[2:]
+    assert all(c.endswith("status ok") for c in steady), r.stdout
+    peaks = [float(v) for c in steady for v in re.findall(r"(?:hip|knee) ([+-][\d.]+)", c)]
+    assert len(peaks) == 2 * len(steady) and max(map(abs, peaks)) < 2.0, r.stdout
 
 
 def test_readme_embedding_snippet_runs_without_torch(gateway):
@@ -82,6 +87,7 @@ def test_readme_embedding_snippet_runs_without_torch(gateway):
     r = _run([str(bindir / "python"), "-c", code], work, env)
     assert r.returncode == 0, f"{r.stdout}\n{r.stderr}"
     assert "torque (101, 3)" in r.stdout and "wearers served: 4" in r.stdout, r.stdout
+    assert "status ok" in r.stdout, r.stdout  # the demo walk's steady stride is gait the detector accepts
 
 
 def test_extra_features_name_their_extra(gateway):
