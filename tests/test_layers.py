@@ -22,7 +22,7 @@ PACKAGE_DIR = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text(encoding="u
 
 #: layer of each top-level part; a module may import only its own layer and those below
 LAYER = {"base": 1, "runtime": 2, "data": 3, "core": 3, "export": 4, "bench": 5, "report": 6, "cli": 7}
-BASE = {"pdckd", "pdckd.errors", "pdckd.io", "pdckd.paths", "pdckd.schema", "pdckd.extras", "pdckd.timing"}
+BASE = {"pdckd", "pdckd.errors", "pdckd.io", "pdckd.paths", "pdckd.schema", "pdckd.sensors", "pdckd.extras", "pdckd.timing"}
 
 
 def _modules() -> dict[str, Path]:

@@ -92,7 +92,7 @@ def _to_arrays(data: SyntheticData) -> dict[str, np.ndarray]:
 
 def _from_arrays(z, cfg: SynthConfig, seconds: float) -> SyntheticData:
     cycles = GaitCycles(**{f.name: z[f"cycles_{f.name}"] for f in fields(GaitCycles)  # KeyError if a required one is missing
-                           if f.name not in CONDITIONS or f"cycles_{f.name}" in z})
+                           if f.name != "channels" and (f.name not in CONDITIONS or f"cycles_{f.name}" in z)})
     off, hso = z["stream_offsets"], z["hs_offsets"]
     t, imu, tq, hs = z["stream_t"], z["stream_imu"], z["stream_torque"], z["stream_heel_strikes"]
     per_sample = {n: z[f"truth_{n}"] for n in _TRUTH_SAMPLE}

@@ -19,13 +19,16 @@ missing entry or a bad value is a ``DataError`` naming the map file and the key)
     sample_rate_hz = 200            # the IMU table's rate (checked: catches a time column in ms)
     mat_variable = "data"           # .mat only: the table variable (default: the file's only table)
     unconfirmed = ["..."]           # what the map's author could not check (printed by the importer)
+    confirmed = ["..."]             # what was checked, and against what (documentation only)
+    sensors = ["pelvis", "thigh", "shank"]   # the IMUs present (default: all four; trunk = pelvis)
 
     [files]                         # table role -> path template under ROOT, {field}s shared by all
     imu = "{subject}/{trial}/imu.csv"          # the first role's template finds the trials
     moments = { path = "{subject}/{trial}/id.sto", time = "time" }
     labels = { path = "...", variable = "labels" }   # .mat: this role's table variable
 
-    [channels]                      # all 24 pdckd channels; "-col" negates; permute by naming columns
+    [channels]                      # the 6 channels of each sensor in [map] sensors (all 24 by default);
+                                    # "-col" negates; permute by naming columns
     pelvis_acc_x = "IMU1_AccX"
     pelvis_acc_y = { column = "IMU1_AccZ", sign = -1, table = "imu" }
     ...
@@ -69,7 +72,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from pdckd.errors import DataError
-from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS
+from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS, SEGMENTS
+from pdckd.sensors import channels_of, parse_sensors
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -84,10 +88,11 @@ GYRO_UNITS = ("rad/s", "deg/s")
 
 _TOP = {"map", "files", "channels", "units", "moments", "heel_strike", "mass", "activity", "calibration"}
 _KEYS = {
-    "map": {"name", "layout", "time", "sample_rate_hz", "mat_variable", "unconfirmed", "description", "source"},
+    "map": {"name", "layout", "time", "sample_rate_hz", "mat_variable", "unconfirmed", "confirmed", "description",
+            "source", "sensors"},
     "units": {"acc", "gyro"},
     "moments": {"table", "per_kg", "convention", *JOINTS},
-    "heel_strike": {"source", "table", "column", "threshold_n", "channel", "min_stance_s"},
+    "heel_strike": {"source", "table", "column", "threshold_n", "channel", "min_stance_s", "fallback"},
     "mass": {"values", "file", "subject_column", "mass_column"},
     "activity": {"source", "rules", "default", "table", "column", "labels", "folders"},
     "calibration": {"standing", "walking"},
@@ -111,6 +116,9 @@ class HeelStrikeSource:
     threshold_n: float = 20.0  # force: a rising crossing of this vertical force is a heel strike
     min_stance_s: float = 0.2  # force: contacts shorter than this are noise, not a stance
     channel: str = "shank_gyro_z"  # detector: the gyro channel (pdckd order) fed to HeelStrikeDetector
+    #: force only: "detector" = where the force is NaN over a whole stride (a broken plate), heel strikes
+    #: come from the detector on ``channel``; those cycles have NaN moments (counted, kept as IMU-only)
+    fallback: str | None = None
 
 
 @dataclass(frozen=True)
@@ -125,7 +133,7 @@ class ColumnMap:
     sample_rate_hz: float
     mat_variable: str | None
     variables: dict[str, str | None]  # role -> .mat table variable (None: the file's only table)
-    channels: dict[str, Source]  # all 24 pdckd channels
+    channels: dict[str, Source]  # every channel of the map's sensor set (channel_list), pdckd names
     acc_units: str  # "auto" | ACC_UNITS
     gyro_units: str
     moments: dict[str, Source]  # joint -> source (sign = to pdckd's convention)
@@ -145,6 +153,18 @@ class ColumnMap:
     calibration: tuple[tuple[float, float], tuple[float, float]] | None  # (standing, walking) windows, s
     unconfirmed: tuple[str, ...] = ()
     description: str = ""
+    sensors: tuple[str, ...] = tuple(SEGMENTS)  # the IMUs present, in SEGMENTS order
+    confirmed: tuple[str, ...] = ()
+
+    @property
+    def segments(self) -> tuple[str, ...]:
+        """The sensor set (alias of ``sensors``)."""
+        return self.sensors
+
+    @property
+    def channel_list(self) -> tuple[str, ...]:
+        """The map's channels in model order (CHANNELS for the four-IMU default)."""
+        return channels_of(self.sensors)
 
     def columns_of(self, role: str) -> list[str]:
         """Every column the map reads from table ``role`` (time column first)."""
@@ -299,14 +319,26 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
                 raise _err(where, "files", f"{role}: template fields must be plain names, got {bad}")
     first_role = next(iter(files))
 
+    sens = m.get("sensors", list(SEGMENTS))
+    if not (isinstance(sens, list) and all(isinstance(x, str) for x in sens)):
+        raise _err(where, "map", f"sensors must be a list of names out of {list(SEGMENTS)}, got {sens!r}")
+    try:
+        sensors = parse_sensors(sens)
+    except DataError as e:
+        raise _err(where, "map", f"sensors: {e}") from None
+    wanted = channels_of(sensors)
     ch_sec = _table(doc, "channels", where)
     unknown = sorted(set(ch_sec) - set(CHANNELS))
     if unknown:
         raise _err(where, "channels", f"{unknown} match no pdckd channel; channels are {', '.join(CHANNELS)}")
-    missing = [c for c in CHANNELS if c not in ch_sec]
+    absent = sorted(set(ch_sec) - set(wanted))
+    if absent:
+        raise _err(where, "channels", f"{absent} belong to sensors not in [map] sensors = {list(sensors)}")
+    missing = [c for c in wanted if c not in ch_sec]
     if missing:
-        raise _err(where, "channels", f"missing channel(s) {missing} (all 24 are needed)")
-    channels = {c: _source(ch_sec[c], first_role, c, "channels", where) for c in CHANNELS}
+        raise _err(where, "channels", f"missing channel(s) {missing} (all six of each sensor in "
+                                      f"[map] sensors = {list(sensors)} are needed)")
+    channels = {c: _source(ch_sec[c], first_role, c, "channels", where) for c in wanted}
 
     u = _table(doc, "units", where, required=False)
     acc_units = _str(u, "acc", "units", where, "auto", ("auto",) + ACC_UNITS)
@@ -324,15 +356,20 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
 
     hs = _table(doc, "heel_strike", where)
     kind = _str(hs, "source", "heel_strike", where, ..., HS_SOURCES)
+    channel = _str(hs, "channel", "heel_strike", where, "shank_gyro_z")
+    fallback = _str(hs, "fallback", "heel_strike", where, None, (None, "detector"))
+    if fallback is not None and kind != "force":
+        raise _err(where, "heel_strike", "fallback = \"detector\" applies to source = \"force\" only")
+    if (kind == "detector" or fallback) and (channel not in wanted or "_gyro_" not in channel):
+        raise _err(where, "heel_strike", f"channel {channel!r} is not a gyro channel of the map's sensors "
+                                         f"{list(sensors)}")
     if kind in ("phase", "force"):
         hss = HeelStrikeSource(kind, _str(hs, "table", "heel_strike", where), _str(hs, "column", "heel_strike", where),
-                               float(hs.get("threshold_n", 20.0)), float(hs.get("min_stance_s", 0.2)))
+                               float(hs.get("threshold_n", 20.0)), float(hs.get("min_stance_s", 0.2)),
+                               channel=channel, fallback=fallback)
         if kind == "force" and not (hss.threshold_n > 0 and hss.min_stance_s > 0):
             raise _err(where, "heel_strike", "threshold_n and min_stance_s must be > 0")
     else:
-        channel = _str(hs, "channel", "heel_strike", where, "shank_gyro_z")
-        if channel not in CHANNELS or "_gyro_" not in channel:
-            raise _err(where, "heel_strike", f"channel {channel!r} is not a pdckd gyro channel")
         hss = HeelStrikeSource(kind, channel=channel)
 
     ms = _table(doc, "mass", where)
@@ -381,6 +418,9 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
         if set(cal) != {"standing", "walking"}:
             raise _err(where, "calibration", "needs both standing = [s, s] and walking = [s, s]")
         calibration = (_window(cal["standing"], "standing", where), _window(cal["walking"], "walking", where))
+        if sensors != tuple(SEGMENTS):
+            raise _err(where, "calibration", f"the sensor-to-segment calibration (runtime/calibration.py) needs all "
+                                             f"four IMUs; this map has {list(sensors)}")
 
     roles_used = {s.table for s in (*channels.values(), *moments.values())} | ({hss.table} - {None})
     if a_source == "labels":
@@ -400,5 +440,13 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
         activity_table=_str(act, "table", "activity", where, None), activity_column=_str(act, "column", "activity", where, None),
         activity_labels={g: {re.sub(r"[^a-z]", "", k.lower()): v for k, v in lab.items()} for g, lab in labels.items()},
         activity_folders=dict(folders), calibration=calibration, unconfirmed=tuple(unconfirmed),
-        description=_str(m, "description", "map", where, "") or "",
+        description=_str(m, "description", "map", where, "") or "", sensors=sensors,
+        confirmed=tuple(_strings(m, "confirmed", where)),
     )
+
+
+def _strings(sec: Mapping, key: str, where: str) -> list[str]:
+    v = sec.get(key, [])
+    if not (isinstance(v, list) and all(isinstance(u, str) for u in v)):
+        raise _err(where, "map", f"{key} must be a list of strings")
+    return v

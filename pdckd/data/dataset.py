@@ -15,7 +15,7 @@ import numpy as np
 
 from pdckd.errors import DataError
 from pdckd.io import atomic_savez
-from pdckd.schema import ACTIVITIES, N_CHANNELS, N_JOINTS, SEQ_LEN
+from pdckd.schema import ACTIVITIES, CHANNELS, N_CHANNELS, N_JOINTS, SEQ_LEN
 
 SPLITS = ("train", "val", "test")
 #: optional per-cycle walking conditions (float32 (N,) or None): not every recording states them
@@ -29,9 +29,13 @@ class GaitCycles:
     The walking conditions (:data:`CONDITIONS`) are optional: None when the source does not state
     them (an imported recording may not), else float32 (N,) finite. Every method that rebuilds a
     GaitCycles (take, select, save/load) carries them.
+
+    ``channels`` names the columns of ``x``: the 24 of ``schema.CHANNELS`` (the default) or a sensor
+    subset (:mod:`pdckd.sensors`: whole IMUs, same order). A subset is saved as an extra ``channels``
+    array; a 24-channel file is written exactly as before (no extra array).
     """
 
-    x: np.ndarray  # (N, 101, 24) float32, raw units (m/s^2, rad/s)
+    x: np.ndarray  # (N, 101, C) float32, raw units (m/s^2, rad/s); C = len(channels), 24 by default
     y: np.ndarray  # (N, 101, 3) float32, N*m/kg
     duration: np.ndarray  # (N,) float32, seconds
     subject: np.ndarray  # (N,) int32
@@ -41,11 +45,18 @@ class GaitCycles:
     speed: np.ndarray | None = None  # (N,) float32 m/s, walking speed
     incline_deg: np.ndarray | None = None  # (N,) float32 deg, ground incline (+ uphill)
     step_height_m: np.ndarray | None = None  # (N,) float32 m, stair step height (0 on flat ground)
+    channels: tuple[str, ...] = CHANNELS  # the columns of x (pdckd.sensors)
 
     def __post_init__(self) -> None:
         n = self.x.shape[0] if self.x.ndim == 3 else -1
-        if self.x.shape != (n, SEQ_LEN, N_CHANNELS):
-            raise DataError(f"x must be (N, {SEQ_LEN}, {N_CHANNELS}), got {self.x.shape}")
+        if tuple(self.channels) != CHANNELS:
+            from pdckd.sensors import segments_of
+
+            object.__setattr__(self, "channels", tuple(str(c) for c in self.channels))
+            segments_of(self.channels)  # whole IMUs in pdckd's order, else DataError
+        if self.x.shape != (n, SEQ_LEN, len(self.channels)):
+            raise DataError(f"x must be (N, {SEQ_LEN}, {len(self.channels)}) for channels "
+                            f"{self.channels[0]}..{self.channels[-1]}, got {self.x.shape}")
         if self.y.shape != (n, SEQ_LEN, N_JOINTS):
             raise DataError(f"y must be (N, {SEQ_LEN}, {N_JOINTS}), got {self.y.shape}")
         for f in ("duration", "subject", "activity", "mass", "split"):
@@ -71,14 +82,42 @@ class GaitCycles:
         object.__setattr__(self, f, a.astype(np.float32, copy=False))
 
     def _arrays(self) -> dict[str, np.ndarray]:
-        """Every array that is present (absent conditions left out)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) is not None}
+        """Every array that is present (absent conditions left out; ``channels`` is not per cycle)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if f.name != "channels" and getattr(self, f.name) is not None}
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        """The IMUs of ``channels`` (pdckd.sensors.segments_of)."""
+        from pdckd.sensors import segments_of
+
+        return segments_of(self.channels)
+
     def take(self, idx: np.ndarray) -> "GaitCycles":
-        return GaitCycles(**{k: v[idx] for k, v in self._arrays().items()})
+        return GaitCycles(**{k: v[idx] for k, v in self._arrays().items()}, channels=self.channels)
+
+    def with_sensors(self, sensors) -> "GaitCycles":
+        """The same cycles restricted to a sensor subset (names or ``"pelvis,thigh,shank"``).
+
+        Raises:
+            DataError: a sensor these cycles do not have, or an unknown name.
+        """
+        from pdckd.sensors import channels_of, parse_sensors
+
+        segs = parse_sensors(sensors)
+        missing = [s for s in segs if s not in self.sensors]
+        if missing:
+            raise DataError(f"these cycles have sensors {list(self.sensors)}; cannot select {missing}")
+        want = channels_of(segs)
+        if want == self.channels:
+            return self
+        idx = [self.channels.index(c) for c in want]
+        arrays = self._arrays()
+        arrays["x"] = np.ascontiguousarray(self.x[..., idx])
+        return GaitCycles(**arrays, channels=want)
 
     def select(self, split: str) -> "GaitCycles":
         if split not in SPLITS:
@@ -86,17 +125,22 @@ class GaitCycles:
         return self.take(np.flatnonzero(self.split == SPLITS.index(split)))
 
     def save(self, path: str | os.PathLike) -> Path:
-        return atomic_savez(path, **self._arrays())
+        extra = {} if self.channels == CHANNELS else {"channels": np.array(self.channels)}
+        return atomic_savez(path, **self._arrays(), **extra)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "GaitCycles":
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as z:
-                missing = [f.name for f in fields(cls) if f.name not in z.files and f.name not in CONDITIONS]
+                missing = [f.name for f in fields(cls) if f.name not in z.files
+                           and f.name not in CONDITIONS and f.name != "channels"]
                 if missing:
                     raise DataError(f"{path}: not a GaitCycles file, missing arrays {missing}")
-                return cls(**{f.name: z[f.name] for f in fields(cls) if f.name in z.files})
+                kw = {f.name: z[f.name] for f in fields(cls) if f.name in z.files and f.name != "channels"}
+                if "channels" in z.files:
+                    kw["channels"] = tuple(str(c) for c in z["channels"].tolist())
+                return cls(**kw)
         except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
             raise DataError(f"{path}: cannot read gait cycles (corrupt or truncated?): {e}") from e
 

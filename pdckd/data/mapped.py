@@ -33,7 +33,7 @@ import os
 import re
 import string
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -62,7 +62,12 @@ logger = logging.getLogger(__name__)
 DROP_REASONS = (
     "duration", "phase_invalid", "label_mixed", "label_excluded", "out_of_range", "imu_nan", "moment_nan",
 )
-_ACC_G_BAND = (0.6, 1.6)  # median |acc| of a worn sensor during gait, in g
+_ACC_G_BAND = (0.6, 1.6)  # median |acc| of a sensor over its quasi-static samples, in g
+#: share of a sensor's samples with the lowest |gyro| taken as quasi-static for the |acc| = |g| test:
+#: a foot IMU is still only from ~15 to 45 % of a walking cycle, so its median |acc| over the whole
+#: trial is 1.5-2 g; over its quietest fifth it is within a few % of 1 g (any sensor, any activity)
+QUASI_STATIC_FRACTION = 0.2
+_QUASI_STATIC_MIN = 20  # fewer quiet samples than this: the whole trial's median is used
 _GYRO_RAD_BAND = (1.0, 25.0)  # p99 |omega| during gait, rad/s (segments reach ~5-10 rad/s)
 _GYRO_DEG_BAND = (60.0, 1500.0)  # the same in deg/s; 25..60 and <1 fit neither unit plausibly
 _RAMP_EPS = 1e-9  # HeelStrike values at or below this count as "zero" (flat zero before walking)
@@ -119,6 +124,18 @@ class LoadReport:
     ignored: tuple[str, ...]  # paths under root that were not read, with the reason
     source: str = "Camargo"  # what was loaded (the column map's name)
     unconfirmed: tuple[str, ...] = ()  # the map's notes on what its author could not check
+    #: the moment_nan cycles whose IMU is clean (Dataset B's broken-plate strides): x (K, 101, C),
+    #: duration (K,) s, subject (K,) GaitCycles ids, activity (K,) names; counted, never in the cycles
+    imu_only: dict = field(default_factory=dict)
+
+    @property
+    def n_imu_only(self) -> int:
+        return int(len(self.imu_only.get("duration", ())))
+
+    def imu_only_cycles(self) -> dict[str, np.ndarray]:
+        """The cycles dropped as ``moment_nan`` with a clean IMU (no torque label): arrays as the
+        field says, for an IMU-only (unlabelled) training pool; empty dict when there are none."""
+        return dict(self.imu_only)
 
     def kept(self) -> dict[tuple[str, str], int]:
         """(subject, activity) -> cycles kept."""
@@ -178,6 +195,8 @@ class LoadReport:
             lines.append(f"  ignored {path}")
         if len(self.ignored) > _SHOW_IGNORED:  # the full list stays in .ignored (and the import's report JSON)
             lines.append(f"  ... and {len(self.ignored) - _SHOW_IGNORED} more ignored paths (LoadReport.ignored)")
+        if self.n_imu_only:
+            lines.append(f"  IMU-only cycles (moments NaN, IMU clean; LoadReport.imu_only_cycles): {self.n_imu_only}")
         for note in self.unconfirmed:
             lines.append(f"  unconfirmed in the map: {note}")
         return "\n".join(lines)
@@ -244,12 +263,13 @@ def _classify_gyro(p99: float) -> str | None:
 
 
 def _norms(path: Path, x: np.ndarray, cmap: ColumnMap, kind: str) -> dict[str, np.ndarray]:
+    """segment -> |acc| or |gyro| per sample (M,), NaN where a sample is not finite (kept aligned
+    across kinds so the quasi-static samples of a sensor index both)."""
     out = {}
-    for seg in SEGMENTS:
-        idx = [CHANNELS.index(f"{seg}_{kind}_{a}") for a in "xyz"]
+    for seg in cmap.segments:
+        idx = [cmap.channel_list.index(f"{seg}_{kind}_{a}") for a in "xyz"]
         n = np.linalg.norm(x[:, idx], axis=1)
-        n = n[np.isfinite(n)]
-        if n.size == 0:
+        if not np.isfinite(n).any():
             raise DataError(f"{path}: columns {_sensor_columns(cmap, seg, kind)} have no finite value")
         out[seg] = n
     return out
@@ -262,24 +282,45 @@ def _check_given(path: Path, cols: str, measured: str, unit: str | None, given: 
                         f"given as {given!r}: wrong {sensor} unit")
 
 
-def detect_acc_units(path: Path, x: np.ndarray, cmap: ColumnMap, given: str) -> str:
-    """Accelerometer unit, per sensor from the median |acc| (about 1 in g, about 9.81 in m/s^2).
+def quasi_static_acc(acc_norm: np.ndarray, gyro_norm: np.ndarray,
+                     fraction: float = QUASI_STATIC_FRACTION) -> tuple[float, int]:
+    """(median |acc| over the sensor's quasi-static samples, how many): the ``fraction`` of finite
+    samples with the lowest |gyro|. A still sensor reads exactly |g|; low rotation rate is the
+    unit-free stillness test (any gyro unit orders samples the same way). Falls back to every finite
+    sample when too few remain."""
+    ok = np.isfinite(acc_norm) & np.isfinite(gyro_norm)
+    a, g = acc_norm[ok], gyro_norm[ok]
+    k = int(np.ceil(fraction * a.size))
+    if k < _QUASI_STATIC_MIN:
+        return float(np.median(a)) if a.size else float("nan"), int(a.size)
+    quiet = np.argpartition(g, k - 1)[:k]
+    return float(np.median(a[quiet])), k
 
-    ``x`` (M, 24) holds the mapped, not yet converted channels. A ``given`` unit is checked too:
-    the data contradicting it clearly (a "g" sensor reading 9.8) is an error, never a silent x9.81.
+
+def detect_acc_units(path: Path, x: np.ndarray, cmap: ColumnMap, given: str) -> str:
+    """Accelerometer unit, per sensor, from the median |acc| over its quasi-static samples (the
+    :data:`QUASI_STATIC_FRACTION` of samples with the lowest |gyro|): about 1 in g, about 9.81 in m/s^2.
+
+    ``x`` (M, C) holds the mapped, not yet converted channels (``cmap.channel_list`` order). A
+    ``given`` unit skips the guess but is checked too: the data contradicting it clearly (a "g"
+    sensor reading 9.8 when still) is an error, never a silent x9.81.
     """
     found: dict[str, str] = {}
+    gyro = _norms(path, x, cmap, "gyro")
     for seg, n in _norms(path, x, cmap, "acc").items():
-        med = float(np.median(n))
+        med, k = quasi_static_acc(n, gyro[seg])
         unit = _classify_acc(med)
         cols = _sensor_columns(cmap, seg, "acc")
+        what = f"median |acc| over its {k} quasi-static samples (lowest |gyro|) is {med:.4g}"
         if given != "auto":
-            _check_given(path, cols, f"median |acc| is {med:.4g}", unit, given, "accelerometer")
+            _check_given(path, cols, what, unit, given, "accelerometer")
             continue
         if unit is None:
+            whole = float(np.nanmedian(n))
             raise DataError(
-                f"{path}: columns {cols}: median |acc| is {med:.4g}, neither about 1 (g) nor "
-                f"about {GRAVITY:.2f} (m/s^2): unknown accelerometer unit; pass acc_units= if known")
+                f"{path}: columns {cols}: {what} (whole trial {whole:.4g}), neither about 1 (g) nor "
+                f"about {GRAVITY:.2f} (m/s^2): unknown accelerometer unit; state it in the map's [units] "
+                "or pass acc_units=")
         found[seg] = unit
     if given != "auto":
         return given
@@ -293,7 +334,7 @@ def detect_acc_units(path: Path, x: np.ndarray, cmap: ColumnMap, given: str) -> 
 def detect_gyro_units(path: Path, x: np.ndarray, cmap: ColumnMap, given: str) -> str:
     """Gyroscope unit per trial, from the 99th percentile of |omega| of the most active sensor
     (1-25 -> rad/s; 60-1500 -> deg/s; else ambiguous). A given unit is checked the same way."""
-    p99 = {seg: float(np.percentile(n, 99)) for seg, n in _norms(path, x, cmap, "gyro").items()}
+    p99 = {seg: float(np.nanpercentile(n, 99)) for seg, n in _norms(path, x, cmap, "gyro").items()}
     top = max(p99, key=p99.get)  # one device system, one unit: the most active sensor decides
     s = p99[top]
     unit = _classify_gyro(s)
@@ -429,11 +470,12 @@ def heel_strikes_from_detector(t: np.ndarray, rate: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TrialCycles:
-    x: list[np.ndarray]  # each (101, 24) m/s^2, rad/s
+    x: list[np.ndarray]  # each (101, C) m/s^2, rad/s (C: the map's channel_list)
     y: list[np.ndarray]  # each (101, 3) N*m/kg
     duration: list[float]
     activity: list[int]
     report: TrialReport
+    imu_only: list[tuple[np.ndarray, float, str]] = ()  # (x (101, C), duration s, activity or group): moment_nan cycles
 
 
 @dataclass(frozen=True)
@@ -511,12 +553,13 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
 
     imu_path = read[imu_role][0]
     t_imu = times[imu_role][1]
-    raw = np.stack([_mapped(read[cmap.channels[c].table][1], cmap.channels[c]) for c in CHANNELS], axis=1)  # (M, 24)
+    chans = cmap.channel_list  # CHANNELS, or the map's sensor subset in the same order
+    raw = np.stack([_mapped(read[cmap.channels[c].table][1], cmap.channels[c]) for c in chans], axis=1)  # (M, C)
     acc_u = detect_acc_units(imu_path, raw, cmap, cmap.acc_units if acc_units == "auto" else acc_units)
     gyro_u = detect_gyro_units(imu_path, raw, cmap, cmap.gyro_units if gyro_units == "auto" else gyro_units)
     scale = np.array([(GRAVITY if acc_u == "g" else 1.0) if "_acc_" in c else
-                      (math.pi / 180.0 if gyro_u == "deg/s" else 1.0) for c in CHANNELS])
-    imu_x = raw * scale  # (M, 24) m/s^2, rad/s
+                      (math.pi / 180.0 if gyro_u == "deg/s" else 1.0) for c in chans])
+    imu_x = raw * scale  # (M, C) m/s^2, rad/s
     cal_deg = None
     if cmap.calibration is not None:
         imu_x, cal_deg = _calibrate(imu_path, t_imu, imu_x, cmap.calibration)
@@ -527,8 +570,8 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
     id_y = np.stack([_mapped(mcols, cmap.moments[j]) for j in JOINTS], axis=1) * per  # (K, 3) N*m/kg
 
     dominant = {}
-    for seg in SEGMENTS:
-        g = imu_x[:, [CHANNELS.index(f"{seg}_gyro_{a}") for a in "xyz"]]  # (M, 3)
+    for seg in cmap.segments:
+        g = imu_x[:, [chans.index(f"{seg}_gyro_{a}") for a in "xyz"]]  # (M, 3)
         g = g[np.isfinite(g).all(axis=1)]
         if g.shape[0] > 1:
             dominant[seg] = "xyz"[int(np.argmax(g.var(axis=0)))]
@@ -538,6 +581,7 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
         logger.warning("%s: fewer than 2 right heel strikes (%s): no cycles", trial, hs_src.kind)
     frac = np.linspace(0.0, 1.0, SEQ_LEN)  # (101,) 0..100 % of the cycle
     xs, ys, durations, activities = [], [], [], []
+    imu_only: list[tuple[np.ndarray, float, str]] = []  # cycles with a clean IMU but NaN moments
     kept: Counter = Counter()
     dropped: Counter = Counter()
     for t0, t1 in zip(hs[:-1], hs[1:]):
@@ -562,6 +606,8 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
                 dropped[(where, "out_of_range")] += 1
             else:
                 dropped[(where, "imu_nan" if x is None else "moment_nan")] += 1
+                if x is not None:  # moments NaN (e.g. off the force plates): the IMU cycle stays available
+                    imu_only.append((x, dur, act or group))
             continue
         xs.append(x)
         ys.append(y)
@@ -573,14 +619,15 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
         subject=subject, mode=group, trial=trial, heel_strikes=int(hs.size), kept=dict(kept), dropped=dict(dropped),
         first_index=first_index, acc_units=acc_u, gyro_units=gyro_u, labelled_by=activity.labelled_by,
         gyro_dominant_axis=dominant, files=files, calibration_deg=cal_deg)
-    return TrialCycles(xs, ys, durations, activities, report)
+    return TrialCycles(xs, ys, durations, activities, report, imu_only)
 
 
 def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.ndarray):
     """(heel strikes (K,) s, valid(t0, t1, dur, opt) -> bool: is the source clean over the cycle)."""
     src = cmap.heel_strike
+    chans = cmap.channel_list
     if src.kind == "detector":
-        return heel_strikes_from_detector(t_imu, imu_x[:, CHANNELS.index(src.channel)]), lambda *a: True
+        return heel_strikes_from_detector(t_imu, imu_x[:, chans.index(src.channel)]), lambda *a: True
     path, cols = read[src.table]
     t = times[src.table][1]
     if src.kind == "phase":
@@ -595,10 +642,25 @@ def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.nda
         return hs, phase_ok
     f = cols[src.column]
     hs = heel_strikes_from_force(t, f, src.threshold_n, src.min_stance_s)
+    gap = None
+    if src.fallback == "detector" and not np.isfinite(f).all():
+        # a broken plate: where the force is NaN, heel strikes come from the IMU (HeelStrikeDetector);
+        # the moments there are NaN too, so those cycles are counted as moment_nan and kept IMU-only
+        nan_f = ~np.isfinite(f)
+        hs_d = heel_strikes_from_detector(t_imu, imu_x[:, chans.index(src.channel)])
+        at = np.clip(np.searchsorted(t, hs_d), 0, t.size - 1)
+        hs = np.sort(np.concatenate([hs, hs_d[nan_f[at]]]))
+        gap = np.interp(t_imu, t, nan_f.astype(float)) > 0.5  # (M,) the IMU samples without a force
 
     def force_ok(t0, t1, dur, opt) -> bool:
         i0, i1 = int(np.searchsorted(t, t0, side="left")), int(np.searchsorted(t, t1, side="right"))
-        return bool(np.isfinite(f[max(i0 - 1, 0):i1 + 1]).all())
+        seg = f[max(i0 - 1, 0):i1 + 1]
+        if np.isfinite(seg).all():
+            return True
+        if gap is None:
+            return False
+        j0, j1 = int(np.searchsorted(t_imu, t0)), int(np.searchsorted(t_imu, t1))
+        return bool(gap[j0:j1 + 1].all())  # a stride wholly without force: cut by the detector
     return hs, force_ok
 
 
@@ -679,7 +741,7 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
         logger.warning("subject %s: no usable cycles (see the report's drop counts)", s)
     split_of = subject_split(with_cycles, seed)
     cycles = GaitCycles(
-        x=np.stack(xs).astype(np.float32), y=y,
+        x=np.stack(xs).astype(np.float32), y=y, channels=cmap.channel_list,
         duration=np.array([d for p in parts for d in p.duration], dtype=np.float32),
         subject=np.array([ids[s] for s in subj], dtype=np.int32), activity=act,
         mass=np.array([masses[s] for s in subj], dtype=np.float32),
@@ -688,7 +750,8 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
     report = LoadReport(
         root=str(root), trials=trials, subject_ids=ids,
         splits={name: tuple(s for s in with_cycles if split_of[s] == i) for i, name in enumerate(SPLITS)},
-        sign_checks=sign_checks, ignored=tuple(ignored), source=cmap.name, unconfirmed=cmap.unconfirmed)
+        sign_checks=sign_checks, ignored=tuple(ignored), source=cmap.name, unconfirmed=cmap.unconfirmed,
+        imu_only=_imu_only(parts, ids))
     for seg, axes in report.gyro_dominant_axes().items():
         if axes and max(axes, key=axes.get) != "xyz"[SAGITTAL_AXIS]:
             logger.warning("%s %s gyro: largest variance mostly on axis %s, not %s (schema.SAGITTAL_AXIS), "
@@ -696,6 +759,16 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
                            "xyz"[SAGITTAL_AXIS])
     logger.info("%s", report.summary())
     return cycles, report
+
+
+def _imu_only(parts: Sequence[TrialCycles], ids: Mapping[str, int]) -> dict[str, np.ndarray]:
+    rows = [(x, d, p.report.subject, a) for p in parts for x, d, a in p.imu_only]
+    if not rows:
+        return {}
+    return {"x": np.stack([r[0] for r in rows]).astype(np.float32),
+            "duration": np.array([r[1] for r in rows], np.float32),
+            "subject": np.array([ids.get(r[2], -1) for r in rows], np.int32),
+            "activity": np.array([r[3] for r in rows])}
 
 
 def import_pattern(cmap: ColumnMap, root: Path, *, seed: int = 0, options: "ImportOptions",
