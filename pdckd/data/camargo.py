@@ -203,7 +203,8 @@ def _read_subject_info(root: Path, cmap: ColumnMap) -> tuple[Path, str, dict[str
         raise DataError(f"{root / (stem + '.csv')}: file not found (needed for each subject's mass; "
                         f"{stem}.mat also accepted)")
     path = cands_p[0]
-    header = table_columns(path)
+    var = cmap.mat_variable  # the release's SubjectInfo.mat: table 'data' (Subject, Weight, Height)
+    header = table_columns(path, variable=var)
     cands = [h for h in header if re.fullmatch(r"(weight|mass|bodymass)(_?\(?kg\)?)?", re.sub(r"\s", "", h.lower()))]
     if not cands:
         if any(re.search(r"(weight|mass)", h.lower()) for h in header):
@@ -212,7 +213,7 @@ def _read_subject_info(root: Path, cmap: ColumnMap) -> tuple[Path, str, dict[str
     if len(cands) > 1:
         raise DataError(f"{path}: several mass columns {cands}; keep one 'Weight' column in kg")
     subj = cmap.mass_subject_column
-    table = read_table(path, numeric=(cands[0],), text=(subj,))
+    table = read_table(path, numeric=(cands[0],), text=(subj,), variable=var)
     masses: dict[str, tuple[float, str]] = {}
     for i, (name, m) in enumerate(zip(table[subj], table[cands[0]])):
         if name in masses:

@@ -119,6 +119,7 @@ class HeelStrikeSource:
     #: force only: "detector" = where the force is NaN over a whole stride (a broken plate), heel strikes
     #: come from the detector on ``channel``; those cycles have NaN moments (counted, kept as IMU-only)
     fallback: str | None = None
+    sign: int = 1  # phase/force: "-col" in the map negates the column (a force negative in stance)
 
 
 @dataclass(frozen=True)
@@ -364,9 +365,10 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
         raise _err(where, "heel_strike", f"channel {channel!r} is not a gyro channel of the map's sensors "
                                          f"{list(sensors)}")
     if kind in ("phase", "force"):
-        hss = HeelStrikeSource(kind, _str(hs, "table", "heel_strike", where), _str(hs, "column", "heel_strike", where),
+        col = _str(hs, "column", "heel_strike", where)
+        hss = HeelStrikeSource(kind, _str(hs, "table", "heel_strike", where), col.lstrip("-"),
                                float(hs.get("threshold_n", 20.0)), float(hs.get("min_stance_s", 0.2)),
-                               channel=channel, fallback=fallback)
+                               channel=channel, fallback=fallback, sign=-1 if col.startswith("-") else 1)
         if kind == "force" and not (hss.threshold_n > 0 and hss.min_stance_s > 0):
             raise _err(where, "heel_strike", "threshold_n and min_stance_s must be > 0")
     else:

@@ -631,7 +631,7 @@ def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.nda
     path, cols = read[src.table]
     t = times[src.table][1]
     if src.kind == "phase":
-        v = cols[src.column]
+        v = cols[src.column] * float(src.sign)
         hs = heel_strikes_from_ramp(t, v, path=path, column=src.column)
 
         def phase_ok(t0, t1, dur, opt) -> bool:
@@ -640,7 +640,7 @@ def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.nda
             return r.size >= 3 and bool(np.isfinite(r).all()) and \
                 float(np.max(np.abs(r - 100.0 * (tr - t0) / dur))) <= opt.phase_tol_pct
         return hs, phase_ok
-    f = cols[src.column]
+    f = cols[src.column] * float(src.sign)
     hs = heel_strikes_from_force(t, f, src.threshold_n, src.min_stance_s)
     gap = None
     if src.fallback == "detector" and not np.isfinite(f).all():

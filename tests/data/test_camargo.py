@@ -10,18 +10,20 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from pdckd.data.camargo import (
+    CAMARGO_MAP,
     CamargoOptions,
     heel_strikes_from_ramp,
     load_camargo,
     subject_split,
 )
+from pdckd.data.colmap import load_map
 from pdckd.errors import DataError
 from pdckd.schema import ACTIVITIES, CHANNELS, GRAVITY, JOINTS, SEQ_LEN
 
@@ -162,7 +164,10 @@ def write_trial(root: Path, subject: str = "AB06", mode: str = "levelground", st
 
 
 def load(root: Path, **kw):
+    """load_camargo with the shipped map's units set to "auto": these analytic trials exercise the
+    detection (the shipped map states g and rad/s; test_release_layouts checks that path)."""
     kw.setdefault("progress", False)
+    kw.setdefault("colmap", replace(load_map(CAMARGO_MAP), acc_units="auto", gyro_units="auto"))
     return load_camargo(root, **kw)
 
 

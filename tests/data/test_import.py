@@ -389,36 +389,3 @@ def test_per_kg_moments_and_nan_force_cycles_counted(tmp_path):
     np.testing.assert_allclose(cycles.y, y, rtol=RTOL, atol=ATOL)
     assert report.trials[0].dropped == {("level_walk", "phase_invalid"): 1}
     assert report.dropped_by_reason() == {"phase_invalid": 1}
-
-
-def test_dataset_b_map_reads_its_described_layout(tmp_path):
-    """The Scherpereel 2023 map on a tree laid out as its description says (<subject>/<task>/
-    <subject>_<task>_<kind>.csv, m/s^2 and deg/s, N*m, 20 N force threshold); columns as the map
-    guesses them. Non-walking tasks are listed as ignored, not read."""
-    spec = Spec(tail=0.4)
-    tabs = _tables(spec, 79.1, 1.0, 180.0 / np.pi, None)
-    imu = tabs["imu"]
-    d = tmp_path / "AB06" / "normal_walk_1_1-2"
-    d.mkdir(parents=True)
-    cols = {"time": imu["Header"]}
-    for c in CHANNELS:
-        seg, kind, ax = c.split("_")
-        src = {"pelvis": "trunk"}.get(seg, seg) + ("_Accel_" if kind == "acc" else "_Gyro_") + ax.upper()
-        cols[f"{seg}_{'Accel' if kind == 'acc' else 'Gyro'}_{ax.upper()}"] = imu[src]
-    pd.DataFrame(cols).to_csv(d / "AB06_normal_walk_1_1-2_imu_real.csv", index=False, float_format="%.17g")
-    pd.DataFrame({"time": imu["Header"], **{k: v for k, v in tabs["id"].items() if k != "Header"}}).to_csv(
-        d / "AB06_normal_walk_1_1-2_moment_filt.csv", index=False, float_format="%.17g")
-    t = imu["Header"]
-    ph = np.mod(t - spec.t_first, spec.T) / spec.T
-    f = _force_with_exact_onsets(t, np.where((t >= spec.t_first) & (ph < 0.6), 700.0, 0.0), spec)
-    pd.DataFrame({"time": t, "RForceY_Vertical": f}).to_csv(d / "AB06_normal_walk_1_1-2_grf.csv", index=False,
-                                                             float_format="%.17g")
-    j = tmp_path / "AB06" / "jump_1_hop"
-    j.mkdir()
-    (j / "AB06_jump_1_hop_imu_real.csv").write_text("time\n0\n")
-    cycles, report = import_directory("scherpereel2023", tmp_path, progress=False)
-    x, y = expected(spec, range(5))
-    np.testing.assert_allclose(cycles.x, x, rtol=RTOL, atol=ATOL)
-    np.testing.assert_allclose(cycles.y, y, rtol=RTOL, atol=ATOL)
-    assert set(cycles.activity.tolist()) == {ACTIVITIES.index("treadmill")} and float(cycles.mass[0]) == pytest.approx(79.1)
-    assert any("jump_1_hop" in p and "no [activity] rule" in p for p in report.ignored)

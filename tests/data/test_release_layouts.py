@@ -1,0 +1,141 @@
+"""Generator trials written in the real releases' layouts (tests/data/release_layouts.py) imported
+through the shipped maps: Camargo 2021 (.mat tables, g, rad/s, N*m, treadmill ``speed`` conditions,
+SubjectInfo.mat) and Dataset B (3 real IMUs, m/s^2, deg/s, per-kg moments, broken plates), and
+unit detection on walking-only trials of every activity."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from pdckd.data.camargo import load_camargo
+from pdckd.data.colmap import builtin_map, load_map, parse_map
+from pdckd.data.mapped import quasi_static_acc
+from pdckd.data.source import import_directory
+from pdckd.data.synthetic import resample_cycles
+from pdckd.errors import DataError
+from pdckd.schema import ACTIVITIES, CHANNELS, GRAVITY, SEGMENTS
+from pdckd.sensors import channels_of
+from release_layouts import generator_trial, write_camargo_subject_info, write_camargo_trial, write_dataset_b_trial
+
+# linear (truth) vs cubic (importer) interpolation between 5 ms samples of the generator's torque:
+# measured differences stay below 0.01 N*m/kg; 0.03 leaves room without hiding a wrong sign/scale (~1)
+TORQUE_ATOL = 0.03
+
+
+def _auto_camargo():
+    return replace(load_map(builtin_map("camargo2021")), acc_units="auto", gyro_units="auto")
+
+
+@pytest.mark.parametrize("activity", ACTIVITIES)
+def test_walking_only_trials_pass_unit_detection(tmp_path, activity):
+    """No quiet standing in the trial: every sensor's quasi-static |acc| is still |g| (within 10 %),
+    so detection finds g and rad/s for every activity, including the foot that is still only from
+    ~15 to 45 % of the cycle."""
+    tr = generator_trial(activity)
+    x = tr["imu"]
+    for seg in SEGMENTS:
+        acc = np.linalg.norm(x[:, [CHANNELS.index(f"{seg}_acc_{a}") for a in "xyz"]], axis=1)
+        gyro = np.linalg.norm(x[:, [CHANNELS.index(f"{seg}_gyro_{a}") for a in "xyz"]], axis=1)
+        med, k = quasi_static_acc(acc, gyro)
+        assert 0.9 * GRAVITY <= med <= 1.1 * GRAVITY, (seg, med / GRAVITY)
+        assert k >= 0.19 * acc.size
+    write_camargo_subject_info(tmp_path, {"AB06": tr["mass"]}, fmt="csv")
+    write_camargo_trial(tmp_path, tr, activity, fmt="csv")
+    cycles, report = load_camargo(tmp_path, colmap=_auto_camargo(), progress=False)
+    (t,) = report.trials
+    assert (t.acc_units, t.gyro_units) == ("g", "rad/s")
+    assert set(cycles.activity.tolist()) == {ACTIVITIES.index(activity)}
+
+
+def test_stated_units_are_checked_against_the_data(tmp_path):
+    """The shipped Camargo map states g and rad/s: no guess, but a trial in m/s^2 is refused, naming
+    the columns (a still sensor reading 9.8 'g' is not a measurement)."""
+    tr = generator_trial("level_walk")
+    tr = {**tr, "imu": tr["imu"] * np.where(["_acc_" in c for c in CHANNELS], GRAVITY, 1.0)}  # written as m/s^2
+    write_camargo_subject_info(tmp_path, {"AB06": tr["mass"]}, fmt="csv")
+    write_camargo_trial(tmp_path, tr, "level_walk", fmt="csv")
+    with pytest.raises(DataError, match=r"trunk_Accel_X/Y/Z.*quasi-static.*which is m/s\^2.*given as 'g'"):
+        load_camargo(tmp_path, progress=False)
+
+
+def test_camargo_release_layout_imports(tmp_path):
+    """.mat tables in variable 'data', conditions 'labels' (levelground) and 'speed' (treadmill),
+    SubjectInfo.mat (Subject, Weight, Height): the cycles are the generator's strides, N*m divided
+    by the subject's mass, OpenSim signs undone."""
+    pytest.importorskip("matio")
+    lw, tm = generator_trial("level_walk"), generator_trial("treadmill", subject=1)
+    write_camargo_subject_info(tmp_path, {"AB06": lw["mass"], "AB07": tm["mass"]})
+    write_camargo_trial(tmp_path, lw, "level_walk", subject="AB06")
+    write_camargo_trial(tmp_path, tm, "treadmill", subject="AB07")
+    cycles, report = load_camargo(tmp_path, progress=False)
+    assert all(f.endswith(".mat") for t in report.trials for f in t.files)
+    assert {(t.subject, t.acc_units, t.gyro_units) for t in report.trials} == {("AB06", "g", "rad/s"),
+                                                                               ("AB07", "g", "rad/s")}
+    for sid, tr, act in ((6, lw, "level_walk"), (7, tm, "treadmill")):
+        sel = cycles.subject == sid
+        want_y = resample_cycles(tr["t"], tr["torque"], tr["heel_strikes"])  # (K-1, 101, 3) truth
+        assert int(sel.sum()) == want_y.shape[0]
+        np.testing.assert_allclose(cycles.y[sel], want_y, rtol=0, atol=TORQUE_ATOL)
+        np.testing.assert_allclose(cycles.duration[sel], np.diff(tr["heel_strikes"]), rtol=0, atol=1e-4)
+        assert set(cycles.activity[sel].tolist()) == {ACTIVITIES.index(act)}
+        assert float(cycles.mass[sel][0]) == pytest.approx(tr["mass"], rel=1e-6)
+    assert report.sign_checks == {"AB06": "passed", "AB07": "passed"}
+
+
+def test_dataset_b_layout_imports_on_three_imus_with_per_kg_moments(tmp_path):
+    """Dataset B as released: 3 right-leg IMUs taken (18 channels, no foot), m/s^2 and deg/s to SI,
+    per-kg moments not divided again, heel strikes at the 20 N crossing; a broken right plate's strides
+    are counted as moment_nan and kept IMU-only."""
+    trials = {a: generator_trial(a, subject=i) for i, a in enumerate(("treadmill", "ramp_ascent", "stair_descent"))}
+    for a, tr in trials.items():
+        write_dataset_b_trial(tmp_path, tr, a, subject="AB06")
+    broken = generator_trial("treadmill", subject=4)
+    write_dataset_b_trial(tmp_path, broken, "treadmill", subject="AB07", broken_plate=True)
+    cycles, report = import_directory("scherpereel2023", tmp_path, progress=False)
+    want_ch = channels_of(("pelvis", "thigh", "shank"))
+    assert cycles.channels == want_ch and cycles.x.shape[1:] == (101, 18) and cycles.sensors == ("pelvis", "thigh", "shank")
+    assert {(t.acc_units, t.gyro_units) for t in report.trials} == {("m/s^2", "deg/s")}
+    cols = [CHANNELS.index(c) for c in want_ch]
+    for a, tr in trials.items():
+        sel = cycles.activity == ACTIVITIES.index(a)
+        want_y = resample_cycles(tr["t"], tr["torque"], tr["heel_strikes"])
+        assert int(sel.sum()) == want_y.shape[0], a
+        # the 20 N crossing lags the generator's heel strike by a few ms: durations within 10 ms
+        np.testing.assert_allclose(cycles.duration[sel], np.diff(tr["heel_strikes"]), rtol=0, atol=0.01)
+        # per kg, signs undone; at 0/100 % the torque jumps at contact, where those few ms of lag
+        # matter (up to 0.11 N*m/kg measured), so the pointwise check skips the first/last 3 %
+        np.testing.assert_allclose(cycles.y[sel][:, 3:-3], want_y[:, 3:-3], rtol=0, atol=0.05)
+        assert np.abs(cycles.y[sel] - want_y).mean() < 0.01
+        want_x = resample_cycles(tr["t"], tr["imu"][:, cols], tr["heel_strikes"])
+        err = np.abs(cycles.x[sel] - want_x).mean() / np.abs(want_x).mean()
+        assert err < 0.05, (a, err)  # SI units (a deg/s gyro left unconverted would be off by 57x)
+    n_broken = len(broken["heel_strikes"]) - 1
+    assert report.n_imu_only >= n_broken - 1
+    assert report.dropped_by_reason().get("moment_nan", 0) == report.n_imu_only
+    only = report.imu_only_cycles()
+    assert only["x"].shape == (report.n_imu_only, 101, 18) and set(only["subject"].tolist()) == {7}
+    assert not (cycles.subject == 7).any()
+    assert report.sign_checks["AB06"] == "passed"
+
+
+def test_sensor_set_in_a_map_is_checked():
+    doc = load_map(builtin_map("scherpereel2023"))
+    assert doc.sensors == ("pelvis", "thigh", "shank") and len(doc.channel_list) == 18
+    import tomllib
+
+    with open(builtin_map("scherpereel2023"), "rb") as f:
+        raw = tomllib.load(f)
+    bad = {**raw, "channels": {**raw["channels"], "foot_acc_x": "X"}}
+    with pytest.raises(DataError, match=r"\[channels\] \['foot_acc_x'\] belong to sensors not in"):
+        parse_map(bad, "m.toml")
+    bad = {**raw, "map": {**raw["map"], "sensors": ["pelvis", "knee"]}}
+    with pytest.raises(DataError, match=r"\[map\] sensors: unknown sensor\(s\) \['knee'\]"):
+        parse_map(bad, "m.toml")
+    short = {k: v for k, v in raw["channels"].items() if k != "shank_gyro_z"}
+    with pytest.raises(DataError, match=r"missing channel\(s\) \['shank_gyro_z'\]"):
+        parse_map({**raw, "channels": short}, "m.toml")
+    with pytest.raises(DataError, match=r"\[calibration\].*needs all four IMUs"):
+        parse_map({**raw, "calibration": {"standing": [0, 1], "walking": [1, 5]}}, "m.toml")
