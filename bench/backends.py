@@ -236,6 +236,8 @@ def export_teacher_onnx(module, out: Path) -> Path:
     import torch
 
     x = torch.from_numpy(make_inputs(1))
+    n = getattr(getattr(module, "cfg", None), "n_channels", x.shape[-1])
+    x = x[..., :n].contiguous()  # a teacher on a sensor subset: only the shape matters for tracing
     out.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
         torch.onnx.export(module, (x,), str(out), input_names=["imu"], output_names=["torque"],

@@ -24,6 +24,7 @@ from typing import Callable
 import numpy as np
 
 from pdckd import timing
+from pdckd.schema import CHANNELS
 
 from .backends import (
     Backend,
@@ -142,6 +143,13 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
     x1 = make_inputs(1, settings.seed)
     xb = make_inputs(settings.batch, settings.seed + 1)
     xp = make_inputs(4, settings.seed + 2)
+    # a model on a sensor subset (pdckd.sensors) reads its own channels of the same 24-channel inputs;
+    # the reference yardsticks keep all 24
+    sub = [CHANNELS.index(c) for c in manifest.get("channels", CHANNELS)]
+    full = len(sub) == len(CHANNELS)
+
+    def feed(name: str, x: np.ndarray) -> np.ndarray:
+        return x if full or by_name[name].model == "reference" else np.ascontiguousarray(x[..., sub])
     latency: dict[str, dict] = {}
     runners: dict[str, object] = {}
 
@@ -154,7 +162,7 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
             continue
         say(f"cold start {b.name}")
         try:
-            runners[b.name], entry["cold_start"] = cold_start(b, x1, settings.cold_repeats)
+            runners[b.name], entry["cold_start"] = cold_start(b, feed(b.name, x1), settings.cold_repeats)
         except Exception as e:  # one broken backend must not hide the others' figures: record why
             log.warning("%s failed at cold start: %s", b.name, _first_line(e))
             entry.update(status="failed", reason=f"cold start failed: {_first_line(e)}")
@@ -167,7 +175,7 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
     outputs: dict[str, np.ndarray] = {}
     for name, r in list(runners.items()):
         try:
-            y = r.run_cycle(xp) if isinstance(r, OrtStepRunner) else r(xp)
+            y = r.run_cycle(feed(name, xp)) if isinstance(r, OrtStepRunner) else r(feed(name, xp))
             if not np.all(np.isfinite(y)):
                 raise FloatingPointError("non-finite output for finite input")
             outputs[name] = np.asarray(y)
@@ -178,8 +186,8 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
         latency[name]["parity"] = p
 
     # batch-1 latency, interleaved; runs per backend fitted to the budget from a short pre-timing
-    bind_step = _sample_feeder(x1)
-    calls = {n: (bind_step(r) if by_name[n].unit == "sample" else (lambda r=r: r(x1))) for n, r in runners.items()}
+    calls = {n: (_sample_feeder(feed(n, x1))(r) if by_name[n].unit == "sample" else (lambda r=r, f=feed(n, x1): r(f)))
+             for n, r in runners.items()}
     plan = {}
     for n, fn in calls.items():
         est_ns = np.median([timing.time_once_ns(fn) for _ in range(3)])
@@ -193,11 +201,11 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
             latency[n]["batch1"]["per_cycle_p50_us"] = st.p50_us * x1.shape[1]
 
     # batch-B throughput
-    step_b = {n: np.ascontiguousarray(xb[:, 0]) for n in runners if by_name[n].unit == "sample"}
+    step_b = {n: np.ascontiguousarray(feed(n, xb)[:, 0]) for n in runners if by_name[n].unit == "sample"}
     bcalls = {}
     for n, r in runners.items():
-        feed = step_b.get(n, xb)
-        bcalls[n] = lambda r=r, f=feed: r(f)
+        f = step_b[n] if n in step_b else feed(n, xb)
+        bcalls[n] = lambda r=r, f=f: r(f)
     bplan = {}
     for n, fn in bcalls.items():
         fn()  # a new shape: OpenVINO compiles for it on this call, and it must not count as its cost
@@ -236,6 +244,7 @@ def _model_record(model_dir, manifest: dict, checkpoint, teacher) -> dict:
     return {
         "dir": str(model_dir) if model_dir else None,
         "hidden": manifest.get("hidden"),
+        "channels": len(manifest.get("channels", CHANNELS)),
         "layers": manifest.get("layers"),
         "opset": manifest.get("opset"),
         "source_checkpoint": manifest.get("source_checkpoint"),

@@ -21,10 +21,11 @@ def spec_from_checkpoint(ckpt: dict[str, Any]) -> tuple[str, dict[str, Any]] | N
     if not isinstance(desc, dict):
         return None
     src = desc.get("source")
+    extra = {"sensors": list(desc["sensors"])} if desc.get("sensors") else {}  # trained on a sensor subset
     if src == "synthetic":
-        return "synthetic", {"size": str(desc.get("size", "default")), "seed": int(desc.get("seed", 0))}
+        return "synthetic", {"size": str(desc.get("size", "default")), "seed": int(desc.get("seed", 0)), **extra}
     if src in ("npz", "camargo") and desc.get("path"):
-        return str(desc["path"]), {"seed": int(desc.get("seed", 0))}
+        return str(desc["path"]), {"seed": int(desc.get("seed", 0)), **extra}
     return None
 
 

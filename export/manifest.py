@@ -38,11 +38,12 @@ def versions() -> dict[str, str]:
 
 
 def model_metadata(seq_sig: dict, checkpoint_sha256: str | None, full_scale: dict,
-                   format_version: int) -> dict[str, str]:
+                   format_version: int, channels: tuple[str, ...] | None = None) -> dict[str, str]:
     """The contract every exported .onnx carries in ``metadata_props`` (onnxruntime:
     ``session.get_modelmeta().custom_metadata_map``; shown by model viewers such as Netron), so a
     gateway handed only the .onnx still knows its inputs. Values are strings (JSON for lists and
-    objects). The manifest stays the verified source: these are not hashed separately."""
+    objects). The manifest stays the verified source: these are not hashed separately. ``channels``:
+    the model's input channels (default all 24; a sensor subset lists only its own)."""
     from pdckd.schema import (
         CHANNEL_UNITS,
         CHANNELS,
@@ -52,9 +53,11 @@ def model_metadata(seq_sig: dict, checkpoint_sha256: str | None, full_scale: dic
         TORQUE_UNITS,
     )
 
+    chans = CHANNELS if channels is None else tuple(channels)
     return {
         "pdckd.format": FORMAT, "pdckd.format_version": str(format_version),
-        "pdckd.channels": json.dumps(list(CHANNELS)), "pdckd.channel_units": json.dumps(list(CHANNEL_UNITS)),
+        "pdckd.channels": json.dumps(list(chans)),
+        "pdckd.channel_units": json.dumps([CHANNEL_UNITS[CHANNELS.index(c)] for c in chans]),
         "pdckd.joints": json.dumps(list(JOINTS)), "pdckd.torque_units": TORQUE_UNITS,
         "pdckd.seq_len": str(SEQ_LEN), "pdckd.sample_rate_hz": repr(float(SAMPLE_RATE_HZ)),
         "pdckd.full_scale": json.dumps(full_scale), "pdckd.source_checkpoint_sha256": checkpoint_sha256 or "",

@@ -33,6 +33,8 @@ from pdckd.schema import (
     TORQUE_UNITS,
 )
 
+from pdckd.sensors import segments_of
+
 from . import detector, gru_ops, latency, onnx_export, parity, quantize, steps
 from .cycles import resolve_cycles
 from .errors import ExportError, ParityError
@@ -148,10 +150,10 @@ def _choose_default(cfg: ExportConfig, lat: dict, sizes: dict) -> tuple[str, str
                   f"{100 * cfg.tie_rel:g} % of it go to the smaller file ({figs})")
 
 
-def _signatures(L: int, H: int) -> tuple[dict, dict]:
-    seq = {"inputs": [{"name": "imu", "shape": ["batch", SEQ_LEN, len(CHANNELS)], "dtype": "float32"}],
+def _signatures(L: int, H: int, n_channels: int = len(CHANNELS)) -> tuple[dict, dict]:
+    seq = {"inputs": [{"name": "imu", "shape": ["batch", SEQ_LEN, n_channels], "dtype": "float32"}],
            "outputs": [{"name": "torque", "shape": ["batch", SEQ_LEN, len(JOINTS)], "dtype": "float32"}]}
-    step = {"inputs": [{"name": "imu", "shape": ["batch", len(CHANNELS)], "dtype": "float32"},
+    step = {"inputs": [{"name": "imu", "shape": ["batch", n_channels], "dtype": "float32"},
                        {"name": "h_in", "shape": [L, "batch", H], "dtype": "float32"}],
             "outputs": [{"name": "torque", "shape": ["batch", len(JOINTS)], "dtype": "float32"},
                         {"name": "h_out", "shape": [L, "batch", H], "dtype": "float32"}]}
@@ -303,20 +305,26 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles | str |
         if not isinstance(data, GaitCycles):
             data, desc = resolve_cycles(ckpt, data, **(data_options or {}))
             data_desc = data_desc if data_desc is not None else desc
+        channels = tuple(ckpt["channels"])  # CHANNELS, or the sensor subset the student was trained on
+        if data.channels != channels:  # verify on exactly the student's inputs (DataError if data lack one)
+            data = data.with_sensors(segments_of(channels))
+        full = channels == CHANNELS
         x_val, y_val = _val_arrays(data.select("val"), cfg.max_val_cycles)
         folded = FoldedStudent(student)
         L, H = folded.layers, folded.hidden
-        seq_sig, step_sig = _signatures(L, H)
+        seq_sig, step_sig = _signatures(L, H, len(channels))
         d = stage.path
         built = _build(d, folded, data, cfg, seq_sig, step_sig)
         full_scale = cfg.full_scale.to_dict()
-        _stamp(d, built, model_metadata(seq_sig, ckpt_sha, full_scale, FORMAT_VERSION))
+        _stamp(d, built, model_metadata(seq_sig, ckpt_sha, full_scale, FORMAT_VERSION, channels))
         rep = _verify(d, student, folded, built, x_val, y_val, cfg)
         lat = _measure(d, x_val[:1], L, H, built.int8 is not None, cfg, checkpoint.name)
         train = data.select("train")
-        det, det_info = detector.fit_detector(train.x, train.y, x_val,
-                                              parity.run_sequence(parity.session(d / FP32_FILE), x_val))
-        det_entry = detector.manifest_entry(detector.write_detector(d, det, det_info))
+        det_entry = None  # the fault detector reads the 24 channels (runtime/faults.py): a subset ships none
+        if full:
+            det, det_info = detector.fit_detector(train.x, train.y, x_val,
+                                                  parity.run_sequence(parity.session(d / FP32_FILE), x_val))
+            det_entry = detector.manifest_entry(detector.write_detector(d, det, det_info))
 
         models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op", ir_version=built.ir["fp32"])}
         if built.int8 is not None:
@@ -326,7 +334,7 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles | str |
                 "int8_initializers": sorted(quantize.int8_weight_names(built.int8))})
         models["step"] = file_entry(d / STEP_FILE, ir_version=built.ir["step"], inputs=step_sig["inputs"],
                                     outputs=step_sig["outputs"], state={"name": "h_in", "shape": [L, "batch", H], "initial": "zeros"})
-        steps_sig = steps.signature(L, H, len(CHANNELS), len(JOINTS))
+        steps_sig = steps.signature(L, H, len(channels), len(JOINTS))
         models["steps"] = file_entry(d / STEPS_FILE, ir_version=built.ir["steps"], inputs=steps_sig["inputs"],
                                      outputs=steps_sig["outputs"], lengths="seq_lens",
                                      state={"name": "h_in", "shape": [L, "batch", H], "initial": "zeros"})
@@ -336,7 +344,8 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles | str |
             "format": FORMAT, "format_version": FORMAT_VERSION, "created_utc": utc_now(),
             "source_checkpoint": {"path": str(checkpoint), "sha256": ckpt_sha, "format_version": ckpt["format_version"]},
             "inputs": seq_sig["inputs"], "outputs": seq_sig["outputs"],
-            "channels": list(CHANNELS), "channel_units": list(CHANNEL_UNITS), "joints": list(JOINTS),
+            "channels": list(channels), "channel_units": [CHANNEL_UNITS[CHANNELS.index(c)] for c in channels],
+            "joints": list(JOINTS),
             "torque_units": TORQUE_UNITS, "seq_len": SEQ_LEN, "time_axis": "fixed",
             "sample_rate_hz": float(SAMPLE_RATE_HZ), "opset": cfg.opset, "hidden": H, "layers": L,
             "full_scale": {**full_scale, "rule": "|value| beyond these is not a measurement: predict refuses it, "
@@ -345,11 +354,16 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles | str |
             "normalisation": "inside the graph: inputs are raw units (m/s^2, rad/s)",
             "adapter": f"folded into the head (W = W_head W_S, b = W_head b_S + b_head; anchor dim "
                        f"{student.cfg.anchor_dim} absent from the graph)",
-            "models": models, "detector": det_entry, "default_variant": default, "default_rule": rule, "variants": variants,
+            "models": models, **({"detector": det_entry} if full else {}), "default_variant": default, "default_rule": rule, "variants": variants,
             "parity": rep.to_dict(), "data": data_desc or {},
             "export_config": {k: v for k, v in asdict(cfg).items() if k not in ("force", "plot")},
             "versions": versions(),
         }
+        if not full:  # say what differs from the four-IMU export
+            manifest["sensors"] = {
+                "sensors": list(segments_of(channels)),
+                "physics_joints": list((ckpt.get("physics") or {}).get("physics_joints", [])),
+                "fault_detector": "none: it reads the 24 channels of four IMUs; cycle status is 'unchecked'"}
         if cfg.plot:
             manifest["reports"] = {"latency_plot": file_entry(d / PLOT_FILE)}
         manifest["export_seconds"] = round(time.perf_counter() - t_start, 2)

@@ -19,6 +19,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="default", choices=("quick", "default", "paper"))
     p.add_argument("--data", default="synthetic", help="'synthetic', a GaitCycles .npz, or a Camargo CSV folder")
     p.add_argument("--out", required=True, help="run directory (resumed if it holds an unfinished run)")
+    p.add_argument("--sensors", default=None,
+                   help="train on a sensor subset, e.g. 'pelvis,thigh,shank' (default: every IMU the data have)")
     p.add_argument("--variant", default="M3", choices=("M0", "M1", "M2", "M3"),
                    help="ablation: M0 labels only, M1 +KD, M2 +Fisher+subspace, M3 +physics (full)")
     p.add_argument("--physics", default="robust", choices=("robust", "naive"))
@@ -46,8 +48,14 @@ def format_table(metrics: dict) -> str:
     for model in ("teacher", "student"):
         m = metrics["test"][model]
         for j, name in enumerate(JOINTS):
-            rows.append(f"| {model} | {name} | {m['r2'][j]:.3f} | {m['rmse'][j]:.3f} | {m['pce'][j]:.3f} | "
+            pce = "no physics (IMU absent)" if m["pce"][j] is None else f"{m['pce'][j]:.3f}"
+            rows.append(f"| {model} | {name} | {m['r2'][j]:.3f} | {m['rmse'][j]:.3f} | {pce} | "
                         f"{m['peak_error_mean'][j]:.3f} |")
+    if "sensors" in metrics:
+        s = metrics["sensors"]
+        rows.append(f"\nsensors: {', '.join(s['sensors'])} ({len(s['channels'])} channels); physics term on "
+                    f"{', '.join(s['physics_joints']) or 'no joint'}"
+                    + "".join(f"; {j}: none ({why})" for j, why in s["no_physics_term"].items()))
     return "\n".join(rows)
 
 
@@ -97,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
                           teacher_preset=args.teacher_preset)
         if args.hidden is not None:
             cfg = replace(cfg, student=replace(cfg.student, hidden=args.hidden))
-        data, desc = load_cycles(args.data, size=cfg.data_size)
+        data, desc = load_cycles(args.data, size=cfg.data_size, sensors=args.sensors)
         metrics = run(cfg, data, args.out, data_desc=desc, progress=not args.no_progress, device=device, amp=amp)
     except PdckdError as e:
         print(f"pdckd-train: error{f' (rank {rank})' if rank else ''}: {e}", file=sys.stderr)

@@ -44,15 +44,17 @@ def random_rotations(n: int, max_deg: float, generator: torch.Generator | None =
 
 
 def augment_imu(x: torch.Tensor, cfg: AugmentConfig, generator: torch.Generator | None = None) -> torch.Tensor:
-    """x (B, T, 24) raw units -> re-mounted, re-biased copy (B, T, 24). Channel layout: schema.CHANNELS."""
-    if x.ndim != 3 or x.shape[-1] != N_CHANNELS:
-        raise ValueError(f"augment_imu needs (B, T, {N_CHANNELS}), got {tuple(x.shape)}")
-    B, T, _ = x.shape
-    S = len(SEGMENTS)
+    """x (B, T, C) raw units -> re-mounted, re-biased copy (B, T, C). Channel layout: schema.CHANNELS
+    (C = 24) or a sensor subset of it (pdckd.sensors: whole IMUs, six channels each, same order), so
+    each IMU is rotated as one rigid body. For 24 channels the draws are those of the four-IMU layout."""
+    if x.ndim != 3 or x.shape[-1] % 6 or not 6 <= x.shape[-1] <= N_CHANNELS:
+        raise ValueError(f"augment_imu needs (B, T, 6 x n_imus) with 1..{len(SEGMENTS)} IMUs, got {tuple(x.shape)}")
+    B, T, C = x.shape
+    S = C // 6
     v = x.reshape(B, T, S, 2, 3)  # (B, T, segment, acc|gyro, xyz)
     # drawn on the CPU generator (same draws on every device), then moved: (B, S, 3, 3)
     R = random_rotations(B * S, cfg.max_deg, generator).reshape(B, S, 3, 3).to(device=x.device, dtype=x.dtype)
     v = torch.einsum("bsij,btskj->btski", R, v)
     bias = torch.randn(B, 1, S, 2, 3, generator=generator).to(device=x.device, dtype=x.dtype)
     bias = bias * torch.tensor([cfg.acc_bias, cfg.gyro_bias], dtype=x.dtype, device=x.device).view(1, 1, 1, 2, 1)
-    return (v + bias).reshape(B, T, N_CHANNELS)
+    return (v + bias).reshape(B, T, C)

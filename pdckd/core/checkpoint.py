@@ -52,14 +52,16 @@ def save_student(
     physics: dict[str, Any] | None = None,
     metrics: dict[str, Any] | None = None,
     train: dict[str, Any] | None = None,
+    channels: tuple[str, ...] = CHANNELS,
 ) -> Path:
+    """Write a student checkpoint atomically; ``channels``: its input's sensor set (pdckd.sensors)."""
     ckpt = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "config": asdict(model.cfg),
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-        "channels": list(CHANNELS),
-        "channel_units": list(CHANNEL_UNITS),
+        "channels": list(channels),
+        "channel_units": [CHANNEL_UNITS[CHANNELS.index(c)] for c in channels],
         "joints": list(JOINTS),
         "torque_units": TORQUE_UNITS,
         "seq_len": SEQ_LEN,
@@ -126,7 +128,8 @@ def student_from_checkpoint(ckpt: dict[str, Any], path: str | os.PathLike = "<ch
 
 
 def save_teacher(path: str | os.PathLike, teacher: Teacher, *, teacher_key: str, data: str,
-                 history: list[dict] | None = None, train_seconds: float = 0.0) -> Path:
+                 history: list[dict] | None = None, train_seconds: float = 0.0,
+                 channels: tuple[str, ...] = CHANNELS) -> Path:
     """Write a teacher checkpoint (format above) atomically.
 
     Args:
@@ -136,7 +139,7 @@ def save_teacher(path: str | os.PathLike, teacher: Teacher, *, teacher_key: str,
     return atomic_torch_save({
         "format": TEACHER_FORMAT, "format_version": FORMAT_VERSION, "config": asdict(teacher.cfg),
         "state_dict": {k: v.detach().cpu().clone() for k, v in teacher.state_dict().items()},
-        "channels": list(CHANNELS), "joints": list(JOINTS), "seq_len": SEQ_LEN,
+        "channels": list(channels), "joints": list(JOINTS), "seq_len": SEQ_LEN,
         "teacher_key": teacher_key, "data": data, "history": history or [], "train_seconds": float(train_seconds),
     }, path)
 
@@ -168,6 +171,16 @@ def _build(cls, cfg_cls, ckpt: dict[str, Any], path) -> Any:
         model.load_state_dict(ckpt["state_dict"], strict=True)
     except (RuntimeError, TypeError) as e:
         raise CheckpointError(f"{path}: state_dict does not match the config: {str(e).splitlines()[0]}") from e
-    if list(ckpt["channels"]) != list(CHANNELS):
-        raise CheckpointError(f"{path}: channel order {ckpt['channels']} differs from this pdckd's {list(CHANNELS)}")
+    chans = list(ckpt["channels"])
+    if chans != list(CHANNELS):  # a sensor subset: whole IMUs in pdckd's order, as many as the model reads
+        from pdckd.errors import DataError
+        from pdckd.sensors import segments_of
+
+        try:
+            segments_of(chans)
+        except DataError:
+            raise CheckpointError(f"{path}: channel order {chans} differs from this pdckd's {list(CHANNELS)} "
+                                  "and is not a sensor subset of it") from None
+        if len(chans) != model.cfg.n_channels:
+            raise CheckpointError(f"{path}: {len(chans)} channels listed but the model reads {model.cfg.n_channels}")
     return model.eval()

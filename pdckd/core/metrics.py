@@ -25,15 +25,18 @@ Undefined cases (zero variance of target or prediction, zero target range) give 
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
 from pdckd.data.dataset import CONDITIONS
 from pdckd.errors import DataError
-from pdckd.schema import JOINTS
+from pdckd.schema import CHANNELS, JOINTS
+from pdckd.sensors import physics_joints, segments_of
 
-from .physics import joint_kinematics, newton_euler_regressors
+from .physics import REGRESSOR_NAMES, joint_kinematics, newton_euler_regressors
 
 __all__ = ["r2", "rmse", "nrmse", "pcc", "peak_index", "peak_error", "pce_fit", "pce", "evaluate", "by_condition",
            "SPEED_EDGES"]
@@ -113,10 +116,19 @@ def peak_error(pred, target) -> tuple[np.ndarray, np.ndarray]:
     return err.mean(0), err.max(0)
 
 
-def _design(x, duration) -> np.ndarray:
+def _design(x, duration, channels: Sequence[str] | None = None) -> np.ndarray:
+    """Newton-Euler design matrix (N, T, J', 9) of the joints with a distal IMU in ``channels``
+    (default: schema.CHANNELS; J' = J then)."""
     xa, d = _arr(x, "x"), _arr(duration, "duration")
-    w, wd, g = joint_kinematics(torch.from_numpy(xa), torch.from_numpy(d))  # (N, T, J, 3) float64
-    return newton_euler_regressors(w, wd, g).numpy()  # (N, T, J, 9)
+    w, wd, g = joint_kinematics(torch.from_numpy(xa), torch.from_numpy(d),
+                                channels=CHANNELS if channels is None else channels)  # (N, T, J', 3) float64
+    return newton_euler_regressors(w, wd, g).numpy()  # (N, T, J', 9)
+
+
+def _physics_index(channels: Sequence[str] | None) -> list[int]:
+    if channels is None or tuple(channels) == CHANNELS:
+        return list(range(len(JOINTS)))
+    return [JOINTS.index(j) for j in physics_joints(segments_of(channels))]
 
 
 def _fit(p: np.ndarray, Phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,27 +150,37 @@ def _fit(p: np.ndarray, Phi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, theta
 
 
-def pce_fit(pred, x, duration) -> tuple[np.ndarray, np.ndarray]:
+def pce_fit(pred, x, duration, channels: Sequence[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """PCE per joint (J,) and the fitted parameters θ̂ (J, 9) (order: physics.REGRESSOR_NAMES).
 
-    ``pred`` (N, T, J) N·m/kg, ``x`` (N, T, 24) raw IMU, ``duration`` (N,) s.
+    ``pred`` (N, T, J) N·m/kg, ``x`` (N, T, C) raw IMU in the order of ``channels`` (default the 24
+    of schema.CHANNELS), ``duration`` (N,) s. A joint without its distal IMU in ``channels`` has no
+    physics model: NaN there.
     """
     p = _arr(pred, "pred")
     if p.ndim != 3:
         raise DataError(f"expected (N, T, J) torques, got shape {p.shape}")
-    return _fit(p, _design(x, duration))
+    idx = _physics_index(channels)
+    if len(idx) == p.shape[2]:
+        return _fit(p, _design(x, duration, channels))
+    out, theta = np.full(p.shape[2], np.nan), np.full((p.shape[2], len(REGRESSOR_NAMES)), np.nan)
+    if idx:
+        out[idx], theta[idx] = _fit(p[..., idx], _design(x, duration, channels))
+    return out, theta
 
 
-def pce(pred, x, duration) -> np.ndarray:
+def pce(pred, x, duration, channels: Sequence[str] | None = None) -> np.ndarray:
     """Physical-consistency error per joint (J,), N·m/kg (module docstring)."""
-    return pce_fit(pred, x, duration)[0]
+    return pce_fit(pred, x, duration, channels)[0]
 
 
-def evaluate(pred, target, x=None, duration=None) -> dict:
+def evaluate(pred, target, x=None, duration=None, channels: Sequence[str] | None = None) -> dict:
     """All metrics, per joint: ``{"joints": [...], metric: [J floats], ...}`` (JSON-ready).
 
     Keys: r2, rmse, nrmse, pcc, peak_error_mean, peak_error_max, and with ``x`` and ``duration``
-    also pce and pce_target. Values are lists in the order of ``joints``.
+    also pce and pce_target. Values are lists in the order of ``joints``. ``channels``: x's sensor
+    set (default the 24 channels); a joint without its distal IMU gets pce None (no physics model)
+    and the key ``pce_joints`` lists the joints that have one.
     """
     _pair(pred, target, ndim=3)
     pe_mean, pe_max = peak_error(pred, target)
@@ -168,9 +190,20 @@ def evaluate(pred, target, x=None, duration=None) -> dict:
     if (x is None) != (duration is None):
         raise DataError("PCE needs both x and duration (or neither)")
     if x is not None:
-        Phi = _design(x, duration)  # model-independent: built once, used for every prediction
-        res["pce"] = _fit(_arr(pred, "pred"), Phi)[0]
-        res["pce_target"] = _fit(_arr(target, "target"), Phi)[0]
+        idx = _physics_index(channels)
+        Phi = _design(x, duration, channels)  # model-independent: built once, used for every prediction
+        if len(idx) == len(JOINTS):
+            res["pce"] = _fit(_arr(pred, "pred"), Phi)[0]
+            res["pce_target"] = _fit(_arr(target, "target"), Phi)[0]
+        else:  # a sensor subset: PCE only where the distal IMU is present
+            for key, a in (("pce", pred), ("pce_target", target)):
+                v = np.full(len(JOINTS), np.nan)
+                if idx:
+                    v[idx] = _fit(_arr(a, key)[..., idx], Phi)[0]
+                res[key] = v
+            out = {k: (v if k == "joints" else [None if e != e else float(e) for e in v]) for k, v in res.items()}
+            out["pce_joints"] = [JOINTS[i] for i in idx]
+            return out
     return {k: (v if k == "joints" else [float(e) for e in v]) for k, v in res.items()}
 
 

@@ -48,7 +48,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import NamedTuple
+from typing import NamedTuple, Sequence
 
 import numpy as np
 import torch
@@ -58,6 +58,7 @@ from torch.nn import functional as F
 
 from pdckd.errors import DataError
 from pdckd.schema import (
+    CHANNELS,
     JOINT_DISTAL_SEGMENT,
     JOINTS,
     N_CHANNELS,
@@ -65,6 +66,8 @@ from pdckd.schema import (
     acc_slice,
     gyro_slice,
 )
+
+from pdckd.sensors import physics_joints, segments_of
 
 from .device import full_precision
 
@@ -152,9 +155,9 @@ def gravity_direction(acc: torch.Tensor, window: int = GRAVITY_WINDOW, order: in
     return -f_lp / f_lp.norm(dim=-1, keepdim=True).clamp_min(ACC_NORM_FLOOR)
 
 
-def _check_inputs(x: torch.Tensor, duration: torch.Tensor) -> torch.Tensor:
-    if x.ndim != 3 or x.shape[-1] != N_CHANNELS:
-        raise DataError(f"IMU input must be (B, T, {N_CHANNELS}) raw units, got {tuple(x.shape)}")
+def _check_inputs(x: torch.Tensor, duration: torch.Tensor, n_channels: int = N_CHANNELS) -> torch.Tensor:
+    if x.ndim != 3 or x.shape[-1] != n_channels:
+        raise DataError(f"IMU input must be (B, T, {n_channels}) raw units, got {tuple(x.shape)}")
     if not torch.isfinite(x).all():
         raise DataError("IMU input contains NaN/inf")
     duration = torch.as_tensor(duration, device=x.device).reshape(-1)
@@ -165,23 +168,34 @@ def _check_inputs(x: torch.Tensor, duration: torch.Tensor) -> torch.Tensor:
     return duration
 
 
-def joint_kinematics(x: torch.Tensor, duration: torch.Tensor, window: int = SG_WINDOW, order: int = SG_ORDER
-                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """ω_f, ω̇_f, ĝ of each joint's distal-segment IMU, each (B, T, J, 3), computed in float64.
+def joint_kinematics(x: torch.Tensor, duration: torch.Tensor, window: int = SG_WINDOW, order: int = SG_ORDER,
+                     channels: Sequence[str] = CHANNELS) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """ω_f, ω̇_f, ĝ of each joint's distal-segment IMU, each (B, T, J', 3), computed in float64.
 
-    ``x`` (B, T, 24) raw units; ``duration`` (B,) s of each cycle.
+    ``x`` (B, T, C) raw units in the order of ``channels`` (schema.CHANNELS by default, or a sensor
+    subset: pdckd.sensors); ``duration`` (B,) s of each cycle. J' = the joints whose distal IMU is
+    among ``channels`` (:func:`pdckd.sensors.physics_joints`), in JOINTS order: all three for 24 channels.
     """
-    duration = _check_inputs(x, duration)
+    channels = tuple(channels)
+    duration = _check_inputs(x, duration, len(channels))
     x = x.double()
     dt = duration.double() / (x.shape[1] - 1)  # (B,) s per resampled step
     w, wd, g = [], [], []
-    for joint in JOINTS:
+    full = channels == CHANNELS
+    for joint in physics_joints(segments_of(channels)):
         seg = JOINT_DISTAL_SEGMENT[joint]
-        wf, wdot = smooth_and_differentiate(x[..., gyro_slice(seg)], dt, window, order)
+        gs = gyro_slice(seg) if full else _slice_in(channels, f"{seg}_gyro_x")
+        acs = acc_slice(seg) if full else _slice_in(channels, f"{seg}_acc_x")
+        wf, wdot = smooth_and_differentiate(x[..., gs], dt, window, order)
         w.append(wf)
         wd.append(wdot)
-        g.append(gravity_direction(x[..., acc_slice(seg)]))
+        g.append(gravity_direction(x[..., acs]))
     return torch.stack(w, 2), torch.stack(wd, 2), torch.stack(g, 2)
+
+
+def _slice_in(channels: tuple[str, ...], first: str) -> slice:
+    i = channels.index(first)
+    return slice(i, i + 3)
 
 
 def newton_euler_regressors(omega: torch.Tensor, omega_dot: torch.Tensor, g_hat: torch.Tensor,
@@ -235,11 +249,21 @@ def physics_loss(tau_s: torch.Tensor, tau_dyn: torch.Tensor) -> torch.Tensor:
 
 
 class PhysicsModel(nn.Module):
-    """Learnable Newton–Euler operator: ``forward(x_raw (B,T,24), duration (B,)) -> τ_dyn (B,T,J)``."""
+    """Learnable Newton–Euler operator: ``forward(x_raw (B,T,C), duration (B,)) -> τ_dyn (B,T,J')``.
 
-    def __init__(self, robust: bool = True, cfg: PhysicsConfig = PhysicsConfig()):
+    ``channels``: the input's sensor set (schema.CHANNELS by default). A joint whose distal segment's
+    IMU is absent (the ankle without a foot IMU) has no physics term: τ_dyn has only the J' joints of
+    :attr:`joints`, and :meth:`physics_loss` compares the student's torque on those joints alone. The
+    parameters keep all three joints' shapes (an absent joint's stay at their initial values).
+    """
+
+    def __init__(self, robust: bool = True, cfg: PhysicsConfig = PhysicsConfig(), channels: Sequence[str] = CHANNELS):
         super().__init__()
         self.robust, self.cfg = bool(robust), cfg
+        self.channels = tuple(channels)
+        self.joints = physics_joints(segments_of(self.channels))  # joints with a physics term
+        self._jidx = [JOINTS.index(j) for j in self.joints]
+        self._all = self.joints == tuple(JOINTS)
         J = len(JOINTS)
         if self.robust:
             # Cholesky factor: softplus diagonal (J, 3) and the 3 strictly-lower entries (J, 3)
@@ -277,17 +301,20 @@ class PhysicsModel(nn.Module):
             return self._forward(x_raw, duration)
 
     def _forward(self, x_raw: torch.Tensor, duration: torch.Tensor) -> torch.Tensor:
-        w, wd, g_hat = joint_kinematics(x_raw, duration, self.cfg.window, self.cfg.order)  # (B, T, J, 3)
-        I = self.inertia().to(w.device)  # (J, 3, 3)
+        w, wd, g_hat = joint_kinematics(x_raw, duration, self.cfg.window, self.cfg.order,
+                                        self.channels)  # (B, T, J', 3)
+        I, gc, sign = self.inertia().to(w.device), self.g.to(w.device), self.sign.to(w.device)  # (J, 3, 3), (J, 3), (J,)
+        if not self._all:
+            I, gc, sign = I[self._jidx], gc[self._jidx], sign[self._jidx]
         Iw = torch.einsum("jpq,btjq->btjp", I, w)
-        tau_vec = torch.einsum("jpq,btjq->btjp", I, wd) + torch.cross(w, Iw, dim=-1)  # (B, T, J, 3)
-        grav = (g_hat * self.g.to(w.device)).sum(-1)  # (B, T, J)
-        tau = self.sign.to(w.device) * (tau_vec[..., SAGITTAL_AXIS] + grav)
-        return tau.to(x_raw.dtype)  # (B, T, J) N·m/kg
+        tau_vec = torch.einsum("jpq,btjq->btjp", I, wd) + torch.cross(w, Iw, dim=-1)  # (B, T, J', 3)
+        grav = (g_hat * gc).sum(-1)  # (B, T, J')
+        tau = sign * (tau_vec[..., SAGITTAL_AXIS] + grav)
+        return tau.to(x_raw.dtype)  # (B, T, J') N·m/kg
 
     def physics_loss(self, tau_s: torch.Tensor, tau_dyn: torch.Tensor) -> torch.Tensor:
-        """See :func:`physics_loss` (eq. 9 / A3)."""
-        return physics_loss(tau_s, tau_dyn)
+        """See :func:`physics_loss` (eq. 9 / A3); ``tau_s`` (B, T, J) is restricted to :attr:`joints`."""
+        return physics_loss(tau_s if self._all else tau_s[..., self._jidx], tau_dyn)
 
     @torch.no_grad()
     def state(self) -> dict:
@@ -304,6 +331,7 @@ class PhysicsModel(nn.Module):
             "g": self.g.detach().cpu().clone(),
             "sign": self.sign.detach().cpu().clone(),
             "joints": list(JOINTS),
+            **({} if self._all else {"physics_joints": list(self.joints), "channels": list(self.channels)}),
             "axis": SAGITTAL_AXIS,
             "window": self.cfg.window, "order": self.cfg.order,
             "inertia_scale": self.cfg.inertia_scale, "eps": self.cfg.eps,

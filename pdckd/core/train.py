@@ -25,6 +25,7 @@ import logging
 import math
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
@@ -38,7 +39,7 @@ from pdckd.data.fingerprint import data_fingerprint
 from pdckd.errors import CheckpointError, TrainingError
 from pdckd.io import atomic_torch_save, atomic_write_json
 from pdckd.paths import SHIPPED_MODELS
-from pdckd.schema import CHANNELS
+from pdckd.schema import CHANNELS, JOINT_DISTAL_SEGMENT, JOINTS
 
 from . import distributed as dist
 from . import losses as L
@@ -62,12 +63,12 @@ log = logging.getLogger(__name__)
 
 
 
-def normalization_stats(x: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-channel mean/std over cycles and time of the training split only."""
+def normalization_stats(x: np.ndarray, channels: tuple[str, ...] = CHANNELS) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel mean/std over cycles and time of the training split only; ``channels`` names x's columns."""
     flat = x.reshape(-1, x.shape[-1]).astype(np.float64)  # (N*T, C)
     mean, std = flat.mean(0), flat.std(0)
     if (std < 1e-8).any():
-        dead = [CHANNELS[i] for i in np.flatnonzero(std < 1e-8)]
+        dead = [channels[i] for i in np.flatnonzero(std < 1e-8)]
         raise ValueError(f"training data has constant channels {dead}: cannot normalise")
     return torch.tensor(mean, dtype=torch.float32), torch.tensor(std, dtype=torch.float32)
 
@@ -218,19 +219,23 @@ def _augmented(x: torch.Tensor, cfg: TrainConfig, g: torch.Generator) -> torch.T
 
 
 def _val_record(model: nn.Module, x: torch.Tensor, y: torch.Tensor, d: torch.Tensor,
-                x_host: torch.Tensor | None = None) -> dict:
+                x_host: torch.Tensor | None = None, channels: tuple[str, ...] = CHANNELS) -> dict:
     """Validation metrics (float64, numpy). ``x`` may be on the training device; ``y``, ``d`` and
     ``x_host`` (the same cycles on the CPU, for PCE; default ``x``) are CPU tensors."""
     pred = predict(model, x).numpy()
-    m = evaluate(pred, y.numpy(), x=(x if x_host is None else x_host).numpy(), duration=d.numpy())
+    m = evaluate(pred, y.numpy(), x=(x if x_host is None else x_host).numpy(), duration=d.numpy(),
+                 channels=None if channels == CHANNELS else channels)
     return {"val": {"r2": m["r2"], "rmse": m["rmse"], "pce": m["pce"]}}
 
 
-def _load_teacher(path: Path, key: str, fp: str) -> tuple[Teacher | None, str]:
-    """(teacher, why) — the teacher at ``path`` if it was trained under ``key`` on data ``fp``."""
+def _load_teacher(path: Path, key: str, fp: str, channels: tuple[str, ...] = CHANNELS) -> tuple[Teacher | None, str]:
+    """(teacher, why) — the teacher at ``path`` if it was trained under ``key`` on data ``fp`` with
+    input ``channels`` (a teacher of another sensor set is never reused)."""
     if not path.exists():
         return None, f"{path}: no such file"
     ck = read_checkpoint(path, expect_format=TEACHER_FORMAT)
+    if tuple(ck.get("channels", ())) != tuple(channels):
+        return None, f"{path}: trained on {len(ck.get('channels', ()))} channels, this run has {len(channels)}"
     if ck.get("teacher_key") != key:  # checked before building: another version's teacher is skipped, not fatal
         return None, f"{path}: trained under teacher key {ck.get('teacher_key')}, this run needs {key}"
     if ck.get("data") != fp:
@@ -259,7 +264,7 @@ def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = 
     key, fp = cfg.teacher_key(), fp or data_fingerprint(data)
     why = []
     for cand in (out / "teacher.pt", SHIPPED_MODELS / f"teacher_{cfg.teacher_preset}.pt"):
-        t, reason = _load_teacher(cand, key, fp)
+        t, reason = _load_teacher(cand, key, fp, data.channels)
         if t is not None:
             log.info("reusing teacher: %s", reason)
             return t.to(device), {"reused": str(cand), "train_seconds": 0.0, "reason": reason}
@@ -267,8 +272,11 @@ def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = 
     log.info("training the teacher: %s", "; ".join(why))
     torch.manual_seed(cfg.seed)
     tr, va = data.select("train"), data.select("val")
-    teacher = Teacher(TEACHER_PRESETS[cfg.teacher_preset])
-    teacher.set_normalization(*normalization_stats(tr.x))
+    tcfg = TEACHER_PRESETS[cfg.teacher_preset]
+    if data.channels != CHANNELS:  # a sensor subset (pdckd.sensors): the same architecture on fewer inputs
+        tcfg = replace(tcfg, n_channels=len(data.channels))
+    teacher = Teacher(tcfg)
+    teacher.set_normalization(*normalization_stats(tr.x, data.channels))
     teacher = teacher.to(device)
     net = _sync_batchnorm(teacher, device)
     xt, yt = torch.from_numpy(tr.x).to(device), torch.from_numpy(tr.y).to(device)  # once per run, not per batch
@@ -277,18 +285,20 @@ def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = 
     t0 = time.perf_counter()
     hist = _fit("teacher", {"teacher": net}, cfg.teacher_epochs, len(tr), cfg,
                 lambda idx, g, sel: {"data": L.data_loss(net(_augmented(xt[idx], cfg, g)[sel]), yt[idx][sel])},
-                lambda: _val_record(net, xv, yv, dv, xv_host), out / "teacher_state.pt", progress, device)
+                lambda: _val_record(net, xv, yv, dv, xv_host, data.channels), out / "teacher_state.pt", progress, device)
     secs = time.perf_counter() - t0
     if net is not teacher:  # plain BatchNorm modules again, with the trained weights and running statistics
         teacher.load_state_dict(net.state_dict())
     if dist.is_main():
-        _save_teacher(out, teacher, key, fp, hist, secs)
+        _save_teacher(out, teacher, key, fp, hist, secs, data.channels)
     dist.barrier()
     return teacher.eval(), {"reused": None, "train_seconds": secs, "reason": "; ".join(why)}
 
 
-def _save_teacher(out: Path, teacher: Teacher, key: str, fp: str, hist: list[dict], secs: float) -> None:
-    save_teacher(out / "teacher.pt", teacher, teacher_key=key, data=fp, history=hist, train_seconds=secs)
+def _save_teacher(out: Path, teacher: Teacher, key: str, fp: str, hist: list[dict], secs: float,
+                  channels: tuple[str, ...] = CHANNELS) -> None:
+    save_teacher(out / "teacher.pt", teacher, teacher_key=key, data=fp, history=hist, train_seconds=secs,
+                 channels=channels)
     (out / "teacher_state.pt").unlink(missing_ok=True)
 
 
@@ -304,10 +314,12 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
     xv_host, yv, dv = (torch.from_numpy(a) for a in (va.x, va.y, va.duration))
     xv = xv_host.to(device)
     teacher = teacher.to(device)
-    student = Student(cfg.student)
-    student.set_normalization(*normalization_stats(tr.x))
+    full = data.channels == CHANNELS
+    student = Student(cfg.student if full else replace(cfg.student, n_channels=len(data.channels)))
+    student.set_normalization(*normalization_stats(tr.x, data.channels))
     student = student.to(device)
-    physics = PhysicsModel(robust=cfg.physics == "robust").to(device)
+    physics = (PhysicsModel(robust=cfg.physics == "robust") if full else
+               PhysicsModel(robust=cfg.physics == "robust", channels=data.channels)).to(device)
     modules: dict[str, nn.Module] = {"student": student, "physics": physics}
     timing: dict[str, float] = {}
     labels_only = cfg.baseline == "larger" or cfg.variant == "M0"
@@ -356,7 +368,8 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
 
     t0 = time.perf_counter()
     hist = _fit("student", modules, cfg.student_epochs, len(tr), cfg, step,
-                lambda: _val_record(student, xv, yv, dv, xv_host), out / "student_state.pt", progress, device)
+                lambda: _val_record(student, xv, yv, dv, xv_host, data.channels), out / "student_state.pt", progress,
+                device)
     timing["train_seconds"] = time.perf_counter() - t0
     return student.eval(), physics.eval(), {"history": hist, "timing": timing}
 
@@ -386,7 +399,8 @@ def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc
     res, by_cond = {}, {}
     for name, model in (("student", student), ("teacher", teacher)):
         pred = predict(model, xte).numpy()
-        res[name] = evaluate(pred, yte, x=te.x, duration=te.duration)
+        res[name] = evaluate(pred, yte, x=te.x, duration=te.duration,
+                             channels=None if data.channels == CHANNELS else data.channels)
         if any(getattr(te, c) is not None for c in CONDITIONS) and len(te):
             by_cond[name] = by_condition(pred, yte, te)  # R² per speed bin / incline / step height
     metrics = {"config": cfg.to_dict(), "run_key": cfg.run_key(), "data": data_desc or {},
@@ -397,9 +411,14 @@ def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc
                "runtime": {"device": str(device), "amp": bool(amp), "world_size": dist.world_size()}}
     if by_cond:
         metrics["by_condition"] = by_cond
+    if data.channels != CHANNELS:  # a sensor subset: which IMUs, and which joints had a physics term
+        metrics["sensors"] = {"sensors": list(data.sensors), "channels": list(data.channels),
+                              "physics_joints": list(physics.joints),
+                              "no_physics_term": {j: f"no {JOINT_DISTAL_SEGMENT[j]} IMU" for j in JOINTS
+                                                  if j not in physics.joints}}
     if dist.is_main():
         save_student(out / "student.pt", student, physics=physics.state(), metrics=metrics,
-                     train={"config": cfg.to_dict(), "data": data_desc or {}})
+                     train={"config": cfg.to_dict(), "data": data_desc or {}}, channels=data.channels)
         atomic_write_json(out / "metrics.json", metrics)
         (out / "student_state.pt").unlink(missing_ok=True)
     dist.barrier()

@@ -11,12 +11,30 @@ from pdckd.errors import DataError
 from .dataset import GaitCycles
 
 
-def load_cycles(spec: str, *, size: str = "default", seed: int = 0) -> tuple[GaitCycles, dict]:
+def load_cycles(spec: str, *, size: str = "default", seed: int = 0, sensors=None) -> tuple[GaitCycles, dict]:
     """Returns (cycles, description). ``spec`` is ``synthetic``, a ``.npz`` path or a Camargo folder.
 
     For synthetic data the description carries the machine-independent ``fingerprint`` of the
     config (:mod:`pdckd.data.fingerprint`); loaded data are fingerprinted by their rounded values.
+    ``sensors`` (names or ``"pelvis,thigh,shank"``; None: as loaded) restricts the cycles to a sensor
+    subset (:meth:`GaitCycles.with_sensors`); the description and the fingerprint then say which.
+
+    Raises:
+        DataError: unreadable data, or a sensor the data do not have.
     """
+    cycles, desc = _load_cycles(spec, size=size, seed=seed)
+    if sensors is None:
+        return cycles, desc
+    sub = cycles.with_sensors(sensors)
+    if sub.channels == cycles.channels:
+        return cycles, desc
+    desc = {**desc, "sensors": list(sub.sensors)}
+    if desc.get("fingerprint"):  # the synthetic set's identity, narrowed to these sensors
+        desc["fingerprint"] = f"{desc['fingerprint']}+{','.join(sub.sensors)}"
+    return sub, desc
+
+
+def _load_cycles(spec: str, *, size: str, seed: int) -> tuple[GaitCycles, dict]:
     if spec == "synthetic":
         from .cache import load_default
         from .fingerprint import synthetic_fingerprint
