@@ -2,7 +2,8 @@
 
     pdckd-report --preset {quick,default,paper} --seeds N --out DIR [--workers N] [--threads T]
                  [--data synthetic|CYCLES.npz|CAMARGO_DIR] [--student-epochs E] [--teacher-epochs E]
-                 [--bench auto|full|quick|tiny|off] [--no-progress]
+                 [--bench auto|full|quick|tiny|off] [--sensors pelvis,thigh,shank] [--test-data B.npz]
+                 [--no-progress]
 
 Runs (pdckd.report.protocol; run by pdckd.report.jobs): one teacher per seed, then seven student
 configurations per seed (M0–M3, M3 with naïve physics, Larger Student, FitNets), in parallel
@@ -136,11 +137,14 @@ def _student_params(specs: list[RunSpec]) -> dict[str, int]:
 def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 1, threads: int | None = None,
              data: str = "synthetic", student_epochs: int | None = None, teacher_epochs: int | None = None,
              bench: str = "auto", progress: bool = True, echo: Callable[[str], None] = print,
-             sizes: tuple[int, ...] = (), teacher_preset: str | None = None) -> dict:
+             sizes: tuple[int, ...] = (), teacher_preset: str | None = None, sensors: str | None = None,
+             test_data: str | None = None) -> dict:
     """Plan, run what is not cached, and write DIR/report.md, DIR/report.json, DIR/figures/*.png.
 
     ``sizes``: extra student sizes for the table "KD gain vs student size" (M0 and M3 at each);
-    ``teacher_preset``: teacher architecture instead of the preset's (e.g. ``large``)."""
+    ``teacher_preset``: teacher architecture instead of the preset's (e.g. ``large``);
+    ``sensors``: train every run on this sensor subset (``"pelvis,thigh,shank"``; pdckd.sensors);
+    ``test_data``: also score every model on this other dataset, per activity (pdckd.report.external)."""
     from tqdm.auto import tqdm
 
     from pdckd.data.source import load_cycles
@@ -172,7 +176,12 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
             raise ReportError(str(e)) from e
     specs = protocol(preset, seed_list, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
                         sizes=tuple(sizes), teacher_preset=teacher_preset)
-    cycles, desc = load_cycles(data, size=specs[0].cfg.data_size)
+    cycles, desc = load_cycles(data, size=specs[0].cfg.data_size, sensors=sensors)
+    ext = None
+    if test_data is not None:  # loaded before any training: a bad file or a missing sensor fails now
+        from .external import load_external
+
+        ext, ext_desc = load_external(test_data, cycles)
     data_path, fp = stage_data(cycles, out, desc)
     teacher_cfg = {s: next(sp.cfg for sp in specs if sp.seed == s) for s in seed_list}
     for sp in specs:  # the sharing of teachers rests on this: say so loudly if config.py ever changes it
@@ -229,6 +238,10 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
          "costs": costs}
     R["params"] = {**_student_params(specs),
                    "teacher": next((t["params"] for t in R["teachers"].values() if t.get("status") == "ok"), None)}
+    if ext is not None:
+        from .external import evaluate_external
+
+        R["external"] = evaluate_external(out, specs, ext, ext_desc)
     R["wall_seconds"] = time.perf_counter() - t_start
     R["jobs_run_now"] = sorted(outcomes)
     md = build_report(R, out, cycles.select("test"))
@@ -341,6 +354,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also train M0 and M3 at these student sizes (e.g. 16 32 64 128) for the table "
                         "'KD gain vs student size'")
     p.add_argument("--teacher-preset", default=None, help="teacher architecture instead of the preset's (e.g. large)")
+    p.add_argument("--sensors", default=None,
+                   help="train every run on these IMUs only, e.g. pelvis,thigh,shank (Dataset B has no foot IMU)")
+    p.add_argument("--test-data", default=None,
+                   help="also evaluate every model on this other dataset (a GaitCycles .npz such as pdckd-data import's, "
+                        "or a Camargo folder), per activity: the section 'Cross-dataset'")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -353,7 +371,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         res = generate(args.out, args.preset, args.seeds, workers=args.workers, threads=args.threads, data=args.data,
                        student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs, bench=args.bench,
-                       progress=not args.no_progress, sizes=tuple(args.sizes), teacher_preset=args.teacher_preset)
+                       progress=not args.no_progress, sizes=tuple(args.sizes), teacher_preset=args.teacher_preset,
+                       sensors=args.sensors, test_data=args.test_data)
     except (PdckdError, ValueError) as e:
         print(f"pdckd-report: error: {e}", file=sys.stderr)
         return 2

@@ -108,6 +108,15 @@ def build_report(R: dict, out: Path, test) -> str:
         titles["kd_size"] = f"{KD_SIZE_TITLE} — PDC-KD (M3) minus labels only (M0)"
     for key, title in titles.items():
         s += [f"## {title}", "", f"_{DIFFERENT_DATA}._", "", tables[key][1], "", _claims_for(C, title.split(" — ")[0]), ""]
+    if R.get("external"):
+        from .external import external_section
+
+        try:
+            sec = external_section(R["external"])
+        except Exception as e:  # reported in place, never silently dropped
+            log.exception("cross-dataset section failed")
+            sec = f"**Not built**: {type(e).__name__}: {e}"
+        s += ["## Cross-dataset — trained on one dataset, tested on another", "", sec, ""]
     s += ["## Figures", "", f"_{DIFFERENT_DATA}._", ""]
     fig_titles = {"fig7": "Fig. 7 — PCE during training", "fig8": "Fig. 8 — learned inertia (robust physics)",
                   "fig8_naive": "Fig. 8 (naïve physics) — learned inertia, unconstrained",
