@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pdckd.errors import PdckdError
-from pdckd.io import atomic_write_json, atomic_write_text
+from pdckd.io import atomic_savez, atomic_write_json, atomic_write_text
 from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS, SAMPLE_RATE_HZ, TORQUE_UNITS
 
 
@@ -107,6 +107,7 @@ def report_json(report) -> dict:
         "source": report.source, "root": report.root, "n_kept": report.n_kept, "n_dropped": report.n_dropped,
         "dropped_by_reason": report.dropped_by_reason(), "splits": {k: list(v) for k, v in report.splits.items()},
         "sign_checks": report.sign_checks, "ignored": list(report.ignored), "unconfirmed": list(report.unconfirmed),
+        "imu_only_cycles": report.n_imu_only,
         "trials": [{"trial": t.trial, "subject": t.subject, "files": list(t.files), "heel_strikes": t.heel_strikes,
                     "kept": t.kept, "dropped": {f"{g}:{r}": n for (g, r), n in t.dropped.items()},
                     "acc_units": t.acc_units, "gyro_units": t.gyro_units, "calibration_deg": t.calibration_deg}
@@ -133,10 +134,15 @@ def import_main(argv: list[str]) -> int:
         rep = args.out.with_suffix(".report.json")
         atomic_write_json(rep, report_json(report))  # the report first: a .npz never exists without its report
         cycles.save(args.out)
+        only = report.imu_only_cycles()
+        if only:  # moments NaN but a clean IMU (Dataset B's broken plates): kept for an unlabelled pool
+            atomic_savez(args.out.with_suffix(".imu_only.npz"), **only, channels=np.array(cycles.channels))
     except (PdckdError, OSError) as e:
         print(f"pdckd-data import: error: {e}", file=sys.stderr)
         return 1
     print(report.summary())
+    if report.n_imu_only:
+        print(f"wrote {args.out.with_suffix('.imu_only.npz')} ({report.n_imu_only} IMU-only cycles: moments NaN)")
     for t in report.trials:
         drops = ", ".join(f"{r} {n}" for (_, r), n in t.dropped.items()) or "none"
         print(f"  {t.trial}: kept {sum(t.kept.values())}, dropped {sum(t.dropped.values())} ({drops})")

@@ -48,11 +48,20 @@ x, y, z. Sensor axes are passed through unchanged: the contract says "each IMU's
 report says which gyro axis carries most of the variance per segment (in gait that is the sagittal
 axis), because the physics loss assumes ``schema.SAGITTAL_AXIS`` (z) and real sensors may differ.
 
-Units: accelerometers are classified per sensor from the median of |acc| over the trial (about 1
-in g, about 9.81 in m/s^2; anything else is an error), gyroscopes per trial from the 99th
-percentile of |omega| over all four sensors (1-25 -> rad/s; 60-1500 -> deg/s; anything else is
-ambiguous and an error). Both can be forced with ``acc_units=`` / ``gyro_units=``. Output is m/s^2
-and rad/s.
+Units: the release stores accelerometers in g and gyroscopes in rad/s, and the shipped map states
+so: nothing is guessed, but the data are still checked (a trial whose still sensors read 9.8 "g" is
+refused, naming its columns). With units "auto" (a map saying so, or ``acc_units=``/``gyro_units=``
+"auto" on such a map), accelerometers are classified per sensor from the median |acc| over its
+quasi-static samples (the fifth with the lowest |gyro|: a still sensor reads exactly |g|, so this
+holds for walking-only trials, where a foot's whole-trial median is 1.5-2 g): about 1 in g, about
+9.81 in m/s^2, anything else an error; gyroscopes per trial from the 99th percentile of |omega| of
+the most active sensor (1-25 -> rad/s; 60-1500 -> deg/s; anything else is ambiguous and an error).
+Either can be forced with ``acc_units=`` / ``gyro_units=``. Output is m/s^2 and rad/s.
+
+Conditions: ``conditions/<trial>`` holds the ``labels`` table for levelground/ramp/stair but a
+``speed`` table (Header, Speed) for the treadmill; treadmill cycles take their activity from the
+folder, so that file is not read. ``SubjectInfo.mat`` is the MATLAB table ``data`` (Subject,
+Weight, Height).
 
 Moment signs (see ``CAMARGO_MOMENT_SIGNS``; pdckd's convention, ``pdckd.schema``: internal moment,
 extensor / plantarflexor positive). OpenSim's inverse dynamics reports, for each coordinate q, the

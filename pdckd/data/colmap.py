@@ -9,8 +9,12 @@ are in ``pdckd/data/maps/``: ``camargo2021.toml`` (the built-in Camargo loader r
 signs and sources from it) and ``scherpereel2023.toml`` (Dataset B). Parsed with the standard
 library's ``tomllib`` (Python >= 3.11; ``tomli`` on 3.10).
 
-Schema (every key is checked; an unknown key, a channel name that is not one of pdckd's 24, a
-missing entry or a bad value is a ``DataError`` naming the map file and the key)::
+Sensor sets: ``[map] sensors`` names the IMUs the recordings have (pdckd.sensors; default all four).
+``[channels]`` then lists exactly those sensors' six channels each, and the cycles carry that channel
+list (``GaitCycles.channels``): Dataset B's map has no foot IMU, so its cycles have 18 channels.
+
+Schema (every key is checked; an unknown key, a channel name that is not one of pdckd's 24 or not
+of the map's sensors, a missing entry or a bad value is a ``DataError`` naming the map file and the key)::
 
     [map]
     name = "mylab"
@@ -47,6 +51,9 @@ missing entry or a bad value is a ``DataError`` naming the map file and the key)
     source = "phase"                #   a 0..100 % gait-phase column: table, column
     source = "force"                #   a vertical force: table, column, threshold_n (rising crossing)
     source = "detector"             #   pdckd.runtime's detector on a gyro channel (default shank_gyro_z)
+    fallback = "detector"           # force only: strides where the force is NaN (a broken plate) are cut
+                                    # by the detector on `channel`; their moments are NaN: IMU-only cycles
+    column = "-FZ"                  # phase/force: a leading "-" negates the column
 
     [mass]                          # kg; values inline and/or a table
     values = { AB01 = 78.9 }

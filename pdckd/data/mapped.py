@@ -7,8 +7,10 @@ and ``pdckd-data import MAP ROOT`` (layout ``pattern``) both read each trial thr
 1. reads the map's tables (:func:`pdckd.data.tables.read_table`: CSV, MATLAB table, OpenSim .sto/.mot);
 2. checks every time column (finite, increasing, in seconds), the IMU rate and that the tables
    share one time base;
-3. maps the 24 channels (column, sign) and converts units (detected or given, and checked against
-   the data either way: a "g" accelerometer that reads 9.8 is an error naming its columns);
+3. maps the map's channels (the 24 of four IMUs, or its sensor set's: ``[map] sensors``; column,
+   sign) and converts units (detected or given, and checked against the data either way, on each
+   sensor's quasi-static samples, :func:`quasi_static_acc`: a "g" accelerometer that reads 9.8 when
+   still is an error naming its columns);
 4. optionally applies a sensor-to-segment :class:`pdckd.runtime.calibration.Calibration` fitted on
    the trial's own standing + walking windows (map section ``[calibration]``);
 5. maps the three moments (column, sign, per kg or divided by the subject's mass);
@@ -18,7 +20,9 @@ and ``pdckd-data import MAP ROOT`` (layout ``pattern``) both read each trial thr
    through the table's own samples), and counts every cycle it does not keep under the first failed
    check of ``DROP_REASONS``: ``duration``, ``phase_invalid`` (the heel-strike source is not clean
    over the cycle: a broken phase ramp, NaN force), ``label_mixed``, ``label_excluded``,
-   ``out_of_range``, ``imu_nan``, ``moment_nan``.
+   ``out_of_range``, ``imu_nan``, ``moment_nan``. A ``moment_nan`` cycle whose IMU is clean (off the
+   force plates; Dataset B's broken right plate, whose strides the map's ``fallback = "detector"``
+   cuts) is kept apart as an IMU-only cycle (:meth:`LoadReport.imu_only_cycles`).
 
 Per subject, the level-ground/treadmill mean moment curves are checked against walking physiology
 (:func:`check_signs`: one wrong sign inverts a training target). Splits are by subject, 7:2:1,
