@@ -119,6 +119,14 @@ def test_dataset_b_layout_imports_on_three_imus_with_per_kg_moments(tmp_path):
     assert only["x"].shape == (report.n_imu_only, 101, 18) and set(only["subject"].tolist()) == {7}
     assert not (cycles.subject == 7).any()
     assert report.sign_checks["AB06"] == "passed"
+    # pdckd-data import keeps them beside the cycles, with their channels
+    from pdckd.cli.data import main as data_main
+    from pdckd.data.dataset import GaitCycles
+
+    assert data_main(["import", "scherpereel2023", str(tmp_path), "--out", str(tmp_path / "B.npz"), "--quiet"]) == 0
+    assert GaitCycles.load(tmp_path / "B.npz").channels == want_ch
+    with np.load(tmp_path / "B.imu_only.npz") as z:
+        assert z["x"].shape == only["x"].shape and tuple(z["channels"].tolist()) == want_ch
 
 
 def test_sensor_set_in_a_map_is_checked():
