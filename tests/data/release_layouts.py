@@ -15,8 +15,9 @@ cycles with the generator's own truth.
 * :func:`write_dataset_b_trial` — Scherpereel et al. 2023 ProcessedData:
   ``ROOT/<subj>/<task>/<subj>_<task>_{imu_real,moment_filt,grf}.csv`` with a ``time`` column; seven
   real IMUs ``{RShank,RAThigh,RPThigh,LAThigh,LPThigh,LPelvis,RPelvis}_{ACCX..GYROZ}`` in m/s^2 and
-  deg/s and no foot IMU; moments already per kg; ``RForceY_Vertical`` in N; optionally a broken
-  right plate (force and right moments NaN for the whole trial).
+  deg/s and no foot IMU; the virtual IMUs ``<subj>_<task>_imu_sim.csv`` (``{Pelvis,LThigh,RThigh,
+  LShank,RShank,LFoot,RFoot}_V_{ACCX..GYROZ}``, with a foot); moments already per kg;
+  ``RForceY_Vertical`` in N; optionally a broken right plate (force and right moments NaN).
 
 ``walking_only=True`` starts every trial at the end of the generator's quiet standing, so no sample
 is truly still: the case that used to defeat unit detection.
@@ -113,6 +114,10 @@ def write_camargo_trial(root: Path, trial: dict, activity: str, subject: str = "
     return mdir
 
 
+#: the virtual IMUs of *_imu_sim.csv, in the file's column order (1-6 pelvis, ..., 37-42 right foot)
+DATASET_B_VIRTUAL = ("Pelvis_V", "LThigh_V", "RThigh_V", "LShank_V", "RShank_V", "LFoot_V", "RFoot_V")
+
+
 def write_dataset_b_trial(root: Path, trial: dict, activity: str, subject: str = "AB06",
                           broken_plate: bool = False) -> Path:
     """Write one generator trial in the Dataset B ProcessedData layout; returns the task folder.
@@ -138,6 +143,15 @@ def write_dataset_b_trial(root: Path, trial: dict, activity: str, subject: str =
                     v = np.roll(v, half)
                 cols[f"{imu}_{tag}{ax.upper()}"] = v * (180.0 / np.pi if kind == "gyro" else 1.0)  # m/s^2, deg/s
     pd.DataFrame(cols).to_csv(d / f"{subject}_{task}_imu_real.csv", index=False, float_format="%.17g")
+    virt = {"time": t}  # the simulated IMUs (with a foot): left sensors half a stride later
+    for imu in DATASET_B_VIRTUAL:
+        seg = imu[1:-2].lower() if imu[0] in "LR" else "pelvis"
+        for kind, tag in (("acc", "ACC"), ("gyro", "GYRO")):
+            for ax in "xyz":
+                v = trial["imu"][:, CHANNELS.index(f"{seg}_{kind}_{ax}")]
+                virt[f"{imu}_{tag}{ax.upper()}"] = (np.roll(v, half) if imu[0] == "L" else v) * (
+                    180.0 / np.pi if kind == "gyro" else 1.0)
+    pd.DataFrame(virt).to_csv(d / f"{subject}_{task}_imu_sim.csv", index=False, float_format="%.17g")
     mom = {"time": t}
     for j, (col, sign) in enumerate(OPENSIM.values()):
         v = trial["torque"][:, j] * sign  # already per kg, as released

@@ -147,3 +147,16 @@ def test_sensor_set_in_a_map_is_checked():
         parse_map({**raw, "channels": short}, "m.toml")
     with pytest.raises(DataError, match=r"\[calibration\].*needs all four IMUs"):
         parse_map({**raw, "calibration": {"standing": [0, 1], "walking": [1, 5]}}, "m.toml")
+
+
+def test_dataset_b_virtual_imus_give_all_24_channels(tmp_path):
+    """The virtual-IMU map (scherpereel2023_virtual) reads *_imu_sim.csv, which has a foot sensor."""
+    tr = generator_trial("treadmill")
+    write_dataset_b_trial(tmp_path, tr, "treadmill")
+    cycles, report = import_directory("scherpereel2023_virtual", tmp_path, progress=False)
+    assert cycles.channels == CHANNELS and {(t.acc_units, t.gyro_units) for t in report.trials} == {("m/s^2", "deg/s")}
+    want_x = resample_cycles(tr["t"], tr["imu"], tr["heel_strikes"])
+    assert len(cycles) == len(want_x)
+    assert np.abs(cycles.x - want_x).mean() / np.abs(want_x).mean() < 0.05
+    assert any(p.endswith("_imu_real.csv (matches no [files] template of scherpereel2023_virtual)")
+               for p in report.ignored)
