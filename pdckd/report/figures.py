@@ -36,6 +36,12 @@ def _save(fig, path: Path) -> None:
     _plt().close(fig)
 
 
+def _num(rows) -> np.ndarray:
+    """float array of metric values; None (a joint without its distal IMU has no PCE) -> NaN, which
+    matplotlib leaves out of the plot."""
+    return np.array(rows, dtype=object).astype(float)
+
+
 def fig7_pce_epochs(R: dict, path: Path) -> str:
     """Validation PCE per epoch and joint: M3 (solid) and M0 (dashed), mean and min–max over seeds."""
     if not any(r.get("history") for g in ("M3", "M0") for r in ok_runs(R, g).values()):
@@ -49,7 +55,7 @@ def fig7_pce_epochs(R: dict, path: Path) -> str:
         n = min(len(r["history"]) for r in runs)
         ep = np.arange(1, n + 1)
         for j, ax in enumerate(axes):
-            A = np.array([[h["val"]["pce"][j] for h in r["history"][:n]] for r in runs])  # (S, E)
+            A = _num([[h["val"]["pce"][j] for h in r["history"][:n]] for r in runs])  # (S, E); NaN: no physics model
             ax.plot(ep, A.mean(0), style, color=COLORS[group], marker="o" if n < 6 else None,
                     label=f"{group} (mean of {len(runs)} seeds)")
             if len(runs) > 1:
@@ -57,7 +63,7 @@ def fig7_pce_epochs(R: dict, path: Path) -> str:
     tgt = [r["test"]["student"]["pce_target"] for r in ok_runs(R, "M3").values()]
     for j, ax in enumerate(axes):
         if tgt:
-            ax.axhline(np.mean([t[j] for t in tgt]), color="k", ls=":", lw=1, label="labels' own PCE (test)")
+            ax.axhline(np.mean(_num([t[j] for t in tgt])), color="k", ls=":", lw=1, label="labels' own PCE (test)")
         ax.set_title(JOINTS[j])
         ax.set_xlabel("epoch")
         ax.grid(alpha=0.3)
@@ -166,7 +172,7 @@ def fig_noise(R: dict, path: Path) -> str:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
     for j, jn in enumerate(JOINTS):
         for ax, key in ((axes[0], "rmse"), (axes[1], "pce")):
-            A = np.array([[row[key][j] for row in r["extras"]["noise"]["rows"]] for r in runs])  # (S, σ)
+            A = _num([[row[key][j] for row in r["extras"]["noise"]["rows"]] for r in runs])  # (S, σ)
             line, = ax.plot(sig, A.mean(0), marker="o", label=jn)
             if len(runs) > 1:
                 ax.fill_between(sig, A.min(0), A.max(0), color=line.get_color(), alpha=0.15, lw=0)
