@@ -40,3 +40,27 @@ def test_test_data_must_have_the_training_sensors(tmp_path):
         load_external(str(tmp_path / "B.npz"), c)
     ext, _ = load_external(str(tmp_path / "B.npz"), c.with_sensors("thigh,shank"))
     assert ext.sensors == ("thigh", "shank") and np.array_equal(ext.x[0, 0], np.arange(6, 18, dtype=np.float32))
+
+
+@pytest.mark.slow
+def test_report_on_a_sensor_subset_with_external_test_data(tmp_path):
+    """pdckd-report --sensors pelvis,thigh,shank --test-data B.npz: every run trains on 18 channels,
+    the section 'Cross-dataset' is built and every table and figure renders (PCE gaps for the ankle)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "data"))
+    from release_layouts import generator_trial, write_dataset_b_trial
+
+    from pdckd.data.source import import_directory
+    from pdckd.report.cli import main
+
+    for i, a in enumerate(("treadmill", "stair_descent")):
+        write_dataset_b_trial(tmp_path / "tree", generator_trial(a, subject=i), a)
+    import_directory("scherpereel2023", tmp_path / "tree", progress=False)[0].save(tmp_path / "B.npz")
+    rc = main(["--preset", "quick", "--seeds", "1", "--student-epochs", "1", "--teacher-epochs", "1", "--bench", "off",
+               "--sensors", "pelvis,thigh,shank", "--test-data", str(tmp_path / "B.npz"), "--out", str(tmp_path / "rep"),
+               "--no-progress"])
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert rc == 0 and "## Cross-dataset" in md and "inputs 18 channels" in md
+    assert "Not drawn" not in md and "**Not built**" not in md
