@@ -41,8 +41,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="MatMul form of the GRU for the int8 model (default: the one the --quantize mode needs)")
     p.add_argument("--per-tensor", action="store_true",
                    help="one int8 scale per weight matrix instead of per output channel (smaller, less accurate)")
-    p.add_argument("--fp32-head", action="store_true",
-                   help="keep the folded 3 x H head in fp32 (int8 GRU only): ~1 KB more, measured ~3x less int8 error")
+    head = p.add_mutually_exclusive_group()
+    head.add_argument("--int8-head", action="store_true",
+                      help="quantise the folded 3 x H head too (~1 KB smaller; the head's rounding reaches the output "
+                           "directly: measured ~3x more int8 error)")
+    head.add_argument("--fp32-head", action="store_true", help="keep the head in fp32 (the default; accepted for old scripts)")
     p.add_argument("--data", default=None,
                    help="labelled cycles to verify on: 'synthetic' or a path (default: the data named in the checkpoint)")
     p.add_argument("--size", default=None, help="synthetic data size (default: the checkpoint's, else 'default')")
@@ -116,9 +119,9 @@ def main(argv: list[str] | None = None) -> int:
         else:
             print(f"pdckd-export: {type(e).__name__}: {e}", file=sys.stderr)
             mism = getattr(e, "mismatches", [])
-            if any(m.startswith("int8 ") for m in mism) and not args.fp32_head:
-                print("pdckd-export: hint: --fp32-head keeps the tiny head in fp32 (measured ~3x less int8 error); "
-                      "--quantize none ships fp32 only", file=sys.stderr)
+            if any(m.startswith("int8 ") for m in mism):
+                print("pdckd-export: hint: " + ("without --int8-head the tiny head stays fp32 (measured ~3x less int8 "
+                      "error); " if args.int8_head else "") + "--quantize none ships fp32 only", file=sys.stderr)
             if any("smaller than fp32" in m for m in mism) and args.quantize == "static":
                 print("pdckd-export: hint: static QDQ needs the unrolled GRU (onnxruntime's static quantiser does not "
                       "enter Scan bodies), whose graph outweighs its int8 weights; use --quantize dynamic", file=sys.stderr)
@@ -127,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         cfg = ExportConfig(
-            opset=args.opset, quantize=args.quantize, gru_form=args.gru_form, per_channel=not args.per_tensor, head_int8=not args.fp32_head,
+            opset=args.opset, quantize=args.quantize, gru_form=args.gru_form, per_channel=not args.per_tensor, head_int8=args.int8_head,
             budget=Budget(args.max_abs, args.int8_rmse_rel, args.int8_r2_drop, args.min_compression),
             reference_cycles=args.reference_cycles, max_val_cycles=args.max_val_cycles,
             latency_runs=args.latency_runs, threads=args.threads, default_variant=args.default_variant,
