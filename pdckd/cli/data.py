@@ -105,10 +105,11 @@ def report_json(report) -> dict:
     """The import report as JSON: per trial the files read, cycles kept and dropped (with reasons)."""
     return {
         "source": report.source, "root": report.root, "n_kept": report.n_kept, "n_dropped": report.n_dropped,
+        "n_pooled": report.n_pooled,
         "dropped_by_reason": report.dropped_by_reason(), "splits": {k: list(v) for k, v in report.splits.items()},
         "sign_checks": report.sign_checks, "ignored": list(report.ignored), "unconfirmed": list(report.unconfirmed),
         "trials": [{"trial": t.trial, "subject": t.subject, "files": list(t.files), "heel_strikes": t.heel_strikes,
-                    "kept": t.kept, "dropped": {f"{g}:{r}": n for (g, r), n in t.dropped.items()},
+                    "kept": t.kept, "dropped": {f"{g}:{r}": n for (g, r), n in t.dropped.items()}, "pooled": t.pooled,
                     "acc_units": t.acc_units, "gyro_units": t.gyro_units, "calibration_deg": t.calibration_deg}
                    for t in report.trials],
     }
@@ -133,6 +134,9 @@ def import_main(argv: list[str]) -> int:
         rep = args.out.with_suffix(".report.json")
         atomic_write_json(rep, report_json(report))  # the report first: a .npz never exists without its report
         cycles.save(args.out)
+        pool_path = args.out.with_suffix(".unlabelled.npz")
+        if report.unlabelled is not None:  # NaN-moment cycles: pdckd-train --unlabelled OUT.unlabelled.npz
+            report.unlabelled.save(pool_path)
     except (PdckdError, OSError) as e:
         print(f"pdckd-data import: error: {e}", file=sys.stderr)
         return 1
@@ -141,6 +145,9 @@ def import_main(argv: list[str]) -> int:
         drops = ", ".join(f"{r} {n}" for (_, r), n in t.dropped.items()) or "none"
         print(f"  {t.trial}: kept {sum(t.kept.values())}, dropped {sum(t.dropped.values())} ({drops})")
     print(f"wrote {args.out} ({len(cycles)} cycles) and {rep}")
+    if report.unlabelled is not None:
+        print(f"wrote {pool_path} ({len(report.unlabelled)} IMU-only cycles, moments NaN: pdckd-train --unlabelled "
+              f"{pool_path})")
     return 0
 
 

@@ -18,7 +18,10 @@ and ``pdckd-data import MAP ROOT`` (layout ``pattern``) both read each trial thr
    through the table's own samples), and counts every cycle it does not keep under the first failed
    check of ``DROP_REASONS``: ``duration``, ``phase_invalid`` (the heel-strike source is not clean
    over the cycle: a broken phase ramp, NaN force), ``label_mixed``, ``label_excluded``,
-   ``out_of_range``, ``imu_nan``, ``moment_nan``.
+   ``out_of_range``, ``imu_nan``, ``moment_nan``. A cycle whose IMU is usable but whose moments are NaN
+   (off the force plates, a broken plate) is not dropped: it goes to the IMU-only pool
+   (``LoadReport.unlabelled``, :class:`pdckd.data.unlabelled.UnlabelledCycles`; ``pdckd-train
+   --unlabelled data``), counted per trial under ``TrialReport.pooled``.
 
 Per subject, the level-ground/treadmill mean moment curves are checked against walking physiology
 (:func:`check_signs`: one wrong sign inverts a training target). Splits are by subject, 7:2:1,
@@ -33,7 +36,7 @@ import os
 import re
 import string
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -105,6 +108,7 @@ class TrialReport:
     gyro_dominant_axis: dict[str, str]  # pdckd segment -> axis with the largest gyro variance
     files: tuple[str, ...] = ()  # the table files read
     calibration_deg: dict[str, float] | None = None  # segment -> rotation applied (deg), when calibrated
+    pooled: dict[str, int] = field(default_factory=dict)  # activity -> NaN-moment cycles moved to the IMU-only pool
 
 
 @dataclass(frozen=True)
@@ -119,6 +123,12 @@ class LoadReport:
     ignored: tuple[str, ...]  # paths under root that were not read, with the reason
     source: str = "Camargo"  # what was loaded (the column map's name)
     unconfirmed: tuple[str, ...] = ()  # the map's notes on what its author could not check
+    unlabelled: object = None  # UnlabelledCycles of the NaN-moment cycles (split: their subject's), or None
+
+    @property
+    def n_pooled(self) -> int:
+        """Cycles with usable IMU and NaN moments, kept in the IMU-only pool instead of dropped."""
+        return sum(n for t in self.trials for n in t.pooled.values())
 
     def kept(self) -> dict[tuple[str, str], int]:
         """(subject, activity) -> cycles kept."""
@@ -168,6 +178,8 @@ class LoadReport:
                 lines.append(f"  kept {act:14s} {n}")
         for reason, n in self.dropped_by_reason().items():
             lines.append(f"  dropped {reason:12s} {n}")
+        if self.n_pooled:
+            lines.append(f"  IMU-only pool (moments NaN) {self.n_pooled}")
         for name in SPLITS:
             lines.append(f"  {name:5s} subjects: {', '.join(self.splits.get(name, ())) or '-'}")
         lines.append(f"  gyro axis of largest variance per segment (trials): {self.gyro_dominant_axes()}")
@@ -434,6 +446,9 @@ class TrialCycles:
     duration: list[float]
     activity: list[int]
     report: TrialReport
+    pool_x: list[np.ndarray] = field(default_factory=list)  # each (101, 24): usable IMU, NaN moments
+    pool_duration: list[float] = field(default_factory=list)
+    pool_activity: list[int] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -540,6 +555,8 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
     xs, ys, durations, activities = [], [], [], []
     kept: Counter = Counter()
     dropped: Counter = Counter()
+    pooled: Counter = Counter()
+    pool_x, pool_d, pool_a = [], [], []
     for t0, t1 in zip(hs[:-1], hs[1:]):
         dur = t1 - t0
         act, label_problem = activity.of_cycle(t0, t1)
@@ -560,6 +577,11 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
         if x is None or y is None:
             if "out_of_range" in (why_x, why_y):
                 dropped[(where, "out_of_range")] += 1
+            elif x is not None:  # usable IMU, NaN moments: the IMU-only pool, not the bin
+                pool_x.append(x)
+                pool_d.append(dur)
+                pool_a.append(ACTIVITIES.index(act))
+                pooled[act] += 1
             else:
                 dropped[(where, "imu_nan" if x is None else "moment_nan")] += 1
             continue
@@ -572,8 +594,8 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
     report = TrialReport(
         subject=subject, mode=group, trial=trial, heel_strikes=int(hs.size), kept=dict(kept), dropped=dict(dropped),
         first_index=first_index, acc_units=acc_u, gyro_units=gyro_u, labelled_by=activity.labelled_by,
-        gyro_dominant_axis=dominant, files=files, calibration_deg=cal_deg)
-    return TrialCycles(xs, ys, durations, activities, report)
+        gyro_dominant_axis=dominant, files=files, calibration_deg=cal_deg, pooled=dict(pooled))
+    return TrialCycles(xs, ys, durations, activities, report, pool_x, pool_d, pool_a)
 
 
 def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.ndarray):
@@ -688,7 +710,8 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
     report = LoadReport(
         root=str(root), trials=trials, subject_ids=ids,
         splits={name: tuple(s for s in with_cycles if split_of[s] == i) for i, name in enumerate(SPLITS)},
-        sign_checks=sign_checks, ignored=tuple(ignored), source=cmap.name, unconfirmed=cmap.unconfirmed)
+        sign_checks=sign_checks, ignored=tuple(ignored), source=cmap.name, unconfirmed=cmap.unconfirmed,
+        unlabelled=_pool(parts, ids, masses, split_of))
     for seg, axes in report.gyro_dominant_axes().items():
         if axes and max(axes, key=axes.get) != "xyz"[SAGITTAL_AXIS]:
             logger.warning("%s %s gyro: largest variance mostly on axis %s, not %s (schema.SAGITTAL_AXIS), "
@@ -696,6 +719,23 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
                            "xyz"[SAGITTAL_AXIS])
     logger.info("%s", report.summary())
     return cycles, report
+
+
+def _pool(parts: list[TrialCycles], ids: Mapping[str, int], masses: Mapping[str, float],
+          split_of: Mapping[str, int]):
+    """The NaN-moment cycles of every trial as UnlabelledCycles (split: the subject's, or none), or None."""
+    from .unlabelled import NO_SPLIT, UnlabelledCycles
+
+    subj = [p.report.subject for p in parts for _ in p.pool_x]
+    if not subj:
+        return None
+    return UnlabelledCycles(
+        x=np.stack([x for p in parts for x in p.pool_x]).astype(np.float32),
+        duration=np.array([d for p in parts for d in p.pool_duration], np.float32),
+        subject=np.array([ids[s] for s in subj], np.int32),
+        activity=np.array([a for p in parts for a in p.pool_activity], np.int32),
+        mass=np.array([masses[s] for s in subj], np.float32),
+        split=np.array([split_of.get(s, NO_SPLIT) for s in subj], np.int8))
 
 
 def import_pattern(cmap: ColumnMap, root: Path, *, seed: int = 0, options: "ImportOptions",

@@ -308,12 +308,19 @@ def test_nan_cycles_dropped_and_counted_never_filled(tmp_path):
 
     write_trial(tmp_path, labels=walk, spec=spec, mutate={"id": off_plate, "imu": dropout})
     cycles, report = load(tmp_path)
-    assert report.dropped_by_reason() == {"imu_nan": 1, "moment_nan": 1}
-    assert report.dropped() == {("AB06", "level_walk", "imu_nan"): 1, ("AB06", "level_walk", "moment_nan"): 1}
+    # the NaN-moment cycle (usable IMU) goes to the IMU-only pool, counted; the IMU dropout is dropped
+    assert report.dropped_by_reason() == {"imu_nan": 1}
+    assert report.dropped() == {("AB06", "level_walk", "imu_nan"): 1}
+    assert report.trials[0].pooled == {"level_walk": 1} and report.n_pooled == 1
+    assert "IMU-only pool (moments NaN) 1" in report.summary()
     assert report.kept() == {("AB06", "level_walk"): 3}
     want_x, want_y = expected(spec, [0, 2, 4])  # the survivors, untouched
     np.testing.assert_allclose(cycles.x, want_x, rtol=RTOL, atol=ATOL)
     np.testing.assert_allclose(cycles.y, want_y, rtol=RTOL, atol=ATOL)
+    pool_x, _ = expected(spec, [1])  # the pooled cycle's IMU, untouched; it has no moments at all
+    np.testing.assert_allclose(report.unlabelled.x, pool_x, rtol=RTOL, atol=ATOL)
+    assert not hasattr(report.unlabelled, "y")
+    assert report.unlabelled.activity.tolist() == [0] and report.unlabelled.subject.tolist() == [6]
     assert report.sign_checks["AB06"].startswith("skipped")  # 3 level cycles < 5: said, not hidden
 
 

@@ -1,0 +1,246 @@
+"""IMU-only gait cycles (no moments) and the ``--unlabelled SPEC`` pool of ``pdckd-train``.
+
+Torque labels need motion capture plus force plates; IMU streams do not. A student can be distilled
+from the teacher on cycles that have no labels (docs/results/2026-12-17_kd_diagnosis.md §2: the
+teacher's advantage exists only on cycles it did not train on). :class:`UnlabelledCycles` holds
+such cycles; it has no ``y`` field at all, so a pool cycle's label cannot reach a data loss.
+
+``SPEC`` (:func:`resolve_pool`) is one source or several joined by ``,``:
+
+* ``synthetic:N`` — N synthetic subjects of the ``--data`` size's config, drawn from an index range
+  disjoint from every preset's subjects and from the external population
+  (:mod:`pdckd.data.population`); their moments are not kept.
+* ``PATH.npz`` — an ``UnlabelledCycles`` file (``x``, ``duration``, ``subject``, ``activity``,
+  ``mass``; e.g. the ``OUT.unlabelled.npz`` written by ``pdckd-data import``), or a GaitCycles file
+  whose moments are then not read (said in the log).
+* ``map:MAP:ROOT`` — a recording directory read through a column map (``pdckd.data.source.
+  import_directory``): every cycle whose IMU is usable, labelled or not; the labels are not read.
+* ``data`` — the cycles of the labelled ``--data`` import whose moments are NaN (off the force plates,
+  a broken plate), of training-split subjects and of subjects with no labelled cycle (never of a
+  validation or test subject: counted as excluded).
+
+Every pool is checked against the held-out cycles (the validation and test splits of ``--data``
+and the external population): a pool cycle equal to one of them (inputs rounded to
+:data:`pdckd.data.fingerprint.ROUND_DECIMALS` decimals, never raw float bytes) is a
+:class:`DataError`, so a held-out subject's IMU never becomes training input by mistake.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import zipfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from pdckd.errors import DataError
+from pdckd.io import atomic_savez
+from pdckd.schema import ACTIVITIES, N_CHANNELS, SEQ_LEN
+
+from .dataset import GaitCycles
+from .fingerprint import ROUND_DECIMALS
+
+log = logging.getLogger(__name__)
+
+#: split value of a pool cycle whose subject has no split (no labelled cycle, or a synthetic pool subject)
+NO_SPLIT = -1
+
+
+@dataclass(frozen=True)
+class UnlabelledCycles:
+    """N IMU-only gait cycles (heel strike to heel strike, 101 points), no moments.
+
+    ``split``: the subject's split in its labelled source (0/1/2 train/val/test) or :data:`NO_SPLIT`;
+    a training pool holds only 0 and NO_SPLIT (:func:`resolve_pool` and ``pdckd.core.train`` check it).
+    """
+
+    x: np.ndarray  # (N, 101, 24) float32 raw units (m/s^2, rad/s)
+    duration: np.ndarray  # (N,) float32 s
+    subject: np.ndarray  # (N,) int32
+    activity: np.ndarray  # (N,) int32 index into ACTIVITIES
+    mass: np.ndarray  # (N,) float32 kg
+    split: np.ndarray  # (N,) int8: 0/1/2 or NO_SPLIT
+
+    def __post_init__(self) -> None:
+        n = self.x.shape[0] if self.x.ndim == 3 else -1
+        if self.x.shape != (n, SEQ_LEN, N_CHANNELS):
+            raise DataError(f"unlabelled x must be (N, {SEQ_LEN}, {N_CHANNELS}), got {self.x.shape}")
+        for f in ("duration", "subject", "activity", "mass", "split"):
+            if getattr(self, f).shape != (n,):
+                raise DataError(f"unlabelled {f} must be ({n},), got {getattr(self, f).shape}")
+        if not np.isfinite(self.x).all():
+            bad = np.argwhere(~np.isfinite(self.x))[0]
+            raise DataError(f"unlabelled x must be finite: NaN/inf at cycle {bad[0]}, sample {bad[1]}, channel {bad[2]}")
+        if n and (~np.isfinite(self.duration) | (self.duration <= 0)).any():
+            raise DataError(f"unlabelled cycle {int(np.flatnonzero(~(self.duration > 0))[0])}: duration must be > 0 s")
+        if n and ((self.activity < 0) | (self.activity >= len(ACTIVITIES))).any():
+            raise DataError(f"unlabelled activity index outside 0..{len(ACTIVITIES) - 1}")
+        if n and not np.isin(self.split, (NO_SPLIT, 0, 1, 2)).all():
+            raise DataError(f"unlabelled split must be {NO_SPLIT} (none) or 0/1/2 (train/val/test), found "
+                            f"{sorted(set(self.split.tolist()))}")
+
+    def __len__(self) -> int:
+        return int(self.x.shape[0])
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def take(self, idx: np.ndarray) -> "UnlabelledCycles":
+        return UnlabelledCycles(**{k: v[idx] for k, v in self._arrays().items()})
+
+    def save(self, path: str | os.PathLike) -> Path:
+        return atomic_savez(path, **self._arrays())
+
+    @classmethod
+    def empty(cls) -> "UnlabelledCycles":
+        return cls(x=np.zeros((0, SEQ_LEN, N_CHANNELS), np.float32), duration=np.zeros(0, np.float32),
+                   subject=np.zeros(0, np.int32), activity=np.zeros(0, np.int32), mass=np.zeros(0, np.float32),
+                   split=np.zeros(0, np.int8))
+
+    @classmethod
+    def from_cycles(cls, c: GaitCycles, split: int = 0) -> "UnlabelledCycles":
+        """The IMU of labelled cycles, their moments left behind."""
+        return cls(x=c.x.astype(np.float32), duration=c.duration.astype(np.float32), subject=c.subject.astype(np.int32),
+                   activity=c.activity.astype(np.int32), mass=c.mass.astype(np.float32),
+                   split=np.full(len(c), split, np.int8))
+
+    @classmethod
+    def concat(cls, parts: list["UnlabelledCycles"]) -> "UnlabelledCycles":
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return cls.empty()
+        return cls(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)})
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "UnlabelledCycles":
+        """An UnlabelledCycles ``.npz``, or a GaitCycles one (its ``y`` and ``split`` are not read)."""
+        path = Path(path)
+        need = ("x", "duration", "subject", "activity", "mass")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                missing = [k for k in need if k not in z.files]
+                if missing:
+                    raise DataError(f"{path}: not a file of gait cycles, missing arrays {missing}")
+                a = {k: z[k] for k in need}
+                if "y" in z.files:
+                    log.info("%s: a labelled GaitCycles file used as IMU-only pool: its moments are not read", path)
+                    split = np.full(len(a["x"]), NO_SPLIT, np.int8)
+                else:
+                    split = z["split"] if "split" in z.files else np.full(len(a["x"]), NO_SPLIT, np.int8)
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+            raise DataError(f"{path}: cannot read gait cycles (corrupt or truncated?): {e}") from e
+        return cls(x=a["x"].astype(np.float32), duration=a["duration"].astype(np.float32),
+                   subject=a["subject"].astype(np.int32), activity=a["activity"].astype(np.int32),
+                   mass=a["mass"].astype(np.float32), split=split.astype(np.int8))
+
+
+def cycle_digests(x: np.ndarray) -> np.ndarray:
+    """(N,) 16-hex digests of each cycle's inputs rounded to ROUND_DECIMALS (machine-independent)."""
+    r = np.round(np.asarray(x, np.float64), ROUND_DECIMALS) + 0.0  # + 0.0 folds -0.0 into 0.0
+    return np.array([hashlib.sha256(np.ascontiguousarray(c).tobytes()).hexdigest()[:16] for c in r])
+
+
+def pool_fingerprint(pool: UnlabelledCycles) -> str:
+    """Identity of a pool by its rounded inputs and durations (the teacher-target cache's key part)."""
+    h = hashlib.sha256()
+    for a in (pool.x, pool.duration):
+        h.update(np.ascontiguousarray(np.round(np.asarray(a, np.float64), ROUND_DECIMALS) + 0.0).tobytes())
+    return h.hexdigest()[:16]
+
+
+def check_disjoint(pool: UnlabelledCycles, held_out: dict[str, np.ndarray]) -> None:
+    """Raise DataError if a pool cycle equals a held-out one (``held_out``: name -> x (M, 101, 24))."""
+    if not len(pool):
+        return
+    mine = {d: i for i, d in enumerate(cycle_digests(pool.x))}
+    for name, x in held_out.items():
+        if x is None or not len(x):
+            continue
+        for j, d in enumerate(cycle_digests(x)):
+            if d in mine:
+                raise DataError(f"unlabelled pool cycle {mine[d]} (subject {int(pool.subject[mine[d]])}) is cycle {j} "
+                                f"of the {name} set: held-out IMU must not be trained on")
+
+
+def _parse_one(spec: str) -> tuple[str, str]:
+    if spec == "data":
+        return "data", ""
+    if spec.startswith("synthetic:"):
+        return "synthetic", spec.split(":", 1)[1]
+    if spec.startswith("map:"):
+        return "map", spec[4:]
+    if spec.endswith(".npz"):
+        return "npz", spec
+    raise DataError(f"--unlabelled {spec!r}: expected synthetic:N, a .npz of gait cycles without moments, "
+                    "map:MAP:ROOT (a column map and its recording directory), or data (the NaN-moment cycles "
+                    "of the --data import)")
+
+
+def resolve_pool(spec: str, *, size: str = "default", seed: int = 0, data_pool: UnlabelledCycles | None = None,
+                 progress: bool = True) -> tuple[UnlabelledCycles, dict]:
+    """The pool of ``--unlabelled SPEC`` (module docstring) and its description for metrics.json.
+
+    Args:
+        size, seed: the ``--data synthetic`` size and seed (the config a ``synthetic:N`` pool walks under).
+        data_pool: the NaN-moment cycles of the ``--data`` import (``LoadReport.unlabelled``), for ``data``.
+    Returns:
+        (pool, desc): ``desc`` has ``spec``, per source its kind, cycles, subjects and counts, and a
+        machine-independent ``fingerprint`` of the whole pool.
+    Raises:
+        DataError: a malformed SPEC, an unreadable file, an empty pool.
+    """
+    parts, sources = [], []
+    for one in [s.strip() for s in str(spec).split(",") if s.strip()]:
+        kind, arg = _parse_one(one)
+        info: dict = {"spec": one, "kind": kind}
+        if kind == "synthetic":
+            from .population import load_population
+
+            try:
+                n = int(arg)
+            except ValueError:
+                raise DataError(f"--unlabelled {one!r}: N must be an integer number of subjects") from None
+            popn = load_population("pool", size, n, seed=seed, progress=progress)
+            p = UnlabelledCycles.from_cycles(popn.cycles, split=NO_SPLIT)
+            info.update(size=size, seed=seed, first_subject=popn.subjects[0], fingerprint=popn.fingerprint)
+        elif kind == "npz":
+            if not Path(arg).is_file():
+                raise DataError(f"--unlabelled {arg}: file not found")
+            p = UnlabelledCycles.load(arg)
+            info.update(path=str(arg))
+        elif kind == "map":
+            cmap, sep, root = arg.partition(":")
+            if not sep or not cmap or not root:
+                raise DataError(f"--unlabelled {one!r}: expected map:MAP:ROOT (a map name or .toml, then a directory)")
+            from .source import import_directory
+
+            cycles, report = import_directory(cmap, root, progress=progress)
+            extra = getattr(report, "unlabelled", None)
+            p = UnlabelledCycles.concat([UnlabelledCycles.from_cycles(cycles, split=NO_SPLIT)]
+                                        + ([_no_split(extra)] if extra is not None else []))
+            info.update(map=cmap, root=root, labelled_cycles=len(cycles), nan_moment_cycles=len(extra) if extra else 0)
+        else:  # data
+            if data_pool is None:
+                raise DataError("--unlabelled data: the --data source has no NaN-moment cycles to pool (only an "
+                                "imported recording directory keeps them; a .npz or synthetic data have none)")
+            keep = data_pool.split != 1
+            keep &= data_pool.split != 2
+            info.update(excluded_held_out_subjects=int((~keep).sum()))
+            p = data_pool.take(np.flatnonzero(keep))
+        info.update(cycles=len(p), subjects=int(np.unique(p.subject).size))
+        parts.append(p)
+        sources.append(info)
+    pool = UnlabelledCycles.concat(parts)
+    if not len(pool):
+        raise DataError(f"--unlabelled {spec!r}: the pool is empty ({sources})")
+    return pool, {"spec": str(spec), "sources": sources, "cycles": len(pool), "fingerprint": pool_fingerprint(pool)}
+
+
+def _no_split(p: UnlabelledCycles) -> UnlabelledCycles:
+    return UnlabelledCycles(p.x, p.duration, p.subject, p.activity, p.mass, np.full(len(p), NO_SPLIT, np.int8))
+
+
+__all__ = ["UnlabelledCycles", "NO_SPLIT", "cycle_digests", "pool_fingerprint", "check_disjoint", "resolve_pool"]
