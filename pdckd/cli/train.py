@@ -22,6 +22,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variant", default="M3", choices=("M0", "M1", "M2", "M3"),
                    help="ablation: M0 labels only, M1 +KD, M2 +Fisher+subspace, M3 +physics (full)")
     p.add_argument("--physics", default="robust", choices=("robust", "naive"))
+    p.add_argument("--physics-gate", default="none", choices=("none", "swing"),
+                   help="where L_phy applies: none = every sample (the paper's eq. 9), swing = only in the swing "
+                        "detected from the foot gyroscope, where the rigid body holds (pdckd.core.gate)")
+    p.add_argument("--unlabelled", default=None, metavar="SPEC",
+                   help="IMU-only pool trained on with the label-free terms (KD, physics): synthetic:N (N new "
+                        "subjects), a .npz of cycles without moments, map:MAP:ROOT (a mapped recording directory), "
+                        "data (the --data import's NaN-moment cycles); several joined by ',' (pdckd.data.unlabelled)")
     p.add_argument("--baseline", default=None, choices=("larger", "fitnets"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2, help="torch intra-op threads (per process under torchrun)")
@@ -42,12 +49,29 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def format_table(metrics: dict) -> str:
-    rows = ["| model | joint | R² | RMSE (N·m/kg) | PCE | Peak err mean |", "|---|---|---|---|---|---|"]
+    """Test split (and external population, when there is one) per model and joint; PCE beside the truth's."""
+    ext = metrics.get("external")
+    head = "| model | joint | R² | RMSE (N·m/kg) | PCE (truth) | swing PCE (truth) | Peak err mean |"
+    if ext:
+        head += " external R² [95 % CI] |"
+    rows = [head, "|" + "---|" * (head.count("|") - 1)]
     for model in ("teacher", "student"):
         m = metrics["test"][model]
         for j, name in enumerate(JOINTS):
-            rows.append(f"| {model} | {name} | {m['r2'][j]:.3f} | {m['rmse'][j]:.3f} | {m['pce'][j]:.3f} | "
-                        f"{m['peak_error_mean'][j]:.3f} |")
+            row = (f"| {model} | {name} | {m['r2'][j]:.3f} | {m['rmse'][j]:.3f} | {m['pce'][j]:.3f} "
+                   f"({m['pce_target'][j]:.3f}) | {m['pce_swing'][j]:.3f} ({m['pce_swing_target'][j]:.3f}) | "
+                   f"{m['peak_error_mean'][j]:.3f} |")
+            if ext:
+                ci = ext["r2_ci95"][model]
+                row += f" {ext[model]['r2'][j]:.3f} [{ci['lo'][j]:.3f}, {ci['hi'][j]:.3f}] |"
+            rows.append(row)
+    if ext:
+        p = ext["population"]
+        rows.append(f"\nexternal population: {p['subjects']} subjects never trained or selected on, {p['cycles']} cycles "
+                    f"({p['fingerprint']}); intervals: subject bootstrap")
+    if metrics.get("unlabelled"):
+        u = metrics["unlabelled"]
+        rows.append(f"IMU-only pool: {u['cycles']} cycles ({u['spec']})")
     return "\n".join(rows)
 
 
@@ -70,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     from pdckd.core.device import DeviceError, resolve_amp, select_device
     from pdckd.core.teacher import teacher_preset
     from pdckd.core.train import run
-    from pdckd.data.source import load_cycles
+    from pdckd.data.source import load_cycles_and_pool
     from pdckd.errors import PdckdError, TrainingError
 
     torch.set_num_threads(args.threads)
@@ -92,13 +116,27 @@ def main(argv: list[str] | None = None) -> int:
                 teacher_preset(args.teacher_preset)
             except ValueError as e:
                 raise TrainingError(str(e)) from e
-        cfg = make_config(args.preset, variant=args.variant, physics=args.physics, baseline=args.baseline,
-                          seed=args.seed, student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs,
-                          teacher_preset=args.teacher_preset)
+        try:
+            cfg = make_config(args.preset, variant=args.variant, physics=args.physics, baseline=args.baseline,
+                              seed=args.seed, student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs,
+                              teacher_preset=args.teacher_preset, physics_gate=args.physics_gate,
+                              unlabelled=args.unlabelled)
+        except ValueError as e:  # e.g. --unlabelled with a labels-only variant: a usage error
+            raise TrainingError(str(e)) from e
         if args.hidden is not None:
             cfg = replace(cfg, student=replace(cfg.student, hidden=args.hidden))
-        data, desc = load_cycles(args.data, size=cfg.data_size)
-        metrics = run(cfg, data, args.out, data_desc=desc, progress=not args.no_progress, device=device, amp=amp)
+        data, desc, import_pool = load_cycles_and_pool(args.data, size=cfg.data_size)
+        pool = None
+        if cfg.unlabelled is not None:
+            from pdckd.data.unlabelled import resolve_pool
+
+            pool = resolve_pool(cfg.unlabelled, size=desc.get("size", cfg.data_size), seed=int(desc.get("seed", 0)),
+                                data_pool=import_pool, progress=not args.no_progress)
+        elif import_pool is not None and len(import_pool):
+            print(f"pdckd-train: the --data import has {len(import_pool)} IMU-only cycles (moments NaN); "
+                  "--unlabelled data trains on them", file=sys.stderr)
+        metrics = run(cfg, data, args.out, data_desc=desc, progress=not args.no_progress, device=device, amp=amp,
+                      pool=pool)
     except PdckdError as e:
         print(f"pdckd-train: error{f' (rank {rank})' if rank else ''}: {e}", file=sys.stderr)
         return 2

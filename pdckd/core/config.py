@@ -18,6 +18,9 @@ from .student import StudentConfig
 VARIANTS = ("M0", "M1", "M2", "M3")  # labels / +KD / +Fisher+subspace / +physics (paper Table 3)
 BASELINES = ("larger", "fitnets")  # paper Table 6
 PHYSICS = ("robust", "naive")  # Cholesky SPD inertia vs unconstrained (paper Table 4)
+PHYSICS_GATES = ("none", "swing")  # L_phy everywhere (paper eq. 9) vs only in detected swing (pdckd.core.gate)
+#: fields added after the run keys of earlier runs were recorded, with the value that leaves a key as it was
+_KEY_NEUTRAL = {"physics_gate": "none", "unlabelled": None}
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,8 @@ class TrainConfig:
     physics: str = "robust"
     baseline: str | None = None
     seed: int = 0
+    physics_gate: str = "none"  # where L_phy applies: "none" = every sample (eq. 9), "swing" (pdckd.core.gate)
+    unlabelled: str | None = None  # --unlabelled SPEC: the IMU-only pool (pdckd.data.unlabelled), None = no pool
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -48,6 +53,11 @@ class TrainConfig:
             raise ValueError(f"unknown physics {self.physics!r}; expected one of {PHYSICS}")
         if self.baseline is not None and self.baseline not in BASELINES:
             raise ValueError(f"unknown baseline {self.baseline!r}; expected one of {BASELINES}")
+        if self.physics_gate not in PHYSICS_GATES:
+            raise ValueError(f"unknown physics gate {self.physics_gate!r}; expected one of {PHYSICS_GATES}")
+        if self.unlabelled is not None and (self.variant == "M0" or self.baseline == "larger"):
+            raise ValueError(f"an unlabelled pool ({self.unlabelled!r}) needs a label-free loss term (KD from M1 on, "
+                             "physics in M3); labels-only training (M0, larger) would never use it")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -61,7 +71,10 @@ class TrainConfig:
         return teacher_key_of(self.to_dict())
 
     def run_key(self) -> str:
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:16]
+        """Hash of the whole config. Fields added later are left out at their neutral value
+        (``_KEY_NEUTRAL``), so runs recorded before them keep their key (and are resumed, not redone)."""
+        d = {k: v for k, v in self.to_dict().items() if not (k in _KEY_NEUTRAL and v == _KEY_NEUTRAL[k])}
+        return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def teacher_key_of(config: dict) -> str:

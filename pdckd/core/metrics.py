@@ -36,7 +36,7 @@ from pdckd.schema import JOINTS
 from .physics import joint_kinematics, newton_euler_regressors
 
 __all__ = ["r2", "rmse", "nrmse", "pcc", "peak_index", "peak_error", "pce_fit", "pce", "evaluate", "by_condition",
-           "SPEED_EDGES"]
+           "SPEED_EDGES", "subject_bootstrap_r2", "BOOTSTRAP_RESAMPLES"]
 
 
 def _arr(a, name: str) -> np.ndarray:
@@ -158,7 +158,10 @@ def evaluate(pred, target, x=None, duration=None) -> dict:
     """All metrics, per joint: ``{"joints": [...], metric: [J floats], ...}`` (JSON-ready).
 
     Keys: r2, rmse, nrmse, pcc, peak_error_mean, peak_error_max, and with ``x`` and ``duration``
-    also pce and pce_target. Values are lists in the order of ``joints``.
+    also pce and pce_target, and pce_swing / pce_swing_target: the same fit restricted to the swing
+    samples detected from the IMU (pdckd.core.gate, where the gated physics term applies). A model's
+    PCE is read beside the truth's: below it, the prediction is biased towards the rigid body, not better.
+    Values are lists in the order of ``joints``.
     """
     _pair(pred, target, ndim=3)
     pe_mean, pe_max = peak_error(pred, target)
@@ -171,6 +174,12 @@ def evaluate(pred, target, x=None, duration=None) -> dict:
         Phi = _design(x, duration)  # model-independent: built once, used for every prediction
         res["pce"] = _fit(_arr(pred, "pred"), Phi)[0]
         res["pce_target"] = _fit(_arr(target, "target"), Phi)[0]
+        from .gate import swing_mask_np
+
+        sw = swing_mask_np(_arr(x, "x"))  # (N, T) bool
+        Phi_sw = Phi[sw][:, None]  # (M, 1, J, P)
+        res["pce_swing"] = _fit(_arr(pred, "pred")[sw][:, None], Phi_sw)[0]
+        res["pce_swing_target"] = _fit(_arr(target, "target")[sw][:, None], Phi_sw)[0]
     return {k: (v if k == "joints" else [float(e) for e in v]) for k, v in res.items()}
 
 
@@ -224,4 +233,66 @@ def by_condition(pred, target, cycles_or_arrays) -> dict:
         groups = _speed_groups(v) if k == "speed" else _value_groups(v)
         out[k] = [{**g, "n_cycles": int(m.sum()), "r2": [float(e) for e in r2(p[m], t[m])]}
                   for g, m in groups if m.any()]
+    return out
+
+
+#: resamples of :func:`subject_bootstrap_r2`: the 2.5/97.5 % quantiles of 2,000 draws move by
+#: < 0.1 of the interval's own width between bootstrap seeds (Efron & Tibshirani 1993, ch. 13)
+BOOTSTRAP_RESAMPLES = 2000
+
+
+def subject_bootstrap_r2(target, preds: dict, subject, *, n_boot: int = BOOTSTRAP_RESAMPLES, seed: int = 0,
+                         pairs: tuple[tuple[str, str], ...] = ()) -> dict:
+    """95 % percentile intervals of pooled R² per joint, resampling whole subjects (cluster bootstrap).
+
+    Cycles of one subject are correlated (same body, sensors, conditions), so the subject, not the
+    cycle, is the unit of resampling: a cycle bootstrap would give intervals as if 3,000 cycles were
+    3,000 independent walkers. Each draw takes S subjects with replacement and pools their cycles'
+    sufficient statistics (n, Σy, Σy², Σ(y − ŷ)² per subject and joint), so R² is exactly the pooled
+    R² of :func:`r2` on the resampled set. ``pairs`` (a, b): the interval of R²(a) − R²(b) on the same
+    draws (the paired form: both models see the same subjects in every draw).
+
+    Args:
+        target: (N, T, J) N·m/kg; preds: name -> (N, T, J); subject: (N,) ids.
+    Returns:
+        ``{"n_subjects", "n_boot", "seed", name: {"lo": [J], "hi": [J], "width": [J]}, "a-b": {...}}``.
+    Raises:
+        DataError: shapes that differ, fewer than 2 subjects.
+    """
+    t = _arr(target, "target")
+    subj = np.asarray(subject)
+    if t.ndim != 3 or subj.shape != (t.shape[0],):
+        raise DataError(f"subject_bootstrap_r2: need target (N, T, J) and subject (N,), got {t.shape}, {subj.shape}")
+    ids, inv = np.unique(subj, return_inverse=True)
+    S = ids.size
+    if S < 2:
+        raise DataError(f"subject_bootstrap_r2: need at least 2 subjects, got {S}")
+
+    def per_subject(a: np.ndarray) -> np.ndarray:  # (N, T, J) -> (S, J) sums over each subject's cycles and time
+        out = np.zeros((S, a.shape[-1]))
+        np.add.at(out, inv, a.sum(1))
+        return out
+
+    n = per_subject(np.ones_like(t))
+    sy, syy = per_subject(t), per_subject(t * t)
+    sse = {}
+    for name, p in preds.items():
+        pa = _arr(p, f"preds[{name!r}]")
+        if pa.shape != t.shape:
+            raise DataError(f"subject_bootstrap_r2: preds[{name!r}] {pa.shape} vs target {t.shape}")
+        sse[name] = per_subject((pa - t) ** 2)
+    rng = np.random.default_rng([seed, 20])
+    W = np.stack([np.bincount(rng.integers(0, S, S), minlength=S) for _ in range(n_boot)]).astype(np.float64)  # (B, S)
+    N, Y, YY = W @ n, W @ sy, W @ syy  # (B, J)
+    sst = YY - Y * Y / N
+    boot = {name: 1.0 - (W @ e) / sst for name, e in sse.items()}  # (B, J) each
+
+    def interval(v: np.ndarray) -> dict:
+        lo, hi = np.quantile(v, [0.025, 0.975], axis=0)
+        return {"lo": [float(e) for e in lo], "hi": [float(e) for e in hi], "width": [float(e) for e in hi - lo]}
+
+    out: dict = {"n_subjects": int(S), "n_boot": int(n_boot), "seed": int(seed)}
+    out.update({name: interval(v) for name, v in boot.items()})
+    for a, b in pairs:
+        out[f"{a}-{b}"] = interval(boot[a] - boot[b])
     return out

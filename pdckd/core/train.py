@@ -7,6 +7,17 @@ M3 = + γ L_phy (full PDC-KD). Baselines (Table 6): ``larger`` = a 0.62 M-parame
 labels only; ``fitnets`` = L_data + α L_KD + a learnable-regressor hint loss on the anchor features
 in place of the parameter-space terms (so the comparison isolates feature vs parameter alignment).
 
+IMU-only pool (``cfg.unlabelled``, pdckd.data.unlabelled): every labelled batch of the student
+stage is joined by as many pool cycles (drawn with replacement by the epoch's seeded generator). On
+pool cycles the loss is the label-free part of PDC-KD: α·L_KD against the teacher's outputs on them,
+γ·L_phy, and the structural terms, which depend on parameters only; L_data sees the labelled cycles
+alone (:func:`batch_terms`). The teacher's outputs on the pool are computed once per run and cached
+in the run directory (``pool_targets.pt``, keyed by the teacher key, the data identity and the pool's
+rounded-value fingerprint: :func:`pool_targets`).
+
+Physics gate (``cfg.physics_gate``, pdckd.core.gate): ``none`` is eq. 9 on every sample, ``swing``
+applies it only in the swing detected from the foot gyroscope, where the rigid body holds.
+
 Both stages are resumable: after every epoch the full state (modules, optimiser, scheduler,
 history, best weights) is written atomically, and a restarted run with the same config continues
 from the last finished epoch. Shuffling uses a generator seeded by (seed, epoch), so a resumed run
@@ -21,6 +32,8 @@ identical to one process) and only rank 0 writes files.
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import logging
 import math
 import os
@@ -35,7 +48,7 @@ from tqdm.auto import tqdm
 
 from pdckd.data.dataset import CONDITIONS, GaitCycles
 from pdckd.data.fingerprint import data_fingerprint
-from pdckd.errors import CheckpointError, TrainingError
+from pdckd.errors import CheckpointError, DataError, TrainingError
 from pdckd.io import atomic_torch_save, atomic_write_json
 from pdckd.paths import SHIPPED_MODELS
 from pdckd.schema import CHANNELS
@@ -53,6 +66,7 @@ from .checkpoint import (
 from .config import TrainConfig
 from .device import amp_enabled
 from .fisher import teacher_fisher_diag
+from .gate import physics_term
 from .metrics import by_condition, evaluate
 from .physics import PhysicsModel
 from .student import Student
@@ -292,12 +306,71 @@ def _save_teacher(out: Path, teacher: Teacher, key: str, fp: str, hist: list[dic
     (out / "teacher_state.pt").unlink(missing_ok=True)
 
 
+def batch_terms(student: Student, physics: PhysicsModel, x: torch.Tensor, d: torch.Tensor, y: torch.Tensor,
+                y_teacher: torch.Tensor | None, *, use_phy: bool, gate: str = "none",
+                struct: Callable[[], dict[str, torch.Tensor]] | None = None,
+                hint: Callable[[torch.Tensor], torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
+    """The per-batch loss terms of the student stage.
+
+    Args:
+        x: (B, T, 24) raw inputs, the ``n = len(y)`` labelled cycles first, then IMU-only pool cycles.
+        d: (B,) durations, s. y: (n, T, J) labels of the labelled cycles only.
+        y_teacher: (B, T, J) the teacher's outputs on all B cycles, or None (no KD).
+        use_phy, gate: γ·L_phy on all B cycles (pdckd.core.gate.physics_term).
+        struct: the parameter-only terms (Fisher, subspace); hint: FitNets' hint on the labelled features.
+    Returns:
+        name -> scalar term. ``data`` is computed on ``x[:n]`` alone: no pool cycle reaches it.
+    """
+    n = len(y)
+    o = student.forward_all(x)
+    terms = {"data": L.data_loss(o["y"][:n], y)}
+    if y_teacher is not None:
+        terms["kd"] = L.kd_loss(o["y"], y_teacher)
+    if struct is not None:
+        terms.update(struct())
+    if use_phy:
+        terms["phy"] = physics_term(gate, o["y"], physics(x, d), x)
+    if hint is not None:
+        terms["hint"] = hint(o["h"][:n])
+    return terms
+
+
+POOL_TARGETS_FORMAT = "pdckd-pool-targets"
+
+
+def pool_targets(teacher: Teacher, x_pool: torch.Tensor, out: Path, key: str) -> tuple[torch.Tensor, bool]:
+    """(teacher outputs (N, T, J) float32 on the pool, cached?): read from ``out/pool_targets.pt`` when
+    its key matches, else computed (batches of 256, eval mode) and saved there atomically (rank 0).
+
+    ``key`` names the teacher (its key and training data) and the pool (rounded-value fingerprint),
+    never raw float bytes: the same pool and teacher on another machine reuse the file."""
+    path = out / "pool_targets.pt"
+    if path.exists():
+        try:
+            st = torch.load(path, map_location="cpu", weights_only=True)
+            if st.get("format") == POOL_TARGETS_FORMAT and st.get("key") == key and st["y"].shape[0] == len(x_pool):
+                return st["y"].float(), True
+            log.info("%s: pool targets of another teacher or pool (key %s, need %s): recomputed", path, st.get("key"), key)
+        except Exception as e:  # unreadable: recomputed, said
+            log.warning("%s: unreadable pool targets (%s): recomputed", path, e)
+    with torch.no_grad():
+        teacher.eval()
+        y = torch.cat([teacher(x_pool[i:i + 256]).float().cpu() for i in range(0, len(x_pool), 256)])  # (N, T, J)
+    y = dist.broadcast(y)
+    if dist.is_main():
+        atomic_torch_save({"format": POOL_TARGETS_FORMAT, "key": key, "y": y}, path)
+    return y, False
+
+
 def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Path,
-                  progress: bool = True, device: torch.device = torch.device("cpu")
-                  ) -> tuple[Student, PhysicsModel, dict]:
+                  progress: bool = True, device: torch.device = torch.device("cpu"), pool=None,
+                  pool_key: str | None = None) -> tuple[Student, PhysicsModel, dict]:
     """The student stage on ``device`` (data moved there once). Under torchrun the cached teacher
     outputs and the Fisher diagonal are rank 0's, broadcast, so every rank distils to the same
-    targets (pdckd.core.distributed)."""
+    targets (pdckd.core.distributed).
+
+    ``pool``: IMU-only cycles (pdckd.data.unlabelled.UnlabelledCycles) trained on with the label-free
+    terms (module docstring); ``pool_key`` identifies pool and teacher for the target cache."""
     torch.manual_seed(cfg.seed)
     tr, va = data.select("train"), data.select("val")
     xt, yt, dt = (torch.from_numpy(a).to(device) for a in (tr.x, tr.y, tr.duration))  # once per run
@@ -336,23 +409,41 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
         timing["svd_seconds"] = time.perf_counter() - t0
     if cfg.baseline == "fitnets":
         modules["regressor"] = L.FitNetsRegressor(cfg.student.hidden, z_teacher.shape[-1]).to(device)
+    n_pool = 0 if pool is None else len(pool)
+    if n_pool and labels_only:
+        raise TrainingError(f"an unlabelled pool needs a label-free loss term; {cfg.variant}"
+                            f"{' / ' + cfg.baseline if cfg.baseline else ''} trains on labels only")
+    if n_pool:
+        if np.isin(pool.split, (1, 2)).any():
+            raise DataError("the unlabelled pool holds cycles of validation/test subjects: they must not be trained on")
+        xp = torch.from_numpy(pool.x).to(device)  # (P, T, 24), once per run
+        dp = torch.from_numpy(pool.duration).to(device)
+        t0 = time.perf_counter()
+        yp, cached = pool_targets(teacher, xp, out, pool_key or "unkeyed")
+        yp = yp.to(device)
+        timing.update(pool_targets_seconds=time.perf_counter() - t0, pool_targets_cached=cached, pool_cycles=n_pool)
+
+    def struct() -> dict[str, torch.Tensor]:
+        G_S = L.gram(student.adapter.weight)
+        return {"fisher": L.fisher_gram_loss(G_S, G_T, fisher), "subspace": L.subspace_loss(G_S, G_T, P_T)}
 
     def step(idx: torch.Tensor, g: torch.Generator, sel: slice) -> dict[str, torch.Tensor]:
         xb = _augmented(xt[idx], cfg, g)[sel]  # augment the global batch, keep this rank's shard
+        if n_pool:  # as many pool cycles as labelled ones, from the same seeded generator (resumable)
+            pidx = torch.randint(n_pool, (len(idx),), generator=g)
+            xpb = _augmented(xp[pidx], cfg, g)[sel]
+            pidx = pidx[sel]
         idx = idx[sel]
-        o = student.forward_all(xb)
-        terms = {"data": L.data_loss(o["y"], yt[idx])}
-        if use_kd:
-            terms["kd"] = L.kd_loss(o["y"], y_teacher[idx])
-        if use_struct:
-            G_S = L.gram(student.adapter.weight)
-            terms["fisher"] = L.fisher_gram_loss(G_S, G_T, fisher)
-            terms["subspace"] = L.subspace_loss(G_S, G_T, P_T)
-        if use_phy:
-            terms["phy"] = physics.physics_loss(o["y"], physics(xb, dt[idx]))
+        x, d = xb, dt[idx]
+        yteach = y_teacher[idx] if use_kd else None
+        if n_pool:
+            x, d = torch.cat([xb, xpb]), torch.cat([d, dp[pidx]])
+            yteach = torch.cat([yteach, yp[pidx]]) if use_kd else None
+        hint = None
         if cfg.baseline == "fitnets":
-            terms["hint"] = L.fitnets_loss(modules["regressor"], o["h"], z_teacher[idx])
-        return terms
+            hint = lambda h: L.fitnets_loss(modules["regressor"], h, z_teacher[idx])  # noqa: E731
+        return batch_terms(student, physics, x, d, yt[idx], yteach, use_phy=use_phy, gate=cfg.physics_gate,
+                           struct=struct if use_struct else None, hint=hint)
 
     t0 = time.perf_counter()
     hist = _fit("student", modules, cfg.student_epochs, len(tr), cfg, step,
@@ -361,11 +452,50 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
     return student.eval(), physics.eval(), {"history": hist, "timing": timing}
 
 
+def _resolve_pool(cfg: TrainConfig, data_desc: dict | None, pool, progress: bool):
+    """(pool, its description) for ``cfg.unlabelled``: the given ``pool`` (an (UnlabelledCycles, desc)
+    pair, e.g. from the CLI, which also holds the --data import's NaN-moment cycles) or resolved here."""
+    if cfg.unlabelled is None:
+        if pool is not None:
+            raise TrainingError("a pool was given but cfg.unlabelled is None: set it to the pool's SPEC, so the "
+                                "run key and the checkpoint record what was trained on")
+        return None, None
+    if pool is not None:
+        return pool
+    from pdckd.data.unlabelled import resolve_pool
+
+    d = data_desc or {}
+    return resolve_pool(cfg.unlabelled, size=d.get("size", cfg.data_size), seed=int(d.get("seed", 0)), progress=progress)
+
+
+def _external_metrics(external, models: dict[str, nn.Module]) -> dict:
+    """metrics.json's ``external``: every metric of each model on the external population, and the
+    95 % subject-bootstrap intervals of R² (pdckd.core.metrics.subject_bootstrap_r2), paired for
+    teacher − student."""
+    from .metrics import subject_bootstrap_r2
+
+    c = external.cycles
+    preds = {name: predict(m, torch.from_numpy(c.x)).numpy() for name, m in models.items()}
+    res = {name: evaluate(p, c.y, x=c.x, duration=c.duration) for name, p in preds.items()}
+    ci = subject_bootstrap_r2(c.y, preds, c.subject, pairs=(("teacher", "student"),) if len(preds) > 1 else ())
+    return {"population": {"fingerprint": external.fingerprint, "size": external.size,
+                           "subjects": len(external.subjects), "first_subject": int(external.subjects[0]),
+                           "cycles": len(c)},
+            **res, "r2_ci95": ci}
+
+
 def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc: dict | None = None,
-        progress: bool = True, device: torch.device | str = "cpu", amp: bool = False) -> dict:
+        progress: bool = True, device: torch.device | str = "cpu", amp: bool = False, pool=None,
+        external="auto") -> dict:
     """Teacher (reused or trained) → student → ``out/student.pt`` + ``out/metrics.json``.
 
     Args:
+        pool: ``(UnlabelledCycles, description)`` for ``cfg.unlabelled``, or None to resolve the SPEC
+            here (pdckd.data.unlabelled.resolve_pool; ``data`` needs the pair from the import).
+        external: the external test population (pdckd.data.population.Population), None for none,
+            or ``"auto"``: the one that belongs to ``data_desc`` (synthetic data; none for recordings).
+            It is evaluated only, never trained or selected on; metrics.json reports it as ``external``
+            beside ``test``.
         device: where both stages train (pdckd.core.device.select_device resolves ``auto``); the data
             are moved there once. Checkpoints are always saved with CPU tensors.
         amp: bf16 autocast of the teacher's CNN and attention (dtype policy: pdckd.core.device).
@@ -378,9 +508,25 @@ def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc
     dist.barrier()
     t_all = time.perf_counter()
     fp = data_fingerprint(data, data_desc)
+    if isinstance(external, str):
+        if external != "auto":
+            raise ValueError(f"external must be a Population, None or 'auto', got {external!r}")
+        from pdckd.data.population import external_for
+
+        external = external_for(data_desc, progress=progress)
+    pool_cycles, pool_desc = _resolve_pool(cfg, data_desc, pool, progress)
+    pool_key = None
+    if pool_cycles is not None:
+        from pdckd.data.unlabelled import check_disjoint
+
+        check_disjoint(pool_cycles, {"validation": data.select("val").x, "test": data.select("test").x,
+                                     "external": None if external is None else external.cycles.x})
+        pool_key = hashlib.sha256(json.dumps({"teacher": cfg.teacher_key(), "data": fp,
+                                              "pool": pool_desc["fingerprint"]}).encode()).hexdigest()[:16]
     with amp_enabled(amp):
         teacher, tinfo = get_teacher(cfg, data, out, progress, fp=fp, device=device)
-        student, physics, sinfo = train_student(cfg, data, teacher, out, progress, device)
+        student, physics, sinfo = train_student(cfg, data, teacher, out, progress, device, pool=pool_cycles,
+                                                pool_key=pool_key)
     te = data.select("test")
     xte, yte = torch.from_numpy(te.x), te.y
     res, by_cond = {}, {}
@@ -397,8 +543,12 @@ def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc
                "runtime": {"device": str(device), "amp": bool(amp), "world_size": dist.world_size()}}
     if by_cond:
         metrics["by_condition"] = by_cond
+    if external is not None:
+        metrics["external"] = _external_metrics(external, {"student": student, "teacher": teacher})
+    if pool_desc is not None:
+        metrics["unlabelled"] = pool_desc
     if dist.is_main():
-        save_student(out / "student.pt", student, physics=physics.state(), metrics=metrics,
+        save_student(out / "student.pt", student, physics={**physics.state(), "gate": cfg.physics_gate}, metrics=metrics,
                      train={"config": cfg.to_dict(), "data": data_desc or {}})
         atomic_write_json(out / "metrics.json", metrics)
         (out / "student_state.pt").unlink(missing_ok=True)

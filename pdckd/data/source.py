@@ -17,6 +17,22 @@ def load_cycles(spec: str, *, size: str = "default", seed: int = 0) -> tuple[Gai
     For synthetic data the description carries the machine-independent ``fingerprint`` of the
     config (:mod:`pdckd.data.fingerprint`); loaded data are fingerprinted by their rounded values.
     """
+    return load_cycles_and_pool(spec, size=size, seed=seed)[:2]
+
+
+def load_cycles_and_pool(spec: str, *, size: str = "default", seed: int = 0):
+    """(cycles, description, pool): as :func:`load_cycles`, plus the import's NaN-moment cycles
+    (``UnlabelledCycles``, ``pdckd-train --unlabelled data``) for a recording folder, else None.
+    The description counts them (``nan_moment_cycles``)."""
+    if spec == "synthetic" or Path(spec).suffix == ".npz":
+        return (*_load(spec, size, seed), None)
+    cycles, desc, report = _load(spec, size, seed, with_report=True)
+    pool = getattr(report, "unlabelled", None)
+    desc["nan_moment_cycles"] = 0 if pool is None else len(pool)
+    return cycles, desc, pool
+
+
+def _load(spec: str, size: str, seed: int, with_report: bool = False):
     if spec == "synthetic":
         from .cache import load_default
         from .fingerprint import synthetic_fingerprint
@@ -33,7 +49,8 @@ def load_cycles(spec: str, *, size: str = "default", seed: int = 0) -> tuple[Gai
         from .camargo import load_camargo
 
         cycles, report = load_camargo(path, seed=seed)
-        return cycles, {"source": "camargo", "path": str(path), "report": getattr(report, "summary", lambda: str(report))()}
+        desc = {"source": "camargo", "path": str(path), "report": getattr(report, "summary", lambda: str(report))()}
+        return (cycles, desc, report) if with_report else (cycles, desc)
     raise DataError(f"data {spec!r}: expected 'synthetic', a .npz file of GaitCycles (pdckd-data import MAP ROOT --out "
                     "cycles.npz for other layouts), or a Camargo .mat/CSV folder")
 
