@@ -20,9 +20,9 @@ such cycles; it has no ``y`` field at all, so a pool cycle's label cannot reach 
   validation or test subject: counted as excluded).
 
 Every pool is checked against the held-out cycles (the validation and test splits of ``--data``
-and the external population): a pool cycle equal to one of them (inputs rounded to
-:data:`pdckd.data.fingerprint.ROUND_DECIMALS` decimals, never raw float bytes) is a
-:class:`DataError`, so a held-out subject's IMU never becomes training input by mistake.
+and the external population): a pool cycle equal to one of them (every input within
+:data:`SAME_CYCLE_ATOL`, not a comparison of float bytes) is a :class:`DataError`, so a held-out
+subject's IMU never becomes training input by mistake.
 """
 
 from __future__ import annotations
@@ -137,10 +137,9 @@ class UnlabelledCycles:
                    mass=a["mass"].astype(np.float32), split=split.astype(np.int8))
 
 
-def cycle_digests(x: np.ndarray) -> np.ndarray:
-    """(N,) 16-hex digests of each cycle's inputs rounded to ROUND_DECIMALS (machine-independent)."""
-    r = np.round(np.asarray(x, np.float64), ROUND_DECIMALS) + 0.0  # + 0.0 folds -0.0 into 0.0
-    return np.array([hashlib.sha256(np.ascontiguousarray(c).tobytes()).hexdigest()[:16] for c in r])
+#: two cycles are the same recording when no input differs by more than this (m/s^2, rad/s): far
+#: below the sensors' noise (0.05 m/s^2, 0.01 rad/s), far above a float32 round trip or a re-export
+SAME_CYCLE_ATOL = 1e-3
 
 
 def pool_fingerprint(pool: UnlabelledCycles) -> str:
@@ -151,18 +150,32 @@ def pool_fingerprint(pool: UnlabelledCycles) -> str:
     return h.hexdigest()[:16]
 
 
-def check_disjoint(pool: UnlabelledCycles, held_out: dict[str, np.ndarray]) -> None:
-    """Raise DataError if a pool cycle equals a held-out one (``held_out``: name -> x (M, 101, 24))."""
+def check_disjoint(pool: UnlabelledCycles, held_out: dict[str, np.ndarray | None]) -> None:
+    """Raise DataError if a pool cycle is a held-out one (every input within SAME_CYCLE_ATOL).
+
+    ``held_out``: name -> x (M, 101, 24). Candidates are found by each cycle's input sum (two copies
+    differ in it by at most SAME_CYCLE_ATOL per value), then compared value by value."""
     if not len(pool):
         return
-    mine = {d: i for i, d in enumerate(cycle_digests(pool.x))}
+    per = SEQ_LEN * N_CHANNELS
+    tol = SAME_CYCLE_ATOL * per
+    mine = pool.x.reshape(len(pool), -1).astype(np.float64)
+    sig = mine.sum(1)
     for name, x in held_out.items():
         if x is None or not len(x):
             continue
-        for j, d in enumerate(cycle_digests(x)):
-            if d in mine:
-                raise DataError(f"unlabelled pool cycle {mine[d]} (subject {int(pool.subject[mine[d]])}) is cycle {j} "
-                                f"of the {name} set: held-out IMU must not be trained on")
+        other = np.asarray(x, np.float64).reshape(len(x), -1)
+        osig = other.sum(1)
+        order = np.argsort(osig)
+        lo = np.searchsorted(osig[order], sig - tol, side="left")
+        hi = np.searchsorted(osig[order], sig + tol, side="right")
+        for i in np.flatnonzero(hi > lo):
+            cand = order[lo[i]:hi[i]]
+            close = np.abs(other[cand] - mine[i]).max(1) <= SAME_CYCLE_ATOL
+            if close.any():
+                j = int(cand[np.argmax(close)])
+                raise DataError(f"unlabelled pool cycle {i} (subject {int(pool.subject[i])}) is cycle {j} of the {name} "
+                                f"set (every input within {SAME_CYCLE_ATOL:g}): held-out IMU must not be trained on")
 
 
 def _parse_one(spec: str) -> tuple[str, str]:
@@ -243,4 +256,4 @@ def _no_split(p: UnlabelledCycles) -> UnlabelledCycles:
     return UnlabelledCycles(p.x, p.duration, p.subject, p.activity, p.mass, np.full(len(p), NO_SPLIT, np.int8))
 
 
-__all__ = ["UnlabelledCycles", "NO_SPLIT", "cycle_digests", "pool_fingerprint", "check_disjoint", "resolve_pool"]
+__all__ = ["UnlabelledCycles", "NO_SPLIT", "SAME_CYCLE_ATOL", "pool_fingerprint", "check_disjoint", "resolve_pool"]
