@@ -131,6 +131,13 @@ def stored_accuracy(student_ck: dict | None, teacher_ck: dict | None) -> dict:
     rec = {"status": "ok", "source": "student checkpoint metrics.test (pdckd.core.train.run, test split)",
            "joints": list(test["student"]["joints"]), "data_fingerprint": m.get("data_fingerprint"),
            "student": {k: list(test["student"][k]) for k in keep}, "teacher": {k: list(test["teacher"][k]) for k in keep}}
+    ext = m.get("external") or {}
+    if {"teacher", "student"} <= set(ext):  # the external population (issue 20), beside the internal split
+        ci = ext.get("r2_ci95") or {}
+        rec["external"] = {"population": ext.get("population"),
+                           **{who: {**{k: list(ext[who][k]) for k in keep},
+                                    "r2_ci95": [ci[who]["lo"], ci[who]["hi"]] if who in ci else None}
+                              for who in ("student", "teacher")}}
     if teacher_ck is None:
         return {**rec, "status": "mismatch", "reason": "no teacher checkpoint to tie the record to"}
     try:

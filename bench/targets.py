@@ -136,4 +136,8 @@ def _accuracy_target(acc: dict | None) -> dict:
     drmse = [a - b for a, b in zip(t["rmse"], s["rmse"])]
     met = all(d > 0 for d in dr2) and all(d < 0 for d in drmse)
     note = "; ".join(f"{j} ΔR² {a:+.4f}, ΔRMSE {b:+.4f}" for j, a, b in zip(joints, dr2, drmse))
+    ext = acc.get("external")
+    if ext:  # the external population's own margins, beside the internal split's (not part of `met`)
+        note += "; external population: " + "; ".join(
+            f"{j} ΔR² {a - b:+.4f}" for j, a, b in zip(joints, ext["teacher"]["r2"], ext["student"]["r2"]))
     return _target(name, goal, min(dr2), "ΔR²", met, f"teacher − student, stored test metrics (one seed): {note}")

@@ -39,6 +39,24 @@ def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str,
     for j, name in enumerate(JOINTS):
         L.append(f"| {name} | {t['r2'][j]:.3f} | {s['r2'][j]:.3f} | {t['rmse'][j]:.3f} | {s['rmse'][j]:.3f} | "
                  f"{s['pce'][j]:.3f} | {s['peak_error_mean'][j]:.3f} |")
+    if "pce_target" in s:
+        L.append("\nstudent PCE beside the truth's own (a model below the truth's PCE is biased towards the rigid "
+                 "body, not better): " + ", ".join(f"{n} {s['pce'][j]:.3f} vs {s['pce_target'][j]:.3f}"
+                                                   for j, n in enumerate(JOINTS)))
+    e = metrics.get("external")
+    if e:
+        p, ci = e["population"], e["r2_ci95"]
+        L += ["", f"### Accuracy on the external population ({p['subjects']} subjects never trained or selected on, "
+                  f"{p['cycles']} cycles; 95 % intervals: subject bootstrap)", "",
+              "| joint | teacher R² | student R² | teacher − student ΔR² | teacher RMSE | student RMSE |",
+              "|---|---|---|---|---|---|"]
+        d = ci.get("teacher-student")
+        for j, name in enumerate(JOINTS):
+            dd = f"{e['teacher']['r2'][j] - e['student']['r2'][j]:+.4f}" + (
+                f" [{d['lo'][j]:+.4f}, {d['hi'][j]:+.4f}]" if d else "")
+            L.append(f"| {name} | {e['teacher']['r2'][j]:.3f} [{ci['teacher']['lo'][j]:.3f}, {ci['teacher']['hi'][j]:.3f}] | "
+                     f"{e['student']['r2'][j]:.3f} [{ci['student']['lo'][j]:.3f}, {ci['student']['hi'][j]:.3f}] | {dd} | "
+                     f"{e['teacher']['rmse'][j]:.3f} | {e['student']['rmse'][j]:.3f} |")
     if "teacher" in metrics:  # train.run always records it: reused or trained, and why
         L += ["", teacher_line(metrics["teacher"])]
     c = bench.get("costs", {})

@@ -20,6 +20,20 @@ Two modes:
   each checkpoint (``metrics.test.student.r2``); recommendation: the smallest size whose mean test
   R² is within ``--tolerance`` of the best size's.
 
+Recipes (issue 20): ``--variants`` takes recipes ``VARIANT[+U<N>][+swing]``: a variant M0–M3, an
+IMU-only pool of N synthetic subjects (``--unlabelled synthetic:N``, pdckd.data.unlabelled; from M1
+on), and the swing-gated physics term (``--physics-gate swing``, pdckd.core.gate; M3). So the study of
+issue 20 item 4 is, per part: ``--variants M0 M3 M3+U16`` over ``--hidden 16 32 64 128`` (the fronts);
+``--hidden 32 --variants M3 M3+U16 M3+U64`` (pool sizes 0, 16, 64); ``--hidden 32 --variants M3
+M3+swing`` (gated vs ungated). Every recipe lives in its own run directory
+``out/seed<s>/<recipe>/h<H>/``, resumable as before. The table "gain over labels only" pairs every
+recipe with M0 of the same size by seed.
+
+Accuracy basis: with synthetic data every run also records the external population
+(pdckd.data.population: ≥ 24 subjects never trained or selected on). The fronts, the gain tables and the
+deployable-size rule then use its R² (``accuracy_basis: external``), the internal test split's beside
+it; without it (recordings), the test split's, as before. The rule runs over every recipe's rows.
+
 Latency: each size is folded and exported to its fp32 ONNX graph with the export stage's own
 functions (``pdckd.export``: the graph ``pdckd-export`` ships; latency depends on the architecture
 only, so one student per size is timed), and all sizes are timed in onnxruntime at batch 1,
@@ -65,6 +79,25 @@ FRONTS_SCHEMA = "pdckd-bench-pareto-fronts"  # fronts mode: other layout than th
 FRONTS_SCHEMA_VERSION = 1
 
 
+RECIPE_HELP = "VARIANT[+U<N>][+swing], e.g. M0, M3, M3+U16, M3+U64+swing"
+
+
+def parse_recipe(name: str) -> dict:
+    """``VARIANT[+U<N>][+swing]`` -> TrainConfig overrides (module docstring). Raises ParetoError."""
+    import re
+
+    m = re.fullmatch(r"(M[0-3])(?:\+U(\d+))?(\+swing)?", name)
+    if not m:
+        raise ParetoError(f"recipe {name!r}: expected {RECIPE_HELP}")
+    variant, pool, swing = m.group(1), m.group(2), m.group(3)
+    if pool is not None and (int(pool) < 1 or variant == "M0"):
+        raise ParetoError(f"recipe {name!r}: +U<N> needs N >= 1 and a label-free term (M1..M3)")
+    if swing and variant != "M3":
+        raise ParetoError(f"recipe {name!r}: +swing gates the physics term, which only M3 has")
+    return {"variant": variant, "unlabelled": f"synthetic:{int(pool)}" if pool else None,
+            "physics_gate": "swing" if swing else "none"}
+
+
 def test_r2(ckpt: dict, path: Path) -> list[float]:
     try:
         r2 = ckpt["metrics"]["test"]["student"]["r2"]
@@ -102,8 +135,8 @@ def train_fronts(hiddens: list[int], variants: list[str], seeds: list[int], pres
     data = desc = None
     todo = [(s, v, h) for s in seeds for v in variants for h in hiddens]
     for k, (seed, variant, h) in enumerate(todo, 1):
-        cfg = make_config(preset, variant=variant, seed=seed, student_epochs=epochs, teacher_epochs=teacher_epochs,
-                          teacher_preset=teacher_preset)
+        cfg = make_config(preset, seed=seed, student_epochs=epochs, teacher_epochs=teacher_epochs,
+                          teacher_preset=teacher_preset, **parse_recipe(variant))
         cfg = replace(cfg, student=replace(cfg.student, hidden=h))
         if data is None:
             data, desc = load_cycles(data_spec, size=cfg.data_size)
@@ -158,16 +191,22 @@ def choose_deployable(front: list[dict], tolerance: float = 0.01, latency_budget
         raise ParetoError(f"no student size meets the latency budget of {latency_budget_us:g} µs p99 "
                           f"(fastest: hidden {fastest['hidden']} at {fastest['p99_us']:.0f} µs)")
     best = max(ok, key=lambda r: r["r2_mean"])
-    checks = {r["hidden"]: _non_inferior(r, best, tolerance) for r in ok}
-    pick = min((r for r in ok if checks[r["hidden"]]["ok"]), key=lambda r: (r["params"], r["hidden"]))
+    checks = {_row_id(r): _non_inferior(r, best, tolerance) for r in ok}
+    pick = min((r for r in ok if checks[_row_id(r)]["ok"]), key=lambda r: (r["params"], r["hidden"], -r["r2_mean"]))
     budget = "no latency budget" if latency_budget_us is None else f"p99 ≤ {latency_budget_us:g} µs"
-    return {"hidden": pick["hidden"], "tolerance": tolerance, "latency_budget_us": latency_budget_us,
+    return {"hidden": pick["hidden"], "recipe": pick.get("variant"), "best_recipe": best.get("variant"),
+            "tolerance": tolerance, "latency_budget_us": latency_budget_us,
             "best_hidden": best["hidden"], "best_r2_mean": best["r2_mean"], "r2_mean": pick["r2_mean"],
             "excluded_by_latency": sorted(r["hidden"] for r in front if r not in ok),
             "checks": {str(h): c for h, c in checks.items()},
             "rule": f"among sizes with {budget}, the smallest not worse than the best such size (hidden "
                     f"{best['hidden']}, {best['r2_mean']:.4f}) by more than {tolerance:g} mean test R²: the lower "
                     "95 % bound of its paired deficit when seeds are paired, else the point estimate"}
+
+
+def _row_id(r: dict):
+    """A front row's key in ``checks``: its hidden size, with its recipe when the front mixes recipes."""
+    return f"{r['variant']}/h{r['hidden']}" if "variant" in r else r["hidden"]
 
 
 def _non_inferior(row: dict, best: dict, tolerance: float) -> dict:
@@ -266,8 +305,11 @@ def fronts(dirs: dict[tuple, Path], threads: int, runs: int, tolerance: float, l
     from . import tables as rt
 
     torch.set_num_threads(threads)
-    recs = {k: json.loads((d / "metrics.json").read_text())["test"] for k, d in dirs.items()}  # read once
-    tests = {k: r["student"] for k, r in recs.items()}
+    full = {k: json.loads((d / "metrics.json").read_text()) for k, d in dirs.items()}  # read once
+    recs = {k: m["test"] for k, m in full.items()}
+    internal = {k: r["student"] for k, r in recs.items()}
+    basis = "external" if all("external" in m for m in full.values()) else "test"
+    tests = {k: m["external"]["student"] for k, m in full.items()} if basis == "external" else internal
     hiddens = sorted({h for _, h, _ in dirs})
     students = {f"h{h}": load_student(next(d for (v, h2, s), d in sorted(dirs.items()) if h2 == h) / "student.pt")[0]
                 for h in hiddens}
@@ -281,21 +323,40 @@ def fronts(dirs: dict[tuple, Path], threads: int, runs: int, tolerance: float, l
                 continue
             r2_seed = {s: float(np.mean(t["r2"])) for s, t in per_seed.items()}  # mean over joints
             st = stats.mean_ci(r2_seed.values())
+            t_seed = {s: float(np.mean(internal[(v, h, s)]["r2"])) for s in per_seed}
+            t_st = stats.mean_ci(t_seed.values())
             cost = model_cost(students[f"h{h}"])
             rows.append({"variant": v, "hidden": h, "params": cost.params, "flops": cost.flops, "seeds": sorted(per_seed),
                          "r2_by_seed": r2_seed, "r2_joints_by_seed": {s: list(t["r2"]) for s, t in per_seed.items()},
-                         "r2_mean": st["mean"], "r2_sd": st["sd"], "r2_ci95": st["ci95"], **lat[f"h{h}"]})
+                         "r2_mean": st["mean"], "r2_sd": st["sd"], "r2_ci95": st["ci95"], "accuracy_basis": basis,
+                         "test_r2_by_seed": t_seed, "test_r2_mean": t_st["mean"], "test_r2_ci95": t_st["ci95"],
+                         **lat[f"h{h}"]})
+    recipes = sorted({v for v, _, _ in dirs})
     cells = {h: {v: {s: t for (v2, h2, s), t in tests.items() if v2 == v and h2 == h} for v in ("M0", "M3")}
              for h in hiddens}
     kd, kd_md = rt.kd_gain_by_size(cells)
-    tg, tg_md = rt.teacher_gain_by_size(_teachers_by_seed(recs, dirs), {h: c["M0"] for h, c in cells.items() if c["M0"]})
-    front = [r for r in rows if r["variant"] == kd_variant]
+    gains = {}
+    for r in recipes:  # every recipe against labels only, paired by seed (the study of issue 20)
+        if r == "M0":
+            continue
+        c = {h: {"M0": {s: t for (v2, h2, s), t in tests.items() if v2 == "M0" and h2 == h},
+                 "M3": {s: t for (v2, h2, s), t in tests.items() if v2 == r and h2 == h}} for h in hiddens}
+        c = {h: v for h, v in c.items() if v["M0"] and v["M3"]}
+        if c:
+            gains[r] = rt.kd_gain_by_size(c)
+    teachers = _teachers_by_seed(recs, dirs)
+    if basis == "external":
+        teachers = _teachers_by_seed({k: m["external"] for k, m in full.items()}, dirs)
+    tg, tg_md = rt.teacher_gain_by_size(teachers, {h: c["M0"] for h, c in cells.items() if c["M0"]})
+    front = rows if kd_variant == "all" else [r for r in rows if r["variant"] == kd_variant]
     try:
         rec = choose_deployable(front, tolerance, latency_budget_us)
     except ParetoError as e:
         rec = {"hidden": None, "error": str(e)}
     return {"fronts": rows, "kd_gain_by_size": kd, "kd_gain_markdown": kd_md, "teacher_gain_by_size": tg,
-            "teacher_gain_markdown": tg_md, "recommendation": rec, "front_variant": kd_variant}
+            "teacher_gain_markdown": tg_md, "recommendation": rec, "front_variant": kd_variant,
+            "accuracy_basis": basis, "gain_over_m0": {r: g[0] for r, g in gains.items()},
+            "gain_over_m0_markdown": {r: g[1] for r, g in gains.items()}}
 
 
 def _teachers_by_seed(recs: dict[tuple, dict], dirs: dict[tuple, Path]) -> dict[int, dict]:
@@ -319,19 +380,29 @@ def _teachers_by_seed(recs: dict[tuple, dict], dirs: dict[tuple, Path]) -> dict[
 
 
 def render_fronts(doc: dict) -> str:
-    lines = ["| variant | hidden | params | ort fp32 p50 µs [95 % CI] | p99 µs | seeds | test R² (mean of joints) ± 95 % CI |",
-             "|---|---:|---:|---:|---:|---:|---:|"]
+    basis = doc.get("accuracy_basis", "test")
+    where = "external population" if basis == "external" else "test split"
+    lines = [f"| recipe | hidden | params | ort fp32 p50 µs [95 % CI] | p99 µs | seeds | {where} R² (mean of joints) "
+             "± 95 % CI | internal test R² ± 95 % CI |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in doc["fronts"]:
         ci = f" ± {r['r2_ci95']:.4f}" if r["r2_ci95"] is not None else " (n=1)"
+        tci = "" if r.get("test_r2_mean") is None else (
+            f"{r['test_r2_mean']:.4f}" + (f" ± {r['test_r2_ci95']:.4f}" if r.get("test_r2_ci95") is not None else " (n=1)"))
         lo, hi = r["p50_ci95_us"]
         lines.append(f"| {r['variant']} | {r['hidden']} | {r['params']:,} | {r['p50_us']:.1f} [{lo:.1f}, {hi:.1f}] | "
-                     f"{r['p99_us']:.1f} | {len(r['seeds'])} | {r['r2_mean']:.4f}{ci} |")
+                     f"{r['p99_us']:.1f} | {len(r['seeds'])} | {r['r2_mean']:.4f}{ci} | {tci} |")
     rec = doc["recommendation"]
-    tail = (f"deployable: hidden {rec['hidden']} ({rec['rule']})" if rec.get("hidden") is not None
+    tail = (f"deployable: {rec.get('recipe') or ''} hidden {rec['hidden']} ({rec['rule']})" if rec.get("hidden") is not None
             else f"deployable: none ({rec.get('error')})")
     from .tables import KD_SIZE_TITLE, TEACHER_GAIN_TITLE
 
-    return ("\n".join(lines) + f"\n\n## {KD_SIZE_TITLE}\n\n" + doc["kd_gain_markdown"]
+    note = "" if basis == "test" else ("\n\nAccuracy: the external population (subjects never trained or selected "
+                                       "on); the tables below say 'Test split' but read the external population's R².")
+    gains = "".join(f"\n\n## Gain over labels only: {r} − M0\n\n" + md.replace("M3 − M0", f"{r} − M0")
+                    .replace("M3 R²", f"{r} R²") for r, md in (doc.get("gain_over_m0_markdown") or {}).items()
+                    if r != "M3")
+    return ("\n".join(lines) + note + f"\n\n## {KD_SIZE_TITLE}\n\n" + doc["kd_gain_markdown"] + gains
             + f"\n\n## {TEACHER_GAIN_TITLE}\n\n" + doc["teacher_gain_markdown"] + "\n\n" + tail + "\n")
 
 
@@ -352,8 +423,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoints", type=Path, nargs="+", default=None, help="pre-trained student checkpoints")
     p.add_argument("--hidden", type=int, nargs="+", default=[16, 32, 64, 128], help="sizes to train (default 16 32 64 128)")
-    p.add_argument("--variants", nargs="+", default=["M0", "M3"], choices=("M0", "M1", "M2", "M3"),
-                   help="variants to train per size (default M0 M3: the KD-gain table needs both)")
+    p.add_argument("--variants", nargs="+", default=["M0", "M3"], metavar="RECIPE",
+                   help=f"recipes to train per size: {RECIPE_HELP} (default M0 M3: the KD-gain table needs both)")
     p.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per variant and size (default 3)")
     p.add_argument("--preset", default="default", choices=("quick", "default", "paper"))
     p.add_argument("--teacher-preset", default=None, help="teacher architecture (default: the preset's; e.g. large)")
@@ -384,6 +455,11 @@ def main(argv: list[str] | None = None) -> int:
         a.epochs = make_config(a.preset).student_epochs
     if not a.checkpoints and (min(a.hidden) < 1 or a.epochs < 1 or a.seeds < 1):
         p.error("--hidden sizes, --epochs and --seeds must be >= 1")
+    for r in a.variants:
+        try:
+            parse_recipe(r)
+        except ParetoError as e:
+            p.error(str(e))
     try:
         if a.checkpoints:
             source = {"source": "checkpoints"}
@@ -396,8 +472,7 @@ def main(argv: list[str] | None = None) -> int:
             source = {"source": "trained", "preset": a.preset, "student_epochs": a.epochs, "variants": a.variants,
                       "seeds": a.seeds, "teacher_preset": a.teacher_preset, "data": a.data, "out": str(a.out)}
             machine = machine_record(a.threads)
-            res = fronts(dirs, a.threads, a.runs, a.tolerance, a.latency_budget_us or None,
-                         kd_variant="M3" if "M3" in a.variants else a.variants[-1])
+            res = fronts(dirs, a.threads, a.runs, a.tolerance, a.latency_budget_us or None, kd_variant="all")
             schema = {"schema": FRONTS_SCHEMA, "schema_version": FRONTS_SCHEMA_VERSION}
     except (PdckdError, ParetoError) as e:
         print(f"pdckd-bench pareto: error: {e}", file=sys.stderr)

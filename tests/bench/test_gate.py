@@ -280,3 +280,26 @@ def test_stored_accuracy_ties_the_record_to_the_benched_teacher():
     assert stored_accuracy(old, {"teacher_key": cfg.teacher_key(), "data": "syn-x"})["status"] == "mismatch"
     assert stored_accuracy(None, None)["status"] == "skipped"
     assert stored_accuracy({"metrics": {}}, None)["status"] == "skipped"
+
+
+def test_stored_accuracy_carries_the_external_population_beside_the_test_split():
+    from pdckd.bench.costs import stored_accuracy
+    from pdckd.core.config import make_config
+
+    cfg = make_config("quick", seed=3)
+    test = {"teacher": {"joints": ["hip", "knee", "ankle"], "r2": [0.9] * 3, "rmse": [0.1] * 3},
+            "student": {"joints": ["hip", "knee", "ankle"], "r2": [0.8] * 3, "rmse": [0.2] * 3}}
+    ext = {"population": {"subjects": 24, "fingerprint": "syn-external-k"},
+           "teacher": {"r2": [0.85] * 3, "rmse": [0.15] * 3}, "student": {"r2": [0.87, 0.8, 0.7], "rmse": [0.2] * 3},
+           "r2_ci95": {"teacher": {"lo": [0.8] * 3, "hi": [0.9] * 3}, "student": {"lo": [0.82] * 3, "hi": [0.9] * 3}}}
+    sck = {"metrics": {"config": cfg.to_dict(), "data_fingerprint": "syn-x", "test": test, "external": ext}}
+    rec = stored_accuracy(sck, {"teacher_key": cfg.teacher_key(), "data": "syn-x"})
+    assert rec["external"]["student"]["r2"] == [0.87, 0.8, 0.7]
+    assert rec["external"]["teacher"]["r2_ci95"] == [[0.8] * 3, [0.9] * 3]
+    assert rec["external"]["population"]["subjects"] == 24
+    doc = make_doc()
+    doc["accuracy"] = rec
+    t = {x["name"]: x for x in targets.evaluate(doc)}["teacher more accurate than student"]
+    assert "external population: hip ΔR² -0.0200" in t["note"] and t["met"] is True  # met: the test split's rule
+    del sck["metrics"]["external"]
+    assert "external" not in stored_accuracy(sck, {"teacher_key": cfg.teacher_key(), "data": "syn-x"})

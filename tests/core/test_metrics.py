@@ -172,7 +172,7 @@ def test_evaluate_is_json_ready():
     m = M.evaluate(y + 0.1, y, x=x, duration=d)
     back = json.loads(json.dumps(m))
     assert set(back) == {"joints", "r2", "rmse", "nrmse", "pcc", "peak_error_mean", "peak_error_max",
-                         "pce", "pce_target"}
+                         "pce", "pce_target", "pce_swing", "pce_swing_target"}
     assert all(len(v) == 3 for v in back.values())
 
 

@@ -106,21 +106,25 @@ def test_fronts_by_training_quick_preset(tmp_path, capsys):
     assert doc["schema"] == "pdckd-bench-pareto-fronts"
     assert [(r["variant"], r["hidden"]) for r in doc["fronts"]] == [("M0", 8), ("M0", 16), ("M3", 8), ("M3", 16)]
     runs = tmp_path / "runs"
-    for r in doc["fronts"]:  # the front's R² is the mean over seeds of each run's joint-mean test R²
-        per = [np.mean(json.loads((runs / f"seed{s}" / r["variant"] / f"h{r['hidden']}" / "metrics.json").read_text())
-                       ["test"]["student"]["r2"]) for s in (0, 1)]
+    assert doc["accuracy_basis"] == "external"  # synthetic data: every run records the external population
+    for r in doc["fronts"]:  # the front's R² is the mean over seeds of each run's joint-mean external R²
+        ms = [json.loads((runs / f"seed{s}" / r["variant"] / f"h{r['hidden']}" / "metrics.json").read_text())
+              for s in (0, 1)]
+        per = [np.mean(m["external"]["student"]["r2"]) for m in ms]
         assert r["r2_mean"] == pytest.approx(np.mean(per), rel=1e-12) and r["seeds"] == [0, 1]
+        # and the internal test split's beside it
+        assert r["test_r2_mean"] == pytest.approx(np.mean([np.mean(m["test"]["student"]["r2"]) for m in ms]), rel=1e-12)
         assert r["p50_ci95_us"][0] <= r["p50_us"] <= r["p50_ci95_us"][1]
     # KD gain: M3 − M0 paired by seed, recomputed here from the runs' own metrics files
     for h in (8, 16):
-        d = [json.loads((runs / f"seed{s}" / "M3" / f"h{h}" / "metrics.json").read_text())["test"]["student"]["rmse"][1]
-             - json.loads((runs / f"seed{s}" / "M0" / f"h{h}" / "metrics.json").read_text())["test"]["student"]["rmse"][1]
+        d = [json.loads((runs / f"seed{s}" / "M3" / f"h{h}" / "metrics.json").read_text())["external"]["student"]["rmse"][1]
+             - json.loads((runs / f"seed{s}" / "M0" / f"h{h}" / "metrics.json").read_text())["external"]["student"]["rmse"][1]
              for s in (0, 1)]
         cell = doc["kd_gain_by_size"][f"h{h}/knee"]["rmse"]
         assert cell["n"] == 2 and cell["delta"] == pytest.approx(np.mean(d), rel=1e-12)
     # teacher − M0, paired by seed, from the runs' own records (the teacher's are in every run of a seed)
     for h in (8, 16):
-        m = {s: json.loads((runs / f"seed{s}" / "M0" / f"h{h}" / "metrics.json").read_text())["test"] for s in (0, 1)}
+        m = {s: json.loads((runs / f"seed{s}" / "M0" / f"h{h}" / "metrics.json").read_text())["external"] for s in (0, 1)}
         cell = doc["teacher_gain_by_size"][f"h{h}/ankle"]
         want = np.mean([m[s]["teacher"]["r2"][2] - m[s]["student"]["r2"][2] for s in (0, 1)])
         assert cell["r2"]["n"] == 2 and cell["r2"]["delta"] == pytest.approx(want, rel=1e-12)
@@ -176,3 +180,34 @@ def test_deployable_rule_with_seeds_needs_the_paired_lower_bound_inside_the_tole
         assert rec["hidden"] == want, (deficits, rec["checks"])
         assert rec["checks"]["64"]["basis"] == "paired over 3 seeds"
     assert rec["checks"]["64"]["lower95"] == pytest.approx(-0.005 - 4.302653 * 0.001 / np.sqrt(3), rel=1e-5)
+
+
+def test_recipes_parse_and_bad_ones_are_refused():
+    assert pareto.parse_recipe("M3+U16+swing") == {"variant": "M3", "unlabelled": "synthetic:16", "physics_gate": "swing"}
+    assert pareto.parse_recipe("M0") == {"variant": "M0", "unlabelled": None, "physics_gate": "none"}
+    for bad in ("M0+U4", "M1+swing", "M3+U0", "M4", "M3+swing+U4"):
+        with pytest.raises(pareto.ParetoError):
+            pareto.parse_recipe(bad)
+
+
+def test_recipe_study_smoke_pool_and_gate_paired_against_m0(tmp_path, capsys):
+    """The issue-20 study's recipes on the quick preset: a pooled, gated M3 beside M0, resumable
+    (a second call trains nothing), its gain over M0 paired by seed on the external population."""
+    args = ["--hidden", "8", "--variants", "M0", "M3+U1+swing", "--seeds", "1", "--preset", "quick", "--epochs", "1",
+            "--teacher-epochs", "1", "--out", str(tmp_path / "runs"), "--runs", "10", "--threads", "1",
+            "--json", str(tmp_path / "f.json")]
+    rc, out = _main(args, capsys)
+    assert rc == 0, out.err
+    doc = json.loads((tmp_path / "f.json").read_text())
+    assert [(r["variant"], r["hidden"]) for r in doc["fronts"]] == [("M0", 8), ("M3+U1+swing", 8)]
+    m = json.loads((tmp_path / "runs" / "seed0" / "M3+U1+swing" / "h8" / "metrics.json").read_text())
+    assert m["config"]["unlabelled"] == "synthetic:1" and m["config"]["physics_gate"] == "swing"
+    assert m["unlabelled"]["cycles"] == 24
+    m0 = json.loads((tmp_path / "runs" / "seed0" / "M0" / "h8" / "metrics.json").read_text())
+    cell = doc["gain_over_m0"]["M3+U1+swing"]["h8/hip"]["r2"]
+    want = m["external"]["student"]["r2"][0] - m0["external"]["student"]["r2"][0]
+    assert cell["n"] == 1 and cell["delta"] == pytest.approx(want, rel=1e-12)
+    assert "Gain over labels only: M3+U1+swing − M0" in out.out
+    assert doc["recommendation"]["recipe"] in ("M0", "M3+U1+swing")
+    rc, out = _main(args, capsys)  # resumable: finished runs are reused, not retrained
+    assert rc == 0 and "training" not in out.err
