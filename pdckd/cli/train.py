@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         data, desc, import_pool = load_cycles_and_pool(args.data, size=cfg.data_size)
         pool = None
         if cfg.unlabelled is not None:
-            from pdckd.data.unlabelled import resolve_pool
+            from pdckd.data.pool import resolve_pool
 
             pool = resolve_pool(cfg.unlabelled, size=desc.get("size", cfg.data_size), seed=int(desc.get("seed", 0)),
                                 data_pool=import_pool, progress=not args.no_progress)

@@ -462,7 +462,7 @@ def _resolve_pool(cfg: TrainConfig, data_desc: dict | None, pool, progress: bool
         return None, None
     if pool is not None:
         return pool
-    from pdckd.data.unlabelled import resolve_pool
+    from pdckd.data.pool import resolve_pool
 
     d = data_desc or {}
     return resolve_pool(cfg.unlabelled, size=d.get("size", cfg.data_size), seed=int(d.get("seed", 0)), progress=progress)

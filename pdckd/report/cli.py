@@ -97,7 +97,8 @@ def _collect_run(out: Path, sp: RunSpec, outcomes: dict, cached: set, blocked: d
                            "dir": str(d.relative_to(out)), "cached": sp.name in cached, "config": sp.cfg.to_dict()}
     if (d / "metrics.json").is_file() and extras_done(out, sp):
         m = read_json(d / "metrics.json")
-        rec.update(status="ok", error=None, test=m["test"], timing=m["timing"], best_epoch=m.get("best_epoch"),
+        rec.update(status="ok", error=None, test=m["test"], external=m.get("external"), timing=m["timing"],
+                   best_epoch=m.get("best_epoch"),
                    n_cycles=m.get("n_cycles"), teacher_reused=m.get("teacher", {}).get("reused"),
                    extras=read_json(d / "extras.json"),
                    resources=read_json(d / "resources.json") if (d / "resources.json").is_file() else None,

@@ -44,6 +44,12 @@ from .tables import (
 log = logging.getLogger(__name__)
 
 
+def _external(R: dict, C: Claims) -> tuple[dict, str]:
+    from .external import external_table
+
+    return external_table(R)
+
+
 def build_report(R: dict, out: Path, test) -> str:
     from .figures import make_figures
 
@@ -52,7 +58,7 @@ def build_report(R: dict, out: Path, test) -> str:
     kd_size = lambda R, C: kd_gain_by_size(kd_size_cells(R, R["sizes"], R["base_hidden"]), C)
     for key, fn in (("table1", table1), ("table2", table2), ("table3", table3), ("table4", table4),
                     ("table6", table6), ("tableA3", tableA3), ("tableA4", tableA4),
-                    *((("kd_size", kd_size),) if R.get("sizes") else ())):
+                    *((("kd_size", kd_size),) if R.get("sizes") else ()), ("external", _external)):
         try:
             tables[key] = fn(R, C)
         except Exception as e:  # a table that cannot be built is reported, never silently dropped
@@ -106,6 +112,7 @@ def build_report(R: dict, out: Path, test) -> str:
               "tableA4": "Table A4 — noise sensitivity"}
     if "kd_size" in tables:
         titles["kd_size"] = f"{KD_SIZE_TITLE} — PDC-KD (M3) minus labels only (M0)"
+    titles["external"] = "External population — every configuration on subjects never trained or selected on"
     for key, title in titles.items():
         s += [f"## {title}", "", f"_{DIFFERENT_DATA}._", "", tables[key][1], "", _claims_for(C, title.split(" — ")[0]), ""]
     s += ["## Figures", "", f"_{DIFFERENT_DATA}._", ""]

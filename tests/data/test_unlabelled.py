@@ -5,7 +5,8 @@ import pytest
 
 from pdckd.data.cache import load_default
 from pdckd.data.population import POOL_FIRST
-from pdckd.data.unlabelled import NO_SPLIT, UnlabelledCycles, check_disjoint, pool_fingerprint, resolve_pool
+from pdckd.data.pool import resolve_pool
+from pdckd.data.unlabelled import NO_SPLIT, UnlabelledCycles, check_disjoint, pool_fingerprint
 from pdckd.errors import DataError
 
 
