@@ -393,7 +393,7 @@ def render_fronts(doc: dict) -> str:
         lines.append(f"| {r['variant']} | {r['hidden']} | {r['params']:,} | {r['p50_us']:.1f} [{lo:.1f}, {hi:.1f}] | "
                      f"{r['p99_us']:.1f} | {len(r['seeds'])} | {r['r2_mean']:.4f}{ci} | {tci} |")
     rec = doc["recommendation"]
-    tail = (f"deployable: {rec.get('recipe') or ''} hidden {rec['hidden']} ({rec['rule']})" if rec.get("hidden") is not None
+    tail = (f"deployable: hidden {rec['hidden']}, recipe {rec.get('recipe')} ({rec['rule']})" if rec.get("hidden") is not None
             else f"deployable: none ({rec.get('error')})")
     from .tables import KD_SIZE_TITLE, TEACHER_GAIN_TITLE
 
