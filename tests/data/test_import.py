@@ -422,3 +422,37 @@ def test_dataset_b_map_reads_its_described_layout(tmp_path):
     np.testing.assert_allclose(cycles.y, y, rtol=RTOL, atol=ATOL)
     assert set(cycles.activity.tolist()) == {ACTIVITIES.index("treadmill")} and float(cycles.mass[0]) == pytest.approx(79.1)
     assert any("jump_1_hop" in p and "no [activity] rule" in p for p in report.ignored)
+
+
+def test_nan_moment_cycles_go_to_the_imu_only_pool_file_and_specs(tmp_path, capsys):
+    """A cycle whose moments are NaN (off the plate) but whose IMU is usable: not in the labelled file,
+    counted as pooled, written to OUT.unlabelled.npz with its IMU untouched, and usable as
+    --unlabelled OUT.unlabelled.npz or map:MAP:ROOT (which also takes the labelled cycles' IMU)."""
+    from pdckd.data.pool import resolve_pool
+    from pdckd.data.unlabelled import UnlabelledCycles
+
+    spec = Spec(tail=0.4)
+    root = tmp_path / "data"
+    write_lab_trial(root, spec)
+    d = root / "S01" / "walk_01"
+    sto = read_table(d / "id.sto", ("time", "hip_flexion_r_moment", "knee_angle_r_moment", "ankle_angle_r_moment"))
+    cols = dict(sto.columns)
+    t = cols["time"]
+    mid = spec.t_first + 2.5 * spec.T  # inside cycle 2 (0-based)
+    cols["knee_angle_r_moment"] = np.where(np.abs(t - mid) < 0.05, np.nan, cols["knee_angle_r_moment"])
+    write_sto(d / "id.sto", cols)
+    mp = tmp_path / "lab.toml"
+    mp.write_text(MAP % (_channel_lines(), MASS))
+    out = tmp_path / "out" / "cycles.npz"
+    assert data_main(["import", str(mp), str(root), "--out", str(out), "--quiet"]) == 0
+    assert "1 IMU-only cycles" in capsys.readouterr().out
+    rep = json.loads(out.with_suffix(".report.json").read_text())
+    assert rep["n_kept"] == 4 and rep["n_pooled"] == 1 and rep["trials"][0]["pooled"] == {"level_walk": 1}
+    assert rep["dropped_by_reason"] == {}
+    pool = UnlabelledCycles.load(out.with_suffix(".unlabelled.npz"))
+    x, _ = expected(spec, [2])
+    np.testing.assert_allclose(pool.x, x, rtol=RTOL, atol=ATOL)
+    got, desc = resolve_pool(str(out.with_suffix(".unlabelled.npz")), progress=False)
+    assert len(got) == 1
+    got, desc = resolve_pool(f"map:{mp}:{root}", progress=False)
+    assert len(got) == 5 and desc["sources"][0]["labelled_cycles"] == 4 and desc["sources"][0]["nan_moment_cycles"] == 1
