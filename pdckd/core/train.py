@@ -355,8 +355,8 @@ def pool_targets(teacher: Teacher, x_pool: torch.Tensor, out: Path, key: str) ->
             log.warning("%s: unreadable pool targets (%s): recomputed", path, e)
     with torch.no_grad():
         teacher.eval()
-        y = torch.cat([teacher(x_pool[i:i + 256]).float().cpu() for i in range(0, len(x_pool), 256)])  # (N, T, J)
-    y = dist.broadcast(y)
+        y = torch.cat([teacher(x_pool[i:i + 256]).float() for i in range(0, len(x_pool), 256)])  # (N, T, J)
+    y = dist.broadcast(y).cpu()  # on the device (nccl needs it there), then kept on the CPU like a loaded file
     if dist.is_main():
         atomic_torch_save({"format": POOL_TARGETS_FORMAT, "key": key, "y": y}, path)
     return y, False
