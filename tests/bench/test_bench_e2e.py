@@ -208,3 +208,29 @@ def test_main_job_summary_reads_the_real_bench_and_manifest_layouts(run):
     assert ("| int8 vs fp32 |" in text) == bool(manifest["parity"].get("int8"))
     for j, name in enumerate(("hip", "knee", "ankle")):
         assert f"| {name} | {metrics['test']['teacher']['r2'][j]:.3f} | {metrics['test']['student']['r2'][j]:.3f} |" in text
+
+
+def test_main_job_summary_shows_the_external_population_with_intervals(run):
+    """With metrics.json's ``external`` (synthetic data), the summary puts it beside the test split:
+    R² with the subject-bootstrap intervals and the paired teacher − student difference."""
+    from pdckd.cli.run import summary_table
+    from pdckd.core.metrics import evaluate, subject_bootstrap_r2
+
+    rng = np.random.default_rng(1)
+    y, x = rng.normal(size=(12, 101, 3)), rng.normal(size=(12, 101, 24))
+    preds = {"teacher": y + 0.1 * rng.normal(size=y.shape), "student": y + 0.3 * rng.normal(size=y.shape)}
+    subj = np.repeat(np.arange(6), 2)
+    metrics = {"test": {k: evaluate(p, y, x=x, duration=np.ones(12)) for k, p in preds.items()}}
+    metrics["external"] = {"population": {"subjects": 6, "cycles": 12, "fingerprint": "syn-external-k"},
+                           **metrics["test"],
+                           "r2_ci95": subject_bootstrap_r2(y, preds, subj, pairs=(("teacher", "student"),))}
+    manifest = json.loads((run["model"] / "manifest.json").read_text())
+    text = summary_table(metrics, run["doc"], manifest, {"train": 1.0})
+    assert "### Accuracy on the external population (6 subjects never trained or selected on, 12 cycles" in text
+    ci, e = metrics["external"]["r2_ci95"], metrics["external"]
+    d = ci["teacher-student"]
+    row = (f"| knee | {e['teacher']['r2'][1]:.3f} [{ci['teacher']['lo'][1]:.3f}, {ci['teacher']['hi'][1]:.3f}] | "
+           f"{e['student']['r2'][1]:.3f} [{ci['student']['lo'][1]:.3f}, {ci['student']['hi'][1]:.3f}] | "
+           f"{e['teacher']['r2'][1] - e['student']['r2'][1]:+.4f} [{d['lo'][1]:+.4f}, {d['hi'][1]:+.4f}] |")
+    assert row in text
+    assert "student PCE beside the truth's own" in text
