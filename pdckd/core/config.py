@@ -55,6 +55,9 @@ class TrainConfig:
             raise ValueError(f"unknown baseline {self.baseline!r}; expected one of {BASELINES}")
         if self.physics_gate not in PHYSICS_GATES:
             raise ValueError(f"unknown physics gate {self.physics_gate!r}; expected one of {PHYSICS_GATES}")
+        if self.physics_gate != "none" and (self.variant != "M3" or self.baseline is not None):
+            raise ValueError(f"physics_gate {self.physics_gate!r} gates the physics term, which only variant M3 "
+                             f"(no baseline) has; got variant {self.variant}, baseline {self.baseline}")
         if self.unlabelled is not None and (self.variant == "M0" or self.baseline == "larger"):
             raise ValueError(f"an unlabelled pool ({self.unlabelled!r}) needs a label-free loss term (KD from M1 on, "
                              "physics in M3); labels-only training (M0, larger) would never use it")

@@ -126,6 +126,10 @@ def test_held_out_pools_and_labels_only_pools_are_refused(quick, tmp_path):
         T.run(cfg, cycles, tmp_path, progress=False, pool=(leak, {"fingerprint": "x"}), external=None)
     with pytest.raises(ValueError, match="label-free"):
         make_config("quick", variant="M0", unlabelled="synthetic:4")
+    with pytest.raises(ValueError, match="only variant M3"):
+        make_config("quick", variant="M1", physics_gate="swing")
+    with pytest.raises(ValueError, match="unknown physics gate"):
+        make_config("quick", physics_gate="stance")
     with pytest.raises(TrainingError, match="cfg.unlabelled is None"):
         T.run(make_config("quick", variant="M1"), cycles, tmp_path, progress=False,
               pool=(_pool(cycles), {"fingerprint": "x"}), external=None)
