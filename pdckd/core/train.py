@@ -338,14 +338,15 @@ def batch_terms(student: Student, physics: PhysicsModel, x: torch.Tensor, d: tor
 POOL_TARGETS_FORMAT = "pdckd-pool-targets"
 
 
-def pool_targets(teacher: Teacher, x_pool: torch.Tensor, out: Path, key: str) -> tuple[torch.Tensor, bool]:
+def pool_targets(teacher: Teacher, x_pool: torch.Tensor, out: Path, key: str | None) -> tuple[torch.Tensor, bool]:
     """(teacher outputs (N, T, J) float32 on the pool, cached?): read from ``out/pool_targets.pt`` when
     its key matches, else computed (batches of 256, eval mode) and saved there atomically (rank 0).
 
     ``key`` names the teacher (its key and training data) and the pool (rounded-value fingerprint),
-    never raw float bytes: the same pool and teacher on another machine reuse the file."""
+    never raw float bytes: the same pool and teacher on another machine reuse the file. None: no
+    identity known, so nothing is read or written (computed every time)."""
     path = out / "pool_targets.pt"
-    if path.exists():
+    if key is not None and path.exists():
         try:
             st = torch.load(path, map_location="cpu", weights_only=True)
             if st.get("format") == POOL_TARGETS_FORMAT and st.get("key") == key and st["y"].shape[0] == len(x_pool):
@@ -357,7 +358,7 @@ def pool_targets(teacher: Teacher, x_pool: torch.Tensor, out: Path, key: str) ->
         teacher.eval()
         y = torch.cat([teacher(x_pool[i:i + 256]).float() for i in range(0, len(x_pool), 256)])  # (N, T, J)
     y = dist.broadcast(y).cpu()  # on the device (nccl needs it there), then kept on the CPU like a loaded file
-    if dist.is_main():
+    if dist.is_main() and key is not None:
         atomic_torch_save({"format": POOL_TARGETS_FORMAT, "key": key, "y": y}, path)
     return y, False
 
@@ -419,7 +420,7 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
         xp = torch.from_numpy(pool.x).to(device)  # (P, T, 24), once per run
         dp = torch.from_numpy(pool.duration).to(device)
         t0 = time.perf_counter()
-        yp, cached = pool_targets(teacher, xp, out, pool_key or "unkeyed")
+        yp, cached = pool_targets(teacher, xp, out, pool_key)
         yp = yp.to(device)
         timing.update(pool_targets_seconds=time.perf_counter() - t0, pool_targets_cached=cached, pool_cycles=n_pool)
 
