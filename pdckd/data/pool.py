@@ -11,8 +11,10 @@
 * ``map:MAP:ROOT`` — a recording directory read through a column map (``pdckd.data.source.
   import_directory``): every cycle whose IMU is usable, labelled or not; the labels are not read.
 * ``data`` — the cycles of the labelled ``--data`` import whose moments are NaN (off the force plates,
-  a broken plate), of training-split subjects and of subjects with no labelled cycle (never of a
-  validation or test subject: counted as excluded).
+  a broken plate), of training-split subjects and of subjects with no labelled cycle.
+
+From every source, cycles of a validation or test subject (``split`` 1 or 2: e.g. an import's
+``OUT.unlabelled.npz``) are left out and counted (``excluded_held_out_cycles``).
 
 The pool is checked against the held-out cycles by ``pdckd.core.train.run``
 (:func:`pdckd.data.unlabelled.check_disjoint`).
@@ -90,11 +92,11 @@ def resolve_pool(spec: str, *, size: str = "default", seed: int = 0, data_pool: 
             if data_pool is None:
                 raise DataError("--unlabelled data: the --data source has no NaN-moment cycles to pool (only an "
                                 "imported recording directory keeps them; a .npz or synthetic data have none)")
-            keep = data_pool.split != 1
-            keep &= data_pool.split != 2
-            info.update(excluded_held_out_subjects=int((~keep).sum()))
-            p = data_pool.take(np.flatnonzero(keep))
-        info.update(cycles=len(p), subjects=int(np.unique(p.subject).size))
+            p = data_pool
+        held = np.isin(p.split, (1, 2))  # a validation/test subject's IMU is never trained on
+        if held.any():
+            p = p.take(np.flatnonzero(~held))
+        info.update(excluded_held_out_cycles=int(held.sum()), cycles=len(p), subjects=int(np.unique(p.subject).size))
         parts.append(p)
         sources.append(info)
     pool = UnlabelledCycles.concat(parts)

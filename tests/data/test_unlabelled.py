@@ -57,7 +57,7 @@ def test_data_pool_keeps_training_and_splitless_subjects_only(cycles):
     got, desc = resolve_pool("data", data_pool=pool, progress=False)
     keep = (c.split == 0) | (np.arange(len(c)) < 3)
     assert len(got) == int(keep.sum()) and set(got.split.tolist()) <= {0, NO_SPLIT}
-    assert desc["sources"][0]["excluded_held_out_subjects"] == int((~keep).sum()) > 0
+    assert desc["sources"][0]["excluded_held_out_cycles"] == int((~keep).sum()) > 0
 
 
 def test_a_pool_cycle_equal_to_a_held_out_one_is_refused(cycles):
