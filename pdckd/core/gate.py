@@ -17,7 +17,7 @@ rate (the IMU gait-event rule of Aminian et al. 2002 for the shank, applied to t
 leaves the ground just after it. Toe-off is the argmin of the foot z rate over
 ``SEARCH = (40 %, 85 %)`` of the cycle; swing starts ``MARGIN`` samples later and runs to the cycle's
 end (the next heel strike). On the embedded synthetic data the rule puts ≥ 97 % of the gated samples
-where the true vertical ground force is below 5 % of body weight (tests/core/test_gate.py).
+where the true vertical ground force is below 5 % of body weight (tests/core/test_physics_gate.py).
 """
 
 from __future__ import annotations
