@@ -312,6 +312,10 @@ class PhysicsModel(nn.Module):
         tau = sign * (tau_vec[..., SAGITTAL_AXIS] + grav)
         return tau.to(x_raw.dtype)  # (B, T, J') N·m/kg
 
+    def on_joints(self, tau_s: torch.Tensor) -> torch.Tensor:
+        """``tau_s`` (B, T, J) restricted to :attr:`joints` (B, T, J'), the joints τ_dyn has."""
+        return tau_s if self._all else tau_s[..., self._jidx]
+
     def physics_loss(self, tau_s: torch.Tensor, tau_dyn: torch.Tensor) -> torch.Tensor:
         """See :func:`physics_loss` (eq. 9 / A3); ``tau_s`` (B, T, J) is restricted to :attr:`joints`."""
         return physics_loss(tau_s if self._all else tau_s[..., self._jidx], tau_dyn)

@@ -20,9 +20,11 @@ and ``pdckd-data import MAP ROOT`` (layout ``pattern``) both read each trial thr
    through the table's own samples), and counts every cycle it does not keep under the first failed
    check of ``DROP_REASONS``: ``duration``, ``phase_invalid`` (the heel-strike source is not clean
    over the cycle: a broken phase ramp, NaN force), ``label_mixed``, ``label_excluded``,
-   ``out_of_range``, ``imu_nan``, ``moment_nan``. A ``moment_nan`` cycle whose IMU is clean (off the
-   force plates; Dataset B's broken right plate, whose strides the map's ``fallback = "detector"``
-   cuts) is kept apart as an IMU-only cycle (:meth:`LoadReport.imu_only_cycles`).
+   ``out_of_range``, ``imu_nan``, ``moment_nan``. A cycle whose IMU is usable but whose moments are NaN
+   (off the force plates; Dataset B's broken right plate, whose strides the map's ``fallback = "detector"``
+   cuts) is not dropped: it is an IMU-only cycle and goes to the IMU-only pool (``LoadReport.unlabelled``,
+   :class:`pdckd.data.unlabelled.UnlabelledCycles`, with the map's channels; ``pdckd-train --unlabelled
+   data``), counted per trial under ``TrialReport.pooled``.
 
 Per subject, the level-ground/treadmill mean moment curves are checked against walking physiology
 (:func:`check_signs`: one wrong sign inverts a training target). Splits are by subject, 7:2:1,
@@ -114,6 +116,7 @@ class TrialReport:
     gyro_dominant_axis: dict[str, str]  # pdckd segment -> axis with the largest gyro variance
     files: tuple[str, ...] = ()  # the table files read
     calibration_deg: dict[str, float] | None = None  # segment -> rotation applied (deg), when calibrated
+    pooled: dict[str, int] = field(default_factory=dict)  # activity -> NaN-moment cycles moved to the IMU-only pool
 
 
 @dataclass(frozen=True)
@@ -128,18 +131,12 @@ class LoadReport:
     ignored: tuple[str, ...]  # paths under root that were not read, with the reason
     source: str = "Camargo"  # what was loaded (the column map's name)
     unconfirmed: tuple[str, ...] = ()  # the map's notes on what its author could not check
-    #: the moment_nan cycles whose IMU is clean (Dataset B's broken-plate strides): x (K, 101, C),
-    #: duration (K,) s, subject (K,) GaitCycles ids, activity (K,) names; counted, never in the cycles
-    imu_only: dict = field(default_factory=dict)
+    unlabelled: object = None  # UnlabelledCycles of the NaN-moment cycles (split: their subject's), or None
 
     @property
-    def n_imu_only(self) -> int:
-        return int(len(self.imu_only.get("duration", ())))
-
-    def imu_only_cycles(self) -> dict[str, np.ndarray]:
-        """The cycles dropped as ``moment_nan`` with a clean IMU (no torque label): arrays as the
-        field says, for an IMU-only (unlabelled) training pool; empty dict when there are none."""
-        return dict(self.imu_only)
+    def n_pooled(self) -> int:
+        """Cycles with usable IMU and NaN moments, kept in the IMU-only pool instead of dropped."""
+        return sum(n for t in self.trials for n in t.pooled.values())
 
     def kept(self) -> dict[tuple[str, str], int]:
         """(subject, activity) -> cycles kept."""
@@ -189,6 +186,8 @@ class LoadReport:
                 lines.append(f"  kept {act:14s} {n}")
         for reason, n in self.dropped_by_reason().items():
             lines.append(f"  dropped {reason:12s} {n}")
+        if self.n_pooled:
+            lines.append(f"  IMU-only pool (moments NaN) {self.n_pooled}")
         for name in SPLITS:
             lines.append(f"  {name:5s} subjects: {', '.join(self.splits.get(name, ())) or '-'}")
         lines.append(f"  gyro axis of largest variance per segment (trials): {self.gyro_dominant_axes()}")
@@ -199,8 +198,6 @@ class LoadReport:
             lines.append(f"  ignored {path}")
         if len(self.ignored) > _SHOW_IGNORED:  # the full list stays in .ignored (and the import's report JSON)
             lines.append(f"  ... and {len(self.ignored) - _SHOW_IGNORED} more ignored paths (LoadReport.ignored)")
-        if self.n_imu_only:
-            lines.append(f"  IMU-only cycles (moments NaN, IMU clean; LoadReport.imu_only_cycles): {self.n_imu_only}")
         for note in self.unconfirmed:
             lines.append(f"  unconfirmed in the map: {note}")
         return "\n".join(lines)
@@ -479,7 +476,9 @@ class TrialCycles:
     duration: list[float]
     activity: list[int]
     report: TrialReport
-    imu_only: list[tuple[np.ndarray, float, str]] = ()  # (x (101, C), duration s, activity or group): moment_nan cycles
+    pool_x: list[np.ndarray] = field(default_factory=list)  # each (101, C): usable IMU, NaN moments
+    pool_duration: list[float] = field(default_factory=list)
+    pool_activity: list[int] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -585,9 +584,10 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
         logger.warning("%s: fewer than 2 right heel strikes (%s): no cycles", trial, hs_src.kind)
     frac = np.linspace(0.0, 1.0, SEQ_LEN)  # (101,) 0..100 % of the cycle
     xs, ys, durations, activities = [], [], [], []
-    imu_only: list[tuple[np.ndarray, float, str]] = []  # cycles with a clean IMU but NaN moments
     kept: Counter = Counter()
     dropped: Counter = Counter()
+    pooled: Counter = Counter()
+    pool_x, pool_d, pool_a = [], [], []
     for t0, t1 in zip(hs[:-1], hs[1:]):
         dur = t1 - t0
         act, label_problem = activity.of_cycle(t0, t1)
@@ -608,10 +608,13 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
         if x is None or y is None:
             if "out_of_range" in (why_x, why_y):
                 dropped[(where, "out_of_range")] += 1
+            elif x is not None:  # usable IMU, NaN moments: the IMU-only pool, not the bin
+                pool_x.append(x)
+                pool_d.append(dur)
+                pool_a.append(ACTIVITIES.index(act))
+                pooled[act] += 1
             else:
-                dropped[(where, "imu_nan" if x is None else "moment_nan")] += 1
-                if x is not None:  # moments NaN (e.g. off the force plates): the IMU cycle stays available
-                    imu_only.append((x, dur, act or group))
+                dropped[(where, "imu_nan")] += 1
             continue
         xs.append(x)
         ys.append(y)
@@ -622,8 +625,8 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
     report = TrialReport(
         subject=subject, mode=group, trial=trial, heel_strikes=int(hs.size), kept=dict(kept), dropped=dict(dropped),
         first_index=first_index, acc_units=acc_u, gyro_units=gyro_u, labelled_by=activity.labelled_by,
-        gyro_dominant_axis=dominant, files=files, calibration_deg=cal_deg)
-    return TrialCycles(xs, ys, durations, activities, report, imu_only)
+        gyro_dominant_axis=dominant, files=files, calibration_deg=cal_deg, pooled=dict(pooled))
+    return TrialCycles(xs, ys, durations, activities, report, pool_x, pool_d, pool_a)
 
 
 def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.ndarray):
@@ -649,7 +652,7 @@ def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.nda
     gap = None
     if src.fallback == "detector" and not np.isfinite(f).all():
         # a broken plate: where the force is NaN, heel strikes come from the IMU (HeelStrikeDetector);
-        # the moments there are NaN too, so those cycles are counted as moment_nan and kept IMU-only
+        # the moments there are NaN too, so those cycles go to the IMU-only pool (TrialReport.pooled)
         nan_f = ~np.isfinite(f)
         hs_d = heel_strikes_from_detector(t_imu, imu_x[:, chans.index(src.channel)])
         at = np.clip(np.searchsorted(t, hs_d), 0, t.size - 1)
@@ -755,7 +758,7 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
         root=str(root), trials=trials, subject_ids=ids,
         splits={name: tuple(s for s in with_cycles if split_of[s] == i) for i, name in enumerate(SPLITS)},
         sign_checks=sign_checks, ignored=tuple(ignored), source=cmap.name, unconfirmed=cmap.unconfirmed,
-        imu_only=_imu_only(parts, ids))
+        unlabelled=_pool(parts, ids, masses, split_of, cmap.channel_list))
     for seg, axes in report.gyro_dominant_axes().items():
         if axes and max(axes, key=axes.get) != "xyz"[SAGITTAL_AXIS]:
             logger.warning("%s %s gyro: largest variance mostly on axis %s, not %s (schema.SAGITTAL_AXIS), "
@@ -765,14 +768,22 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
     return cycles, report
 
 
-def _imu_only(parts: Sequence[TrialCycles], ids: Mapping[str, int]) -> dict[str, np.ndarray]:
-    rows = [(x, d, p.report.subject, a) for p in parts for x, d, a in p.imu_only]
-    if not rows:
-        return {}
-    return {"x": np.stack([r[0] for r in rows]).astype(np.float32),
-            "duration": np.array([r[1] for r in rows], np.float32),
-            "subject": np.array([ids.get(r[2], -1) for r in rows], np.int32),
-            "activity": np.array([r[3] for r in rows])}
+def _pool(parts: list[TrialCycles], ids: Mapping[str, int], masses: Mapping[str, float],
+          split_of: Mapping[str, int], channels: Sequence[str]):
+    """The NaN-moment cycles of every trial as UnlabelledCycles on the map's ``channels`` (split: the
+    subject's, or none), or None."""
+    from .unlabelled import NO_SPLIT, UnlabelledCycles
+
+    subj = [p.report.subject for p in parts for _ in p.pool_x]
+    if not subj:
+        return None
+    return UnlabelledCycles(
+        x=np.stack([x for p in parts for x in p.pool_x]).astype(np.float32),
+        duration=np.array([d for p in parts for d in p.pool_duration], np.float32),
+        subject=np.array([ids[s] for s in subj], np.int32),
+        activity=np.array([a for p in parts for a in p.pool_activity], np.int32),
+        mass=np.array([masses[s] for s in subj], np.float32),
+        split=np.array([split_of.get(s, NO_SPLIT) for s in subj], np.int8), channels=tuple(channels))
 
 
 def import_pattern(cmap: ColumnMap, root: Path, *, seed: int = 0, options: "ImportOptions",

@@ -22,19 +22,34 @@ def load_cycles(spec: str, *, size: str = "default", seed: int = 0, sensors=None
     Raises:
         DataError: unreadable data, or a sensor the data do not have.
     """
-    cycles, desc = _load_cycles(spec, size=size, seed=seed)
+    return load_cycles_and_pool(spec, size=size, seed=seed, sensors=sensors)[:2]
+
+
+def load_cycles_and_pool(spec: str, *, size: str = "default", seed: int = 0, sensors=None):
+    """(cycles, description, pool): as :func:`load_cycles`, plus the import's NaN-moment (IMU-only)
+    cycles (``UnlabelledCycles`` on the import's channels, ``pdckd-train --unlabelled data``) for a
+    recording folder, else None. The description counts them (``nan_moment_cycles``). The pool is not
+    restricted to ``sensors`` here: ``pdckd.core.train`` restricts every pool to the training channels.
+    """
+    if spec == "synthetic" or Path(spec).suffix == ".npz":
+        cycles, desc = _load(spec, size, seed)
+        pool = None
+    else:
+        cycles, desc, report = _load(spec, size, seed, with_report=True)
+        pool = getattr(report, "unlabelled", None)
+        desc["nan_moment_cycles"] = 0 if pool is None else len(pool)
     if sensors is None:
-        return cycles, desc
+        return cycles, desc, pool
     sub = cycles.with_sensors(sensors)
     if sub.channels == cycles.channels:
-        return cycles, desc
+        return cycles, desc, pool
     desc = {**desc, "sensors": list(sub.sensors)}
     if desc.get("fingerprint"):  # the synthetic set's identity, narrowed to these sensors
         desc["fingerprint"] = f"{desc['fingerprint']}+{','.join(sub.sensors)}"
-    return sub, desc
+    return sub, desc, pool
 
 
-def _load_cycles(spec: str, *, size: str, seed: int) -> tuple[GaitCycles, dict]:
+def _load(spec: str, size: str, seed: int, with_report: bool = False):
     if spec == "synthetic":
         from .cache import load_default
         from .fingerprint import synthetic_fingerprint
@@ -51,7 +66,8 @@ def _load_cycles(spec: str, *, size: str, seed: int) -> tuple[GaitCycles, dict]:
         from .camargo import load_camargo
 
         cycles, report = load_camargo(path, seed=seed)
-        return cycles, {"source": "camargo", "path": str(path), "report": getattr(report, "summary", lambda: str(report))()}
+        desc = {"source": "camargo", "path": str(path), "report": getattr(report, "summary", lambda: str(report))()}
+        return (cycles, desc, report) if with_report else (cycles, desc)
     raise DataError(f"data {spec!r}: expected 'synthetic', a .npz file of GaitCycles (pdckd-data import MAP ROOT --out "
                     "cycles.npz for other layouts), or a Camargo .mat/CSV folder")
 

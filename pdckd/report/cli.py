@@ -98,7 +98,8 @@ def _collect_run(out: Path, sp: RunSpec, outcomes: dict, cached: set, blocked: d
                            "dir": str(d.relative_to(out)), "cached": sp.name in cached, "config": sp.cfg.to_dict()}
     if (d / "metrics.json").is_file() and extras_done(out, sp):
         m = read_json(d / "metrics.json")
-        rec.update(status="ok", error=None, test=m["test"], timing=m["timing"], best_epoch=m.get("best_epoch"),
+        rec.update(status="ok", error=None, test=m["test"], external=m.get("external"), timing=m["timing"],
+                   best_epoch=m.get("best_epoch"),
                    n_cycles=m.get("n_cycles"), teacher_reused=m.get("teacher", {}).get("reused"),
                    extras=read_json(d / "extras.json"),
                    resources=read_json(d / "resources.json") if (d / "resources.json").is_file() else None,
@@ -144,7 +145,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     ``sizes``: extra student sizes for the table "KD gain vs student size" (M0 and M3 at each);
     ``teacher_preset``: teacher architecture instead of the preset's (e.g. ``large``);
     ``sensors``: train every run on this sensor subset (``"pelvis,thigh,shank"``; pdckd.sensors);
-    ``test_data``: also score every model on this other dataset, per activity (pdckd.report.external)."""
+    ``test_data``: also score every model on this other dataset, per activity (pdckd.report.cross_dataset)."""
     from tqdm.auto import tqdm
 
     from pdckd.data.source import load_cycles
@@ -179,9 +180,9 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     cycles, desc = load_cycles(data, size=specs[0].cfg.data_size, sensors=sensors)
     ext = None
     if test_data is not None:  # loaded before any training: a bad file or a missing sensor fails now
-        from .external import load_external
+        from .cross_dataset import load_test_data
 
-        ext, ext_desc = load_external(test_data, cycles)
+        ext, ext_desc = load_test_data(test_data, cycles)
     data_path, fp = stage_data(cycles, out, desc)
     teacher_cfg = {s: next(sp.cfg for sp in specs if sp.seed == s) for s in seed_list}
     for sp in specs:  # the sharing of teachers rests on this: say so loudly if config.py ever changes it
@@ -239,9 +240,9 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     R["params"] = {**_student_params(specs),
                    "teacher": next((t["params"] for t in R["teachers"].values() if t.get("status") == "ok"), None)}
     if ext is not None:
-        from .external import evaluate_external
+        from .cross_dataset import evaluate_cross_dataset
 
-        R["external"] = evaluate_external(out, specs, ext, ext_desc)
+        R["cross_dataset"] = evaluate_cross_dataset(out, specs, ext, ext_desc)
     R["wall_seconds"] = time.perf_counter() - t_start
     R["jobs_run_now"] = sorted(outcomes)
     md = build_report(R, out, cycles.select("test"))

@@ -70,7 +70,7 @@ def test_augmentation_remounts_each_imu_of_a_subset_rigidly():
 
 def test_three_imu_student_trained_on_synthetic_tested_on_a_dataset_b_layout_population(tmp_path):
     """Train 18 channels -> import another population through the shipped Dataset B map -> score per
-    activity (pdckd.report.external) -> export -> the runtime gives the same torques."""
+    activity (pdckd.report.cross_dataset) -> export -> the runtime gives the same torques."""
     from dataclasses import replace
 
     from pdckd.core.checkpoint import load_student
@@ -80,7 +80,7 @@ def test_three_imu_student_trained_on_synthetic_tested_on_a_dataset_b_layout_pop
     from pdckd.data.synthetic import resample_cycles
     from pdckd.export.parity import Budget
     from pdckd.export.pipeline import ExportConfig, run_export
-    from pdckd.report.external import _score, load_external
+    from pdckd.report.cross_dataset import _score, load_test_data
     from pdckd.runtime import InvalidInputError, TorqueEstimator
 
     cfg = replace(make_config("quick", teacher_epochs=1, student_epochs=2))
@@ -99,7 +99,7 @@ def test_three_imu_student_trained_on_synthetic_tested_on_a_dataset_b_layout_pop
         write_dataset_b_trial(root, tr, a, subject="AB06")
     cycles, _ = import_directory("scherpereel2023", root, progress=False)
     cycles.save(tmp_path / "B.npz")
-    ext, _ = load_external(str(tmp_path / "B.npz"), data)
+    ext, _ = load_test_data(str(tmp_path / "B.npz"), data)
     res = _score(student, ext)
     cols = [CHANNELS.index(c) for c in THREE]
     for a, tr in trials.items():

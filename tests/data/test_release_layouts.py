@@ -88,7 +88,7 @@ def test_camargo_release_layout_imports(tmp_path):
 def test_dataset_b_layout_imports_on_three_imus_with_per_kg_moments(tmp_path):
     """Dataset B as released: 3 right-leg IMUs taken (18 channels, no foot), m/s^2 and deg/s to SI,
     per-kg moments not divided again, heel strikes at the 20 N crossing; a broken right plate's strides
-    are counted as moment_nan and kept IMU-only."""
+    go to the IMU-only pool (LoadReport.unlabelled, OUT.unlabelled.npz)."""
     trials = {a: generator_trial(a, subject=i) for i, a in enumerate(("treadmill", "ramp_ascent", "stair_descent"))}
     for a, tr in trials.items():
         write_dataset_b_trial(tmp_path, tr, a, subject="AB06")
@@ -113,10 +113,12 @@ def test_dataset_b_layout_imports_on_three_imus_with_per_kg_moments(tmp_path):
         err = np.abs(cycles.x[sel] - want_x).mean() / np.abs(want_x).mean()
         assert err < 0.05, (a, err)  # SI units (a deg/s gyro left unconverted would be off by 57x)
     n_broken = len(broken["heel_strikes"]) - 1
-    assert report.n_imu_only >= n_broken - 1
-    assert report.dropped_by_reason().get("moment_nan", 0) == report.n_imu_only
-    only = report.imu_only_cycles()
-    assert only["x"].shape == (report.n_imu_only, 101, 18) and set(only["subject"].tolist()) == {7}
+    # the broken-plate strides: IMU-only cycles in the pool (counted as pooled, not dropped), on the map's channels
+    assert report.n_pooled >= n_broken - 1
+    assert report.dropped_by_reason().get("moment_nan", 0) == 0
+    only = report.unlabelled
+    assert len(only) == report.n_pooled and only.channels == want_ch and only.x.shape[1:] == (101, 18)
+    assert set(only.subject.tolist()) == {7}
     assert not (cycles.subject == 7).any()
     assert report.sign_checks["AB06"] == "passed"
     # pdckd-data import keeps them beside the cycles, with their channels
@@ -125,8 +127,11 @@ def test_dataset_b_layout_imports_on_three_imus_with_per_kg_moments(tmp_path):
 
     assert data_main(["import", "scherpereel2023", str(tmp_path), "--out", str(tmp_path / "B.npz"), "--quiet"]) == 0
     assert GaitCycles.load(tmp_path / "B.npz").channels == want_ch
-    with np.load(tmp_path / "B.imu_only.npz") as z:
-        assert z["x"].shape == only["x"].shape and tuple(z["channels"].tolist()) == want_ch
+    from pdckd.data.unlabelled import UnlabelledCycles
+
+    assert not (tmp_path / "B.imu_only.npz").exists()
+    back = UnlabelledCycles.load(tmp_path / "B.unlabelled.npz")
+    assert back.channels == want_ch and np.array_equal(back.x, only.x) and np.array_equal(back.subject, only.subject)
 
 
 def test_sensor_set_in_a_map_is_checked():

@@ -1,4 +1,4 @@
-"""The report's cross-dataset section (pdckd.report.external) on hand-made results, and its input check."""
+"""The report's cross-dataset section (pdckd.report.cross_dataset) on hand-made results, and its input check."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from pdckd.data.dataset import GaitCycles
 from pdckd.errors import DataError
-from pdckd.report.external import external_section, load_external
+from pdckd.report.cross_dataset import cross_dataset_section, load_test_data
 from pdckd.schema import SEQ_LEN
 
 
@@ -22,7 +22,7 @@ def test_section_gives_mean_and_interval_over_seeds():
          "runs": {"M3/seed0": _run("M3", 0, [0.5, 0.6, 0.7]), "M3/seed1": _run("M3", 1, [0.7, 0.6, 0.5]),
                   "M0/seed0": {"status": "no checkpoint (run failed or not run)"}},
          "teachers": {"0": {"status": "ok", "all": {"r2": [0.9, 0.9, 0.9]}, "treadmill": {"r2": [0.8, 0.8, 0.8]}}}}
-    md = external_section(E)
+    md = cross_dataset_section(E)
     # mean 0.6 at every joint; hip: sd of (0.5, 0.7) = 0.1414, t(0.975, 1) = 12.706 -> 95 % CI ± 1.271
     assert "| M3 | 2 | 0.600 ± 1.271 | 0.600 ± 0.000 | 0.600 ± 1.271 |" in md
     assert "| teacher | 1 | 0.900 | 0.900 | 0.900 |" in md and "M0" not in md
@@ -37,8 +37,8 @@ def test_test_data_must_have_the_training_sensors(tmp_path):
                    mass=np.full(n, 70, np.float32), split=np.zeros(n, np.int8))
     c.with_sensors("pelvis,thigh,shank").save(tmp_path / "B.npz")
     with pytest.raises(DataError, match=r"has sensors \['pelvis', 'thigh', 'shank'\], not \['foot'\].*--sensors pelvis,thigh,shank"):
-        load_external(str(tmp_path / "B.npz"), c)
-    ext, _ = load_external(str(tmp_path / "B.npz"), c.with_sensors("thigh,shank"))
+        load_test_data(str(tmp_path / "B.npz"), c)
+    ext, _ = load_test_data(str(tmp_path / "B.npz"), c.with_sensors("thigh,shank"))
     assert ext.sensors == ("thigh", "shank") and np.array_equal(ext.x[0, 0], np.arange(6, 18, dtype=np.float32))
 
 
