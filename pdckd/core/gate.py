@@ -42,6 +42,7 @@ SEARCH = (0.40, 0.85)  # fraction of the cycle in which toe-off (the foot's push
 MARGIN = 3  # samples (3 % of a cycle) from the push-off peak to the first gated sample
 #: the channel swing detection reads (the foot IMU's sagittal rate)
 GATE_CHANNEL = "foot_gyro_z"
+_FOOT_GZ = CHANNELS.index(GATE_CHANNEL)  # its column in the 24-channel set
 
 
 def has_gate_channel(channels=CHANNELS) -> bool:
