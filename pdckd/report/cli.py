@@ -3,10 +3,13 @@
     pdckd-report --preset {quick,default,paper} --seeds N --out DIR [--workers N] [--threads T]
                  [--data synthetic|CYCLES.npz|CAMARGO_DIR] [--student-epochs E] [--teacher-epochs E]
                  [--bench auto|full|quick|tiny|off] [--no-progress]
+                 [--executor local|ray] [--address auto|HOST:PORT] [--device cpu|cuda|auto]
 
 Runs (pdckd.report.protocol; run by pdckd.report.jobs): one teacher per seed, then seven student
 configurations per seed (M0–M3, M3 with naïve physics, Larger Student, FitNets), in parallel
-processes; then one cost/latency job. Finished runs are cached under DIR/runs/<config hash>/ and
+processes (``--executor local``, the default) or as Ray tasks (``--executor ray``: pdckd.report.ray_exec;
+each run one task of ``--threads`` CPUs, a run waits for its seed's teacher task); then one cost/latency
+job, in a local process under either executor (it times latency on this machine). Finished runs are cached under DIR/runs/<config hash>/ and
 never retrained; a failed run is reported and retried on the next invocation; the others always
 finish. Tables: pdckd.report.tables; figures: pdckd.report.figures; report.md:
 pdckd.report.document.
@@ -54,6 +57,7 @@ log = logging.getLogger(__name__)
 SCHEMA = "pdckd-report"
 SCHEMA_VERSION = 1
 BENCH_MODES = ("auto", "full", "quick", "tiny", "off")
+EXECUTORS = ("local", "ray")
 
 
 def available_cores() -> int:
@@ -95,6 +99,9 @@ def _collect_run(out: Path, sp: RunSpec, outcomes: dict, cached: set, blocked: d
     d = run_dir(out, sp)
     rec: dict[str, Any] = {"name": sp.name, "group": sp.group, "seed": sp.seed, "run_key": sp.key,
                            "dir": str(d.relative_to(out)), "cached": sp.name in cached, "config": sp.cfg.to_dict()}
+    oc = outcomes.get(sp.name)
+    if oc is not None and "attempts" in oc.record:  # Ray: every start of this run's task (2 = retried once)
+        rec["attempts"] = oc.record["attempts"]
     if (d / "metrics.json").is_file() and extras_done(out, sp):
         m = read_json(d / "metrics.json")
         rec.update(status="ok", error=None, test=m["test"], timing=m["timing"], best_epoch=m.get("best_epoch"),
@@ -136,11 +143,16 @@ def _student_params(specs: list[RunSpec]) -> dict[str, int]:
 def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 1, threads: int | None = None,
              data: str = "synthetic", student_epochs: int | None = None, teacher_epochs: int | None = None,
              bench: str = "auto", progress: bool = True, echo: Callable[[str], None] = print,
-             sizes: tuple[int, ...] = (), teacher_preset: str | None = None) -> dict:
+             sizes: tuple[int, ...] = (), teacher_preset: str | None = None, executor: str = "local",
+             address: str | None = None, device: str = "cpu") -> dict:
     """Plan, run what is not cached, and write DIR/report.md, DIR/report.json, DIR/figures/*.png.
 
     ``sizes``: extra student sizes for the table "KD gain vs student size" (M0 and M3 at each);
-    ``teacher_preset``: teacher architecture instead of the preset's (e.g. ``large``)."""
+    ``teacher_preset``: teacher architecture instead of the preset's (e.g. ``large``);
+    ``executor``: ``local`` (worker processes here, ``workers`` × ``threads``) or ``ray`` (one Ray task
+    of ``threads`` CPUs per job, default 1, on the cluster at ``address`` or a local Ray with this
+    machine's cores; ``workers`` is then Ray's business); ``device``: where each run trains
+    (``cuda``: one GPU per Ray task)."""
     from tqdm.auto import tqdm
 
     from pdckd.data.source import load_cycles
@@ -150,15 +162,20 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
         raise ReportError(f"--seeds must be >= 1, got {seeds}")
     if bench not in BENCH_MODES:
         raise ReportError(f"--bench {bench!r}: expected one of {BENCH_MODES}")
+    if executor not in EXECUTORS:
+        raise ReportError(f"--executor {executor!r}: expected one of {EXECUTORS}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cores = available_cores()
     if workers < 1 or (threads is not None and threads < 1):
         raise ReportError("--workers and --threads must be >= 1")
-    if workers > cores:
+    if executor == "ray":  # Ray packs tasks by their CPUs; the cluster's nodes, not this machine, bound them
+        out = out.resolve()  # task arguments name paths under it (pdckd.report.ray_exec relocates them)
+        threads = threads or 1
+    elif workers > cores:
         echo(f"pdckd-report: {workers} workers on {cores} cores: using {cores} (workers × threads ≤ cores)")
         workers = cores
-    if threads is None or workers * threads > cores:
+    if executor == "local" and (threads is None or workers * threads > cores):
         if threads is not None:
             echo(f"pdckd-report: {workers} × {threads} threads exceeds {cores} cores: using {max(1, cores // workers)}")
         threads = max(1, cores // workers)
@@ -180,13 +197,14 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
             raise ReportError(f"{sp.name}: its teacher differs from its seed's other runs; cannot share one")
 
     cached = {sp.name for sp in specs if run_done(out, sp, fp)}
-    t_jobs = [Job(f"teacher/seed{s}", "teacher", teacher_dir(out, c), (c, str(data_path), fp, str(teacher_dir(out, c))),
-                     estimate_s=1.0, history=("teacher_history.json", c.teacher_epochs))
+    t_jobs = [Job(f"teacher/seed{s}", "teacher", teacher_dir(out, c), (c, str(data_path), fp, str(teacher_dir(out, c)), device),
+                     estimate_s=1.0, history=("teacher_history.json", c.teacher_epochs), inputs=(data_path,))
               for s, c in teacher_cfg.items() if not teacher_done(out, c, fp)]
     todo = [sp for sp in specs if not (sp.name in cached and extras_done(out, sp))]
     bset = bench_settings(bench, preset, min(2, cores))
     n_cost = 1
-    echo(_plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cores, out, fp, desc, bset))
+    echo(_plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cores, out, fp, desc, bset,
+                    executor, address, device))
     est = _estimate(out, specs, cached, todo, workers)
     if est:
         echo(est)
@@ -195,22 +213,28 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
                dynamic_ncols=True)
     outcomes: dict[str, Outcome] = {}
     try:
-        outcomes.update(execute(t_jobs, workers, threads, bar=bar))
+        if executor == "ray":  # teachers and runs as one graph: a run starts once its seed's teacher is done
+            outcomes.update(_ray_jobs(out, todo, t_jobs, teacher_cfg, data_path, fp, desc, threads, device, address,
+                                      cores, bar))
+        else:
+            outcomes.update(execute(t_jobs, workers, threads, bar=bar))
         blocked = {}
         for s, c in teacher_cfg.items():
             if not teacher_done(out, c, fp):
                 oc = outcomes.get(f"teacher/seed{s}")
                 blocked[s] = f"not run: the teacher of seed {s} failed ({oc.error if oc else 'not run'})"
-        r_jobs, skipped = [], 0
-        for sp in todo:
-            if sp.seed in blocked:
-                skipped += 1
-                continue
-            d, td = run_dir(out, sp), teacher_dir(out, sp.cfg)
-            r_jobs.append(Job(sp.name, "run", d, (sp.cfg, str(data_path), fp, str(d), str(td), {**desc, "fingerprint": fp}),
-                                 estimate_s=_weight(sp), history=("student_history.json", sp.cfg.student_epochs)))
-        bar.update(skipped)
-        outcomes.update(execute(r_jobs, workers, threads, bar=bar))
+        if executor == "ray":
+            for n in [n for n, oc in outcomes.items() if oc.record.get("blocked_by")]:
+                del outcomes[n]  # never ran: reported as blocked by its seed's teacher, as the local path does
+        else:
+            r_jobs, skipped = [], 0
+            for sp in todo:
+                if sp.seed in blocked:
+                    skipped += 1
+                    continue
+                r_jobs.append(_run_job_of(out, sp, data_path, fp, desc, device))
+            bar.update(skipped)
+            outcomes.update(execute(r_jobs, workers, threads, bar=bar))
         costs = _costs(out, specs, teacher_cfg, fp, data_path, bset, threads=min(2, cores), bar=bar, outcomes=outcomes)
     finally:
         bar.close()
@@ -224,6 +248,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
          "data": {**desc, "fingerprint": fp, "file": str(data_path.relative_to(out))},
          "n_cycles": {s: int((cycles.split == i).sum()) for i, s in enumerate(("train", "val", "test"))},
          "machine": {"cores": cores, "workers": workers, "threads_per_worker": threads},
+         "executor": {"name": executor, "address": address, "device": device},
          "runs": {sp.name: _collect_run(out, sp, outcomes, cached, blocked) for sp in specs},
          "teachers": {s: _collect_teacher(out, c, fp, outcomes.get(f"teacher/seed{s}")) for s, c in teacher_cfg.items()},
          "costs": costs}
@@ -239,9 +264,36 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
          f"{len(outcomes)} job(s) run now, {R['wall_seconds']:.0f} s)")
     for n in failed:
         echo(f"  FAILED {n}: {R['runs'][n]['error']}")
+    for n, r in R["runs"].items():
+        if r.get("attempts", 0) > 1 and r["status"] == "ok":
+            echo(f"  retried {n}: ok on attempt {r['attempts']}")
     tally = R["claims_tally"]
     echo("claims: " + ", ".join(f"{v} {k}" for k, v in tally.items()))
     return {"report": out / "report.md", "json": out / "report.json", "failed": failed, "jobs_run": R["jobs_run_now"]}
+
+
+def _run_job_of(out: Path, sp: RunSpec, data_path: Path, fp: str, desc: dict, device: str, deps: tuple = (),
+                inputs: tuple = ()) -> Job:
+    d, td = run_dir(out, sp), teacher_dir(out, sp.cfg)
+    return Job(sp.name, "run", d, (sp.cfg, str(data_path), fp, str(d), str(td), {**desc, "fingerprint": fp}, device),
+               estimate_s=_weight(sp), history=("student_history.json", sp.cfg.student_epochs), deps=deps,
+               inputs=inputs)
+
+
+def _ray_jobs(out: Path, todo: list[RunSpec], t_jobs: list[Job], teacher_cfg: dict, data_path: Path, fp: str,
+              desc: dict, threads: int, device: str, address: str | None, cores: int, bar) -> dict[str, Outcome]:
+    """Every teacher and run still to do as one graph of Ray tasks (pdckd.report.ray_exec)."""
+    from .ray_exec import execute as ray_execute
+
+    pending = {j.name for j in t_jobs}
+    r_jobs = []
+    for sp in todo:
+        tname = f"teacher/seed{sp.seed}"
+        cached_teacher = () if tname in pending else (teacher_dir(out, teacher_cfg[sp.seed]) / "teacher.pt",)
+        r_jobs.append(_run_job_of(out, sp, data_path, fp, desc, device, deps=(tname,) if tname in pending else (),
+                                  inputs=(data_path, *cached_teacher)))
+    return ray_execute([*t_jobs, *r_jobs], root=out, threads=threads, device=device, address=address,
+                       num_cpus=cores, bar=bar)
 
 
 def _weight(sp: RunSpec) -> float:
@@ -274,7 +326,8 @@ def _costs(out: Path, specs, teacher_cfg, fp: str, data_path: Path, bset: dict |
     return {"status": "failed", "run": sp.name, "error": oc.error if oc else "not run", "log_tail": log_tail(d)}
 
 
-def _plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cores, out, fp, desc, bset) -> str:
+def _plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cores, out, fp, desc, bset,
+               executor="local", address=None, device="cpu") -> str:
     groups = list(dict.fromkeys(sp.group for sp in specs))
     cfg = specs[0].cfg
     lines = [f"pdckd-report plan: preset {preset}, {seeds} seed(s) × {len(groups)} configurations ({', '.join(groups)}) "
@@ -282,8 +335,11 @@ def _plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cor
              f"  epochs: student {cfg.student_epochs}, teacher {cfg.teacher_epochs} (the same for every configuration)",
              f"  data: {desc.get('source')} {desc.get('size', desc.get('path', ''))} (fingerprint {fp})",
              f"  cached: {len(cached)} run(s) finished before; to run now: {len(t_jobs)} teacher(s), {len(todo)} run(s)",
-             f"  parallel: {workers} worker process(es) × {threads} torch thread(s) on {cores} core(s); "
-             f"latency bench: {bset['mode'] + ', ' + str(bset['threads']) + ' thread(s)' if bset else 'off'}",
+             (f"  parallel: {workers} worker process(es) × {threads} torch thread(s) on {cores} core(s); "
+              if executor == "local" else
+              f"  parallel: Ray tasks of {threads} CPU(s) each, device {device}, on "
+              f"{'the cluster at ' + address if address else 'a local Ray with ' + str(cores) + ' core(s)'}; ")
+             + f"latency bench: {bset['mode'] + ', ' + str(bset['threads']) + ' thread(s)' if bset else 'off'}",
              f"  output: {out}"]
     return "\n".join(lines)
 
@@ -330,8 +386,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="quick: seconds per run (CI); default: the README's training (hours for the whole report on 2 cores)")
     p.add_argument("--seeds", type=int, default=3, help="number of seeds (0..N-1), each a full set of runs")
     p.add_argument("--out", required=True, type=Path, help="report directory (runs cached in it; rerun to resume)")
-    p.add_argument("--workers", type=int, default=1, help="runs in parallel (capped at the number of cores)")
-    p.add_argument("--threads", type=int, default=None, help="torch threads per run (default: cores // workers)")
+    p.add_argument("--workers", type=int, default=1, help="runs in parallel (capped at the number of cores; "
+                   "local executor only)")
+    p.add_argument("--threads", type=int, default=None, help="torch threads per run (default: cores // workers; "
+                   "with --executor ray the CPUs of each task, default 1)")
+    p.add_argument("--executor", default="local", choices=EXECUTORS,
+                   help="local: worker processes here (default); ray: one Ray task per run (pip install 'pdckd[cluster]')")
+    p.add_argument("--address", default=None, help="with --executor ray: an existing cluster (auto or HOST:PORT); "
+                   "default: start a local Ray with this machine's cores")
+    p.add_argument("--device", default="cpu", help="where each run trains: cpu (default), cuda, cuda:N or auto "
+                   "(with --executor ray, cuda asks one GPU per task)")
     p.add_argument("--data", default="synthetic", help="'synthetic', a GaitCycles .npz, or a Camargo CSV folder")
     p.add_argument("--student-epochs", type=int, default=None, help="override the preset's, for every configuration")
     p.add_argument("--teacher-epochs", type=int, default=None, help="override the preset's")
@@ -353,7 +417,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         res = generate(args.out, args.preset, args.seeds, workers=args.workers, threads=args.threads, data=args.data,
                        student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs, bench=args.bench,
-                       progress=not args.no_progress, sizes=tuple(args.sizes), teacher_preset=args.teacher_preset)
+                       progress=not args.no_progress, sizes=tuple(args.sizes), teacher_preset=args.teacher_preset,
+                       executor=args.executor, address=args.address, device=args.device)
     except (PdckdError, ValueError) as e:
         print(f"pdckd-report: error: {e}", file=sys.stderr)
         return 2

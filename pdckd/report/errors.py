@@ -11,3 +11,8 @@ class ReportError(PdckdError):
 
 class ParetoError(ReportError, ValueError):
     """A checkpoint of the sweep is unusable (missing, no stored test metrics, duplicate size)."""
+
+
+class ExecutorError(ReportError, RuntimeError):
+    """A study's executor cannot run it: ``--executor ray`` without ray installed, a cluster that
+    cannot be reached, or one whose nodes lack the CPUs/GPUs one run asks for."""

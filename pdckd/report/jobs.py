@@ -107,9 +107,10 @@ def noise_sensitivity(student, cycles, sigmas=NOISE_SIGMAS, seed: int = NOISE_SE
 # ----------------------------------------------------------------------------------- job bodies
 
 
-def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str) -> dict:
+def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str, device: str = "cpu") -> dict:
     import torch
 
+    from pdckd.core.device import select_device
     from pdckd.core.flops import count_params
     from pdckd.core.metrics import evaluate
     from pdckd.core.train import get_teacher, predict
@@ -117,7 +118,7 @@ def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str) -> dict:
     d = Path(tdir)
     data = load_data(data_path)
     t0 = time.perf_counter()
-    teacher, tinfo = get_teacher(cfg, data, d, progress=False, fp=fp)
+    teacher, tinfo = get_teacher(cfg, data, d, progress=False, fp=fp, device=select_device(device))
     if tinfo.get("reused") and Path(tinfo["reused"]) != d / "teacher.pt":  # shipped teacher: share a copy
         atomic_copy(Path(tinfo["reused"]), d / "teacher.pt")
     te = data.select("test")
@@ -133,8 +134,12 @@ def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str) -> dict:
     return {"trained": tinfo["reused"] is None}
 
 
-def _run_job(cfg: TrainConfig, data_path: str, fp: str, rdir: str, tdir: str, desc: dict, start_rss: float | None) -> dict:
+def _run_job(cfg: TrainConfig, data_path: str, fp: str, rdir: str, tdir: str, desc: dict, device: str = "cpu",
+             extras: bool = True, *, start_rss: float | None = None) -> dict:
+    """One student run in ``rdir`` with the seed's teacher from ``tdir`` (hard-linked in); ``extras``:
+    also the evaluations pdckd-report's tables need (``extras.json``; pdckd-bench pareto needs none)."""
     from pdckd.core import train
+    from pdckd.core.device import select_device
 
     d = Path(rdir)
     data = load_data(data_path)
@@ -144,14 +149,15 @@ def _run_job(cfg: TrainConfig, data_path: str, fp: str, rdir: str, tdir: str, de
         if t_teacher.is_file() and not (d / "teacher.pt").exists():
             _link(t_teacher, d / "teacher.pt")
         t0 = time.perf_counter()
-        metrics = train.run(cfg, data, d, data_desc=desc, progress=False)
+        metrics = train.run(cfg, data, d, data_desc=desc, progress=False, device=select_device(device))
         atomic_write_json(d / "resources.json", {"peak_rss_mb": peak_rss_mb(), "start_rss_mb": start_rss,
                                            "wall_seconds": time.perf_counter() - t0, "pid": os.getpid(),
                                            "torch_threads": _torch_threads()})
         trained = True
         if metrics["teacher"].get("reused") is None:
             log.warning("run %s trained its own teacher (shared teacher missing or stale)", d.name)
-    atomic_write_json(d / "extras.json", compute_extras(data, d))
+    if extras:
+        atomic_write_json(d / "extras.json", compute_extras(data, d))
     return {"trained": trained}
 
 
@@ -240,10 +246,27 @@ _JOB_BODIES: dict[str, Callable[..., dict]] = {"teacher": _teacher_job, "run": _
 
 def child_main(kind: str, job_dir: str, args: tuple, threads: int) -> None:
     """Entry point of a job's process: output to ``log.txt``, outcome to ``job.json``."""
+    status = run_in_dir(kind, job_dir, args, threads)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if status["status"] != "ok":
+        raise SystemExit(1)  # multiprocessing turns it into the exit code, after its own clean-up
+
+
+def run_in_dir(kind: str, job_dir: str, args: tuple, threads: int, *, restore_output: bool = False) -> dict:
+    """Run one job body in this process with its output going to ``job_dir/log.txt``; write its
+    outcome (status, error and traceback if it raised, wall time, peak RSS) to ``job_dir/job.json``
+    and return it. Never raises for the job's own failure (KeyboardInterrupt included).
+
+    ``restore_output``: give this process its stdout/stderr back afterwards (a Ray worker, which
+    outlives the job; the local pool's process exits after it)."""
     d = Path(job_dir)
     d.mkdir(parents=True, exist_ok=True)
     start_rss = rss_mb()
     logf = open(d / "log.txt", "a", buffering=1)
+    saved = (os.dup(1), os.dup(2)) if restore_output else None
+    sys.stdout.flush()
+    sys.stderr.flush()
     os.dup2(logf.fileno(), 1)
     os.dup2(logf.fileno(), 2)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
@@ -253,22 +276,24 @@ def child_main(kind: str, job_dir: str, args: tuple, threads: int) -> None:
         import torch
 
         torch.set_num_threads(threads)
-        if kind == "run":
-            args = (*args, start_rss)
-        out = _JOB_BODIES[kind](*args)
+        kw = {"start_rss": start_rss} if kind == "run" else {}
+        out = _JOB_BODIES[kind](*args, **kw)
         status = {"status": "ok", **out}
-        code = 0
-    except BaseException as e:  # report every failure, KeyboardInterrupt included, then exit non-zero
+    except BaseException as e:  # report every failure, KeyboardInterrupt included
         traceback.print_exc()
         status = {"status": "failed", "error": _first_line(e), "traceback": traceback.format_exc()}
-        code = 1
     status.update(wall_seconds=time.perf_counter() - t0, peak_rss_mb=peak_rss_mb(), start_rss_mb=start_rss,
                   pid=os.getpid(), threads=threads)
     atomic_write_json(d / "job.json", status)
     sys.stdout.flush()
     sys.stderr.flush()
-    if code:
-        raise SystemExit(code)  # multiprocessing turns it into the exit code, after its own clean-up
+    if saved is not None:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        os.close(saved[0])
+        os.close(saved[1])
+    logf.close()
+    return status
 
 
 # ----------------------------------------------------------------------------------- the pool
@@ -284,6 +309,9 @@ class Job:
     target: Callable | None = None  # tests only: run this instead of child_main
     target_args: tuple = ()
     history: tuple[str, int] | None = None  # (history file in dir, total epochs): progress of a long job
+    # for executors that schedule a graph (pdckd.report.ray_exec); the local pool runs jobs in the order given
+    deps: tuple[str, ...] = ()  # names of jobs whose output directories this job reads (its seed's teacher)
+    inputs: tuple[Path, ...] = ()  # files it reads that no job of this call writes (the staged data, a cached teacher)
 
     def epochs_done(self) -> int | None:
         if self.history is None:

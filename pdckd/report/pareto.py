@@ -2,6 +2,7 @@
 
     pdckd-bench pareto [--hidden 16 32 64 128] [--variants M0 M3] [--seeds 3] [--preset default]
                        [--epochs E] [--out runs/pareto] [--latency-budget-us 1000] [--json P] [--png P]
+                       [--executor local|ray] [--address auto|HOST:PORT] [--device cpu|cuda|auto]
     pdckd-bench pareto --checkpoints runs/h32/student.pt runs/h64/student.pt ...
 
 Two modes:
@@ -12,6 +13,10 @@ Two modes:
   40 for ``default``, so its M3 run at the preset's size is the main job's student; state it when
   quoting). One teacher per seed (its key holds the seed), trained in that seed's first run
   directory and copied to the others. Runs are resumable and finished ones are reused (``--out``).
+  ``--executor ray`` (:func:`train_fronts_ray`): every run one Ray task of ``--threads`` CPUs (a GPU
+  with ``--device cuda``), the seed's teacher one task they wait for (``out/teachers/<key>/``); a run
+  that fails twice is listed under ``missing`` in the output (exit status 1) and the fronts are built
+  from the others.
   Output: both fronts (test R² against onnxruntime latency, 95 % intervals on both axes), the
   table "KD gain vs student size" (pdckd.report.tables.kd_gain_by_size, paired over seeds), the
   table "Teacher vs labels-only student" (teacher − M0 per size, paired over seeds: does the teacher
@@ -87,7 +92,8 @@ def export_fp32(student, path: Path, opset: int = 17) -> Path:
 
 
 def train_fronts(hiddens: list[int], variants: list[str], seeds: list[int], preset: str, epochs: int, out: Path,
-                 data_spec: str, teacher_epochs: int | None, teacher_preset: str | None = None) -> dict[tuple, Path]:
+                 data_spec: str, teacher_epochs: int | None, teacher_preset: str | None = None,
+                 device: str = "cpu") -> dict[tuple, Path]:
     """Train (or reuse) every variant × size × seed; returns {(variant, hidden, seed): run dir}.
 
     Layout ``out/seed<s>/<variant>/h<H>/`` (pdckd.core.train.run's files). The first run of a seed trains
@@ -95,6 +101,7 @@ def train_fronts(hiddens: list[int], variants: list[str], seeds: list[int], pres
     from dataclasses import replace
 
     from pdckd.core.config import make_config
+    from pdckd.core.device import select_device
     from pdckd.core.train import run
     from pdckd.data.source import load_cycles
 
@@ -119,9 +126,81 @@ def train_fronts(hiddens: list[int], variants: list[str], seeds: list[int], pres
         else:
             print(f"pdckd-bench pareto: [{k}/{len(todo)}] training {variant} hidden {h} seed {seed} "
                   f"({epochs} student epochs, preset {preset})", file=sys.stderr, flush=True)
-            run(cfg, data, d, data_desc=desc)
+            run(cfg, data, d, data_desc=desc, device=select_device(device))
         dirs[(variant, h, seed)] = d
     return dirs
+
+
+def train_fronts_ray(hiddens: list[int], variants: list[str], seeds: list[int], preset: str, epochs: int, out: Path,
+                     data_spec: str, teacher_epochs: int | None, teacher_preset: str | None = None, *, threads: int = 1,
+                     device: str = "cpu", address: str | None = None, shared_fs: bool | None = None,
+                     progress: bool = True) -> tuple[dict[tuple, Path], list[dict]]:
+    """:func:`train_fronts` as Ray tasks (pdckd.report.ray_exec): same run directories and run keys.
+
+    The data are staged once (``out/data/``, what every task reads or is sent); the teacher of each
+    seed is trained by one task in ``out/teachers/<teacher key>/`` and hard-linked into its runs.
+
+    Returns:
+        ({(variant, hidden, seed): run dir} of the finished runs, the missing ones: one dict each
+        with ``variant``, ``hidden``, ``seed``, ``dir``, ``error``, ``attempts``).
+    """
+    from dataclasses import replace
+
+    from tqdm.auto import tqdm
+
+    from pdckd.core.config import make_config
+    from pdckd.data.source import load_cycles
+
+    from .jobs import Job
+    from .protocol import stage_data, teacher_dir, teacher_done
+    from .ray_exec import execute
+
+    out = Path(out).resolve()
+    todo = []
+    for seed in seeds:
+        for variant in variants:
+            for h in hiddens:
+                cfg = make_config(preset, variant=variant, seed=seed, student_epochs=epochs,
+                                  teacher_epochs=teacher_epochs, teacher_preset=teacher_preset)
+                todo.append((variant, h, seed, replace(cfg, student=replace(cfg.student, hidden=h))))
+    data, desc = load_cycles(data_spec, size=todo[0][3].data_size)
+    data_path, fp = stage_data(data, out, desc)
+    teachers = {s: next(c for _, _, s2, c in todo if s2 == s) for s in seeds}
+    jobs, names = [], {}
+    for s, c in teachers.items():
+        if not teacher_done(out, c, fp):
+            td = teacher_dir(out, c)
+            jobs.append(Job(f"teacher/seed{s}", "teacher", td, (c, str(data_path), fp, str(td), device),
+                            estimate_s=2.0, inputs=(data_path,)))
+    pending_teachers = {j.name for j in jobs}
+    for v, h, s, c in todo:
+        d = out / f"seed{s}" / v / f"h{h}"
+        names[(v, h, s)] = name = f"{v}/h{h}/seed{s}"
+        if c.teacher_key() != teachers[s].teacher_key():  # the sharing rests on this
+            raise ParetoError(f"{name}: its teacher differs from seed {s}'s other runs; cannot share one")
+        if _finished(d, c.run_key()):
+            log.info("%s: reusing finished run", d)
+            continue
+        td = teacher_dir(out, c)
+        tname = f"teacher/seed{s}"
+        jobs.append(Job(name, "run", d, (c, str(data_path), fp, str(d), str(td), desc, device, False), estimate_s=1.0,
+                        deps=(tname,) if tname in pending_teachers else (),
+                        inputs=(data_path,) if tname in pending_teachers else (data_path, td / "teacher.pt")))
+    print(f"pdckd-bench pareto: {sum(j.kind == 'run' for j in jobs)} of {len(todo)} runs and "
+          f"{len(pending_teachers)} teacher(s) to train as Ray tasks of {threads} CPU(s), device {device}",
+          file=sys.stderr, flush=True)
+    with tqdm(total=len(jobs), desc="pdckd-bench pareto", unit="job", disable=not progress, dynamic_ncols=True) as bar:
+        outcomes = execute(jobs, root=out, threads=threads, device=device, address=address, bar=bar, shared_fs=shared_fs)
+    dirs, missing = {}, []
+    for v, h, s, c in todo:
+        d = out / f"seed{s}" / v / f"h{h}"
+        if _finished(d, c.run_key()):
+            dirs[(v, h, s)] = d
+        else:
+            oc = outcomes.get(names[(v, h, s)])
+            missing.append({"variant": v, "hidden": h, "seed": s, "dir": str(d), "error": oc.error if oc else "not run",
+                            "attempts": oc.record.get("attempts") if oc else 0})
+    return dirs, missing
 
 
 def _finished(d: Path, run_key: str) -> bool:
@@ -362,7 +441,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--teacher-epochs", type=int, default=None, help="teacher epochs (default: the preset's)")
     p.add_argument("--data", default="synthetic", help="'synthetic', a GaitCycles .npz or a Camargo folder")
     p.add_argument("--out", type=Path, default=Path("runs/pareto"), help="training runs go here (resumable)")
-    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--threads", type=int, default=2,
+                   help="torch threads of the latency timing; with --executor ray also the CPUs of each run's task")
+    p.add_argument("--executor", default="local", choices=("local", "ray"),
+                   help="local: train the runs one after another here (default); ray: one Ray task per run "
+                        "(pip install 'pdckd[cluster]')")
+    p.add_argument("--address", default=None, help="with --executor ray: an existing cluster (auto or HOST:PORT); "
+                   "default: start a local Ray with this machine's cores")
+    p.add_argument("--device", default="cpu", help="where each run trains: cpu (default), cuda, cuda:N or auto")
     p.add_argument("--runs", type=int, default=1000, help="timed batch-1 runs per size (default 1000)")
     p.add_argument("--tolerance", type=float, default=0.01, help="R² tolerance of the deployable-size rule")
     p.add_argument("--latency-budget-us", type=float, default=1000.0,
@@ -391,10 +477,19 @@ def main(argv: list[str] | None = None) -> int:
             res = sweep(a.checkpoints, a.threads, a.runs, a.tolerance)
             schema = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION}
         else:
-            dirs = train_fronts(sorted(set(a.hidden)), list(dict.fromkeys(a.variants)), list(range(a.seeds)), a.preset,
-                                a.epochs, a.out, a.data, a.teacher_epochs, a.teacher_preset)
+            args = (sorted(set(a.hidden)), list(dict.fromkeys(a.variants)), list(range(a.seeds)), a.preset,
+                    a.epochs, a.out, a.data, a.teacher_epochs, a.teacher_preset)
+            missing = []
+            if a.executor == "ray":
+                dirs, missing = train_fronts_ray(*args, threads=a.threads, device=a.device, address=a.address)
+                if not dirs:
+                    raise ParetoError("no run finished: " + "; ".join(f"{m['variant']}/h{m['hidden']}/seed{m['seed']}: "
+                                                                     f"{m['error']}" for m in missing[:3]))
+            else:
+                dirs = train_fronts(*args, device=a.device)
             source = {"source": "trained", "preset": a.preset, "student_epochs": a.epochs, "variants": a.variants,
-                      "seeds": a.seeds, "teacher_preset": a.teacher_preset, "data": a.data, "out": str(a.out)}
+                      "seeds": a.seeds, "teacher_preset": a.teacher_preset, "data": a.data, "out": str(a.out),
+                      "executor": a.executor, "address": a.address, "device": a.device, "missing": missing}
             machine = machine_record(a.threads)
             res = fronts(dirs, a.threads, a.runs, a.tolerance, a.latency_budget_us or None,
                          kd_variant="M3" if "M3" in a.variants else a.variants[-1])
@@ -407,6 +502,9 @@ def main(argv: list[str] | None = None) -> int:
            "settings": {"threads": a.threads, "runs": a.runs, "tolerance": a.tolerance,
                         "latency_budget_us": a.latency_budget_us or None}, "machine": machine, **res}
     print(render(doc) if a.checkpoints else render_fronts(doc))
+    missing = [] if a.checkpoints else doc["accuracy"]["missing"]
+    for m in missing:
+        print(f"MISSING {m['variant']} hidden {m['hidden']} seed {m['seed']} ({m['attempts']} attempt(s)): {m['error']}")
     if a.json:
         from pdckd.io import atomic_write_json
 
@@ -422,7 +520,7 @@ def main(argv: list[str] | None = None) -> int:
                                                     f"{a.epochs} student epochs, {a.seeds} seed(s); ort fp32 batch 1, "
                                                     f"{a.threads} threads")
         print(f"wrote {a.png}")
-    return 0
+    return 1 if missing else 0
 
 
 if __name__ == "__main__":
