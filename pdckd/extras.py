@@ -14,7 +14,8 @@ import sys
 #: top-level modules of the optional dependencies -> the smallest extra that installs them
 EXTRA_OF = {"torch": "train", "scipy": "train", "tqdm": "train", "matplotlib": "train", "threadpoolctl": "train",
             "onnx": "export", "onnxscript": "export", "psutil": "bench", "openvino": "openvino",
-            "pywt": "dev", "pytest": "dev", "hypothesis": "dev", "matio": "import"}
+            "pywt": "dev", "pytest": "dev", "hypothesis": "dev", "matio": "import",
+            "ray": "cluster"}
 
 
 def missing_extra(e: ModuleNotFoundError) -> str | None:

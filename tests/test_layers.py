@@ -249,5 +249,22 @@ def test_one_owner_for_sessions_timers_and_splits():
     for fn in ("split_counts", "subject_split"):
         assert _definers(fn) == ["pdckd/data/split.py"]
 
+def _third_party_importers(top: str) -> list[str]:
+    """Modules of the package with an ``import top`` / ``from top[.x] import`` anywhere (lazy ones included)."""
+    out = []
+    for p in MODULES.values():
+        for n in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            names = ([a.name for a in n.names] if isinstance(n, ast.Import)
+                     else [n.module or ""] if isinstance(n, ast.ImportFrom) and not n.level else [])
+            if any(x == top or x.startswith(top + ".") for x in names):
+                out.append(p.relative_to(REPO_ROOT).as_posix())
+    return sorted(set(out))
+
+
+def test_ray_has_one_home():
+    """Ray (the [cluster] extra) is the Ray executor's business only: no other module, the runtime and
+    the base layer included, may import it (tests/test_package.py: the CLIs do not load it either)."""
+    assert _third_party_importers("ray") == ["pdckd/report/ray_exec.py"]
+
 # The torch-free runtime (every runtime and base module imports, and runs, with torch, scipy, onnx,
 # matplotlib, tqdm, pdckd.data and pdckd.export blocked): tests/runtime/test_notorch.py.

@@ -14,9 +14,22 @@ def test_import_pdckd_and_runtime_never_loads_torch():
     out = _run("""
         import sys
         import pdckd, pdckd.schema, pdckd.runtime
-        print(sorted(m for m in ("torch", "scipy", "onnx") if m in sys.modules))
+        print(sorted(m for m in ("torch", "scipy", "onnx", "ray") if m in sys.modules))
     """)
     assert out == "[]", f"light import pulled in heavy modules: {out}"
+
+
+def test_the_study_clis_load_ray_only_for_the_ray_executor():
+    """--executor ray is optional: parsing and the local path of pdckd-report / pdckd-bench pareto never
+    import ray (pdckd.report.ray_exec imports it inside its functions)."""
+    out = _run("""
+        import sys
+        import pdckd.report.cli, pdckd.report.pareto, pdckd.report.ray_exec, pdckd.cli.bench
+        pdckd.report.cli.build_parser().parse_args(["--preset", "quick", "--out", "x", "--executor", "ray"])
+        pdckd.report.pareto.build_parser().parse_args(["--executor", "ray"])
+        print("ray" in sys.modules)
+    """)
+    assert out == "False"
 
 
 def test_mapped_packages_resolve_to_their_folders():

@@ -379,17 +379,20 @@ def _task_main(spec: dict, *deps: dict) -> dict:
     atomic_write_json(d / "task.json", {"name": spec["name"], "attempt": attempt, "max_attempts": 1 + MAX_RETRIES,
                                         "pid": os.getpid(), "node": node, "shared_fs": shared,
                                         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
-    shipped: dict[tuple[int, int], str] = {}  # (device, inode) of each file given to the job -> its path
+    shipped: dict[tuple[int, str], str] = {}  # (size, sha256) of each file given to the job -> its path
     if not shared:
         for rel, (sha, box) in spec["inputs"].items():
             p = base / rel
             if not (p.is_file() and _sha256(p) == sha):  # the same bytes already here (an earlier task): reuse
                 atomic_write_bytes(p, ray.get(box[0]))
-            shipped[_ino(p)] = rel
+            shipped[(p.stat().st_size, sha)] = rel
         for dep in deps:
-            store(base, dep.get("files", {}))
-            for rel in dep.get("files", {}):
-                shipped[_ino(base / rel)] = rel
+            got = {rel: c for rel, c in dep.get("files", {}).items() if c[0] == "bytes"}
+            for rel, (_, content) in got.items():
+                sha = hashlib.sha256(content).hexdigest()
+                if not ((base / rel).is_file() and _sha256(base / rel) == sha):  # a task beside it wrote it already
+                    atomic_write_bytes(base / rel, content)
+                shipped[(len(content), sha)] = rel
     args = tuple(str(base / a.rel) if isinstance(a, _Rel) else a for a in spec["args"])
     status = run_in_dir(spec["kind"], str(d), args, spec["threads"], restore_output=True)
     if status["status"] != "ok":
@@ -401,21 +404,19 @@ def _task_main(spec: dict, *deps: dict) -> dict:
     return {**status, "attempt": attempt, "node": node, "shared_fs": shared, "files": files}
 
 
-def _collect(d: Path, base: Path, shipped: dict[tuple[int, int], str]) -> dict[str, tuple[str, Any]]:
-    """Every file the job left in ``d`` (relative to ``base``): its bytes, or a link to a shipped file."""
+def _collect(d: Path, base: Path, shipped: dict[tuple[int, str], str]) -> dict[str, tuple[str, Any]]:
+    """Every file the job left in ``d`` (relative to ``base``): its bytes, or, where it has the bytes
+    of a file the job was given (the teacher it hard-linked), a link to that file."""
+    sizes = {size for size, _ in shipped}
     out = {}
     for p in sorted(d.rglob("*")):
         if not p.is_file():
             continue
         rel = p.relative_to(base).as_posix()
-        src = shipped.get(_ino(p))
+        size = p.stat().st_size
+        src = shipped.get((size, _sha256(p))) if size in sizes else None
         out[rel] = ("link", src) if src is not None and src != rel else ("bytes", p.read_bytes())
     return out
-
-
-def _ino(p: Path) -> tuple[int, int]:
-    st = p.stat()
-    return st.st_dev, st.st_ino
 
 
 def _sha256(p: Path) -> str:

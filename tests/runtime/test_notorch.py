@@ -12,7 +12,7 @@ import sys
 import textwrap
 
 HEAVY = ("torch", "scipy", "onnx", "onnxscript", "sklearn", "pandas", "matplotlib", "tqdm", "pdckd.data",
-         "pdckd.export")
+         "pdckd.export", "ray")
 BASE = ("pdckd", "pdckd.errors", "pdckd.extras", "pdckd.io", "pdckd.paths", "pdckd.schema", "pdckd.timing")
 
 
