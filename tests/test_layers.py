@@ -158,7 +158,8 @@ WRITERS = {
 }
 #: the staging directory of the export is a different job (whole-directory swap: pdckd.export.outdir)
 ALLOWED = {"pdckd/io.py": set(WRITERS), "export/outdir.py": {"os.replace"},
-           # a job's log.txt grows while the job runs (it is read for the failure tail): a stream, not a result
+           # a job's log.txt grows while the job runs (it is read for the failure tail): a stream, not a result;
+           # /proc/self/clear_refs resets the peak-RSS count of a Ray worker between jobs: a kernel control file
            "pdckd/report/jobs.py": {"open(w)"}}
 
 

@@ -40,20 +40,45 @@ log = logging.getLogger(__name__)
 # ----------------------------------------------------------------------------------- measurements
 
 
-def rss_mb() -> float | None:
-    """Current resident set size of this process, MB (Linux /proc; None elsewhere)."""
+def _status_mb(field: str) -> float | None:
     try:
         with open("/proc/self/status") as f:
             for line in f:
-                if line.startswith("VmRSS:"):
+                if line.startswith(field):
                     return int(line.split()[1]) / 1024.0
     except OSError:
         pass
     return None
 
 
+def rss_mb() -> float | None:
+    """Current resident set size of this process, MB (Linux /proc; None elsewhere)."""
+    return _status_mb("VmRSS:")
+
+
+_PEAK_RESET = False  # reset_peak_rss() succeeded: the peak counts from then on (VmHWM), not from process start
+
+
+def reset_peak_rss() -> bool:
+    """Start this process's peak-RSS count afresh, for a process that runs several jobs one after
+    another (a Ray worker) so that each job's peak is its own. Linux ≥ 4.0: writing ``5`` to
+    ``/proc/self/clear_refs`` resets VmHWM. False where that is not possible (the peak is then the
+    process's since its start; ``job.json`` says which: ``peak_rss_scope``)."""
+    global _PEAK_RESET
+    try:
+        with open("/proc/self/clear_refs", "w") as f:  # a kernel control file, not an output: no atomic write
+            f.write("5")
+        _PEAK_RESET = True
+    except OSError:
+        pass
+    return _PEAK_RESET
+
+
 def peak_rss_mb() -> float:
-    """Peak resident set size of this process so far, MB (Linux reports ru_maxrss in KiB)."""
+    """Peak resident set size of this process so far (since :func:`reset_peak_rss` if it was
+    reset), MB (Linux reports ru_maxrss in KiB)."""
+    if _PEAK_RESET and (v := _status_mb("VmHWM:")) is not None:
+        return v
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
@@ -262,6 +287,7 @@ def run_in_dir(kind: str, job_dir: str, args: tuple, threads: int, *, restore_ou
     outlives the job; the local pool's process exits after it)."""
     d = Path(job_dir)
     d.mkdir(parents=True, exist_ok=True)
+    scope = "job" if restore_output and reset_peak_rss() else "process"  # a fresh process: its peak is the job's
     start_rss = rss_mb()
     logf = open(d / "log.txt", "a", buffering=1)
     saved = (os.dup(1), os.dup(2)) if restore_output else None
@@ -283,7 +309,7 @@ def run_in_dir(kind: str, job_dir: str, args: tuple, threads: int, *, restore_ou
         traceback.print_exc()
         status = {"status": "failed", "error": _first_line(e), "traceback": traceback.format_exc()}
     status.update(wall_seconds=time.perf_counter() - t0, peak_rss_mb=peak_rss_mb(), start_rss_mb=start_rss,
-                  pid=os.getpid(), threads=threads)
+                  pid=os.getpid(), threads=threads, peak_rss_scope=scope if restore_output else "job")
     atomic_write_json(d / "job.json", status)
     sys.stdout.flush()
     sys.stderr.flush()

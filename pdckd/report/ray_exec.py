@@ -9,8 +9,10 @@ Contract of :func:`execute`:
 
 * **One job, one task.** Each :class:`~pdckd.report.jobs.Job` is one Ray task asking for
   ``num_cpus=threads`` and, for ``device`` cuda (or auto on a cluster with GPUs), one GPU, so Ray
-  packs runs onto the nodes. Each task runs in a fresh worker process (``max_calls=1``): its peak
-  RSS is its own and no torch thread pool or CUDA context outlives it, as in the local pool.
+  packs runs onto the nodes. CPU tasks reuse Ray's worker processes (a fresh process costs ~3 s of
+  torch imports, ~15 s on this 2-core machine under load); each job sets its own torch threads and
+  starts its peak-RSS count afresh (:func:`pdckd.report.jobs.reset_peak_rss`). GPU tasks get a fresh
+  process each (Ray's default for them, ``max_calls=1``), so no CUDA context outlives its run.
 * **Dependencies.** A job's ``deps`` (the seed's teacher) are passed as the result of the task that
   trains them, so Ray starts a run only after its teacher finished, and a teacher is trained by one
   task only, never twice in parallel. A failed teacher fails its runs without running them
@@ -200,7 +202,7 @@ def execute(jobs: list[Job], *, root: Path, threads: int, device: str = "cpu", a
 
 def _run(ray, jobs, root, threads, device, gpus, token, bar, on_done, shared_fs) -> dict[str, Outcome]:
     progress = ray.remote(num_cpus=0)(_Progress).remote()
-    task = ray.remote(max_calls=1)(_task_main)
+    task = ray.remote(_task_main)
     env = {"env_vars": {k: str(threads) for k in BLAS_ENV}}
     puts: dict[Path, tuple[str, Any]] = {}  # one object per input file, shared by every task that reads it
     refs: dict[str, Any] = {}
