@@ -19,7 +19,8 @@ Layout of the output directory::
                                     extras.json (per activity, noise sensitivity, physics, curves),
                                     resources.json (peak RSS of the training process)
     costs/<key>/                    costs.json (params, FLOPs, latency), bench.json, models/ (export)
-    every job dir also holds job.json (outcome of the last attempt) and log.txt (its output)
+    every job dir also holds job.json (outcome of the last attempt) and log.txt (its output);
+    with --executor ray also task.json (the Ray attempt: number, pid, node, shared filesystem or not)
 
 Directories are keyed by config hash, so the done-checks here are the whole cache: a run is done
 when ``runs/<run_key>/metrics.json`` exists (written last, atomically, by ``pdckd.core.train.run``)

@@ -180,3 +180,21 @@ def test_returned_files_are_written_with_the_done_markers_last(tmp_path, monkeyp
     rx.store(tmp_path, {"r/metrics.json": ("bytes", b"{}"), "r/student.pt": ("bytes", b"x"),
                         "r/student_history.json": ("bytes", b"[]"), "r/log.txt": ("bytes", b"")})
     assert written == ["log.txt", "student_history.json", "student.pt", "metrics.json"]
+
+
+@pytest.mark.slow
+def test_pdckd_report_on_ray_runs_every_job_as_a_task(tmp_path):
+    """pdckd-report --executor ray, quick preset, 1 seed (7 runs + a teacher, ~2.5 min on the loaded
+    2-core machine): every run ok, each ran as a Ray task (task.json), one teacher for the seed."""
+    from pdckd.report.cli import main
+
+    out = tmp_path / "r"
+    rc = main(["--preset", "quick", "--seeds", "1", "--student-epochs", "1", "--teacher-epochs", "1", "--bench", "off",
+               "--no-progress", "--executor", "ray", "--out", str(out)])
+    assert rc == 0
+    R = json.loads((out / "report.json").read_text())
+    assert R["executor"]["name"] == "ray" and len(R["runs"]) == 7
+    assert {(r["status"], r["attempts"]) for r in R["runs"].values()} == {("ok", 1)}
+    assert len(list((out / "teachers").iterdir())) == 1
+    for r in R["runs"].values():
+        assert json.loads((out / r["dir"] / "task.json").read_text())["name"] == r["name"]
