@@ -74,6 +74,7 @@ def main() -> int:
                 rows.append(rec)
                 print(f"rep {r} {name}: {rec['wall_s']:.1f} s (rc {rec['rc']}, load {rec['load1_before']:.1f} -> "
                       f"{rec['load1_after']:.1f})", flush=True)
+                a.json.write_text(json.dumps({"partial": True, "rows": rows}, indent=1) + "\n")  # survives a stop
     summary = {}
     for name in names:
         w = sorted(x["wall_s"] for x in rows if x["config"] == name and x["rc"] == 0)

@@ -59,7 +59,7 @@ from typing import Any, Callable
 from pdckd.io import atomic_write_bytes, atomic_write_json
 
 from .errors import ExecutorError
-from .jobs import BLAS_ENV, Job, Outcome, _first_line, _link, log_tail, run_in_dir
+from .jobs import Job, Outcome, _first_line, _link, log_tail, run_in_dir
 from .protocol import read_json
 
 log = logging.getLogger(__name__)
@@ -144,6 +144,11 @@ def connect(address: str | None, num_cpus: int | None = None):
         if address:
             ray.init(address=address, **kw)
         else:
+            # Ray lowers its workers' priority by 15 (to nice 19 from a nice-10 shell) to keep its own
+            # daemons responsive; on a machine shared with other work that starves the runs (a quick
+            # run's task waited minutes for CPU here, load 11 on 2 cores). The runs are the work: the
+            # local Ray's workers keep the driver's priority, as the local executor's processes do.
+            os.environ.setdefault("RAY_worker_niceness", "0")
             ray.init(num_cpus=num_cpus, **kw)
     except (ConnectionError, RuntimeError, ValueError) as e:
         where = f"the Ray cluster at {address}" if address else "a local Ray"
@@ -203,7 +208,6 @@ def execute(jobs: list[Job], *, root: Path, threads: int, device: str = "cpu", a
 def _run(ray, jobs, root, threads, device, gpus, token, bar, on_done, shared_fs) -> dict[str, Outcome]:
     progress = ray.remote(num_cpus=0)(_Progress).remote()
     task = ray.remote(_task_main)
-    env = {"env_vars": {k: str(threads) for k in BLAS_ENV}}
     puts: dict[Path, tuple[str, Any]] = {}  # one object per input file, shared by every task that reads it
     refs: dict[str, Any] = {}
     by_ref: dict[Any, Job] = {}
@@ -221,7 +225,7 @@ def _run(ray, jobs, root, threads, device, gpus, token, bar, on_done, shared_fs)
                 "shared_fs": shared_fs, "inputs": inputs, "progress": progress}
         deps = [refs[n] for n in j.deps if n in refs]
         ref = task.options(name=j.name, num_cpus=threads, num_gpus=gpus, max_retries=MAX_RETRIES,
-                           retry_exceptions=True, runtime_env=env).remote(spec, *deps)
+                           retry_exceptions=True).remote(spec, *deps)
         refs[j.name] = ref
         by_ref[ref] = j
     results: dict[str, Outcome] = {}
@@ -396,7 +400,12 @@ def _task_main(spec: dict, *deps: dict) -> dict:
                     atomic_write_bytes(base / rel, content)
                 shipped[(len(content), sha)] = rel
     args = tuple(str(base / a.rel) if isinstance(a, _Rel) else a for a in spec["args"])
-    status = run_in_dir(spec["kind"], str(d), args, spec["threads"], restore_output=True)
+    from threadpoolctl import threadpool_limits
+
+    # BLAS/OpenMP pools at the task's CPUs (the local pool sets BLAS_ENV before its processes start; a
+    # runtime_env with those variables would cost every worker a start through Ray's runtime-env agent)
+    with threadpool_limits(limits=spec["threads"]):
+        status = run_in_dir(spec["kind"], str(d), args, spec["threads"], restore_output=True)
     if status["status"] != "ok":
         raise JobFailed(status.get("error") or "failed", log_tail(d), status.get("traceback"))
     files = {}

@@ -34,7 +34,9 @@ CLI = ["--hidden", "8", "--variants", "M0", "M3", "--seeds", "1", "--preset", "q
 
 @pytest.fixture(scope="module", autouse=True)
 def local_ray():
-    """A local Ray with 2 CPUs for the module; ray_exec.execute uses it (and leaves it running)."""
+    """A local Ray with 2 CPUs for the module; ray_exec.execute uses it (and leaves it running). Its
+    workers at the test's priority, as ray_exec.connect starts a local Ray (its docstring: why)."""
+    os.environ.setdefault("RAY_worker_niceness", "0")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
     yield
     ray.shutdown()
