@@ -7,12 +7,12 @@
 
 Runs (pdckd.report.protocol; run by pdckd.report.jobs): one teacher per seed, then seven student
 configurations per seed (M0–M3, M3 with naïve physics, Larger Student, FitNets), in parallel
-processes (``--executor local``, the default) or as Ray tasks (``--executor ray``: pdckd.report.ray_exec;
-each run one task of ``--threads`` CPUs, a run waits for its seed's teacher task); then one cost/latency
-job, in a local process under either executor (it times latency on this machine). Finished runs are cached under DIR/runs/<config hash>/ and
-never retrained; a failed run is reported and retried on the next invocation; the others always
-finish. Tables: pdckd.report.tables; figures: pdckd.report.figures; report.md:
-pdckd.report.document.
+processes (``--executor local``, the default) or as Ray tasks (``--executor ray``:
+pdckd.report.ray_exec; each run one task of ``--threads`` CPUs, a run waits for its seed's teacher
+task); then one cost/latency job, in a local process under either executor (it times latency on
+this machine). Finished runs are cached under DIR/runs/<config hash>/ and never retrained; a
+failed run is reported and retried on the next invocation; the others always finish. Tables:
+pdckd.report.tables; figures: pdckd.report.figures; report.md: pdckd.report.document.
 
 Exit status: 0 report written and every run finished; 1 report written but some runs failed;
 2 bad input (nothing run).
