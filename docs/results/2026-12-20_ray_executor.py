@@ -62,8 +62,9 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--json", type=Path, required=True)
+    ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     a = ap.parse_args()
-    names = list(CONFIGS)
+    names = list(a.configs)
     rows = []
     with tempfile.TemporaryDirectory(prefix="pdckd-ray-bench-") as tmp:
         for r in range(a.reps):
