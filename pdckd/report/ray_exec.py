@@ -9,10 +9,11 @@ Contract of :func:`execute`:
 
 * **One job, one task.** Each :class:`~pdckd.report.jobs.Job` is one Ray task asking for
   ``num_cpus=threads`` and, for ``device`` cuda (or auto on a cluster with GPUs), one GPU, so Ray
-  packs runs onto the nodes. CPU tasks reuse Ray's worker processes (a fresh process costs ~3 s of
-  torch imports, ~15 s on this 2-core machine under load); each job sets its own torch threads and
-  starts its peak-RSS count afresh (:func:`pdckd.report.jobs.reset_peak_rss`). GPU tasks get a fresh
-  process each (Ray's default for them, ``max_calls=1``), so no CUDA context outlives its run.
+  packs runs onto the nodes. CPU tasks reuse Ray's worker processes (a fresh one took ~5 s to start
+  and import torch on the 2-core machine at load 4, ~18 s at load 12); each job sets its own torch
+  threads, limits the BLAS/OpenMP pools to them (threadpoolctl) and starts its peak-RSS count afresh
+  (:func:`pdckd.report.jobs.reset_peak_rss`). GPU tasks get a fresh process each (``max_calls=1``),
+  so no CUDA context outlives its run.
 * **Dependencies.** A job's ``deps`` (the seed's teacher) are passed as the result of the task that
   trains them, so Ray starts a run only after its teacher finished, and a teacher is trained by one
   task only, never twice in parallel. A failed teacher fails its runs without running them
@@ -207,7 +208,7 @@ def execute(jobs: list[Job], *, root: Path, threads: int, device: str = "cpu", a
 
 def _run(ray, jobs, root, threads, device, gpus, token, bar, on_done, shared_fs) -> dict[str, Outcome]:
     progress = ray.remote(num_cpus=0)(_Progress).remote()
-    task = ray.remote(_task_main)
+    task = ray.remote(max_calls=1)(_task_main) if gpus else ray.remote(_task_main)
     puts: dict[Path, tuple[str, Any]] = {}  # one object per input file, shared by every task that reads it
     refs: dict[str, Any] = {}
     by_ref: dict[Any, Job] = {}
