@@ -116,8 +116,9 @@ def test_ray_tasks_give_the_local_executors_metrics(study):
         assert sorted(a) == sorted(b), v
         assert a["test"] == b["test"] and a["by_condition"] == b["by_condition"] and a["run_key"] == b["run_key"], v
     r2 = {r["variant"]: r["r2_by_seed"] for r in study["second"]["doc"]["fronts"]}
-    assert r2 == {v: {"0": float(np.mean(_metrics(study["local"][(v, 8, 0)])["test"]["student"]["r2"]))}
-                  for v in ("M0", "M3")}
+    # the fronts' accuracy is the external population's (issue 20), the run's own metrics' number
+    ext = {v: _metrics(study["local"][(v, 8, 0)])["external"]["student"]["r2"] for v in ("M0", "M3")}
+    assert r2 == {v: {"0": float(np.mean(ext[v]))} for v in ("M0", "M3")}
 
 
 def test_a_killed_task_is_retried_once_then_reported_while_the_study_goes_on(study):
