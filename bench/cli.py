@@ -14,14 +14,13 @@ corrupt model, checkpoint or baseline).
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import logging
 import sys
 import tempfile
 from pathlib import Path
 
-from pdckd.io import atomic_write_json
+from pdckd.io import atomic_write_json, sha256_file
 from pdckd.paths import SHIPPED_MODELS
 from pdckd.runtime.manifest import MANIFEST_NAME
 
@@ -88,13 +87,6 @@ def load_result(path: Path) -> dict:
     return doc
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while b := f.read(1 << 20):
-            h.update(b)
-    return h.hexdigest()
-
 
 def resolve_inputs(model: Path | None, checkpoint: Path | None, teacher: Path | None):
     """(model_dir, checkpoint, teacher, notes): defaults filled in, explicit paths checked."""
@@ -116,7 +108,7 @@ def resolve_inputs(model: Path | None, checkpoint: Path | None, teacher: Path | 
     if checkpoint is not None:
         if not checkpoint.is_file():
             raise BenchInputError(f"--checkpoint {checkpoint}: file not found")
-        if want and _sha256(checkpoint) != want:
+        if want and sha256_file(checkpoint) != want:
             raise BenchInputError(f"--checkpoint {checkpoint}: sha256 differs from the manifest's source checkpoint "
                                   f"({want[:12]}…): these artifacts were not exported from it")
     else:
@@ -126,7 +118,7 @@ def resolve_inputs(model: Path | None, checkpoint: Path | None, teacher: Path | 
             cands += [p] if p.is_absolute() else [model / p, Path.cwd() / p]
         cands += [model / "student.pt", model.parent / "student.pt"]
         for c in cands:
-            if c.is_file() and (not want or _sha256(c) == want):
+            if c.is_file() and (not want or sha256_file(c) == want):
                 checkpoint = c
                 break
             if c.is_file():

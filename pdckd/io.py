@@ -17,6 +17,7 @@ the torch-free runtime can use this module.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -25,7 +26,7 @@ from pathlib import Path
 from typing import IO, Any, Callable
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_copy",
-           "atomic_savez", "atomic_torch_save", "atomic_savefig"]
+           "atomic_savez", "atomic_torch_save", "atomic_savefig", "sha256_file"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> Path:
@@ -137,3 +138,13 @@ def atomic_savefig(fig: Any, path: str | os.PathLike, *, format: str = "png", **
     """``fig.savefig`` (a matplotlib Figure) to ``path`` atomically, as ``format`` (PNG unless told:
     the file's name does not choose it, so ``--png out.plot`` still writes a PNG)."""
     return atomic_write(path, lambda f: fig.savefig(f, format=format, **savefig_kw))
+
+
+def sha256_file(path: str | os.PathLike, *, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file, read in ``chunk``-byte blocks: the one file hash of pdckd (model
+    manifests, the data cache's manifests, Ray's returned files, the bench's checkpoint check)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()

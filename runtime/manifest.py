@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pdckd.io import sha256_file  # noqa: F401  (the manifest's hash; exporters import it from here)
+
 from .errors import ModelLoadError
 from .modelbytes import WireError, external_tensors
 from .plausibility import FullScale, InputStats
@@ -82,15 +84,6 @@ class Manifest:
         path = self.directory / name
         data = read_verified(path, entry["sha256"])
         return ModelFile(variant=variant, path=path, sha256=entry["sha256"].lower(), entry=entry, data=data)
-
-
-def sha256_file(path: str | os.PathLike, *, chunk: int = 1 << 20) -> str:
-    """Hex sha256 of a file, read in ``chunk``-byte blocks (the manifest's hash, on both sides)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 def read_verified(path: Path, expected: str) -> bytes:

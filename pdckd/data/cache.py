@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from pdckd.errors import DataError
-from pdckd.io import atomic_savez, atomic_write_bytes
+from pdckd.io import atomic_savez, atomic_write_bytes, sha256_file
 
 from .dataset import CONDITIONS, GaitCycles, GaitStream
 from .synthetic import (
@@ -60,13 +60,6 @@ def cache_paths(cfg: SynthConfig, size: str, cache_dir: str | os.PathLike | None
     stem = f"synthetic-{size}-{cfg.key()}"
     return root / f"{stem}.npz", root / f"{stem}.json"
 
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _to_arrays(data: SyntheticData) -> dict[str, np.ndarray]:
@@ -140,7 +133,7 @@ def save_synthetic(data: SyntheticData, npz_path: Path, manifest_path: Path, siz
         "format": "pdckd-synthetic", "generator_version": GENERATOR_VERSION, "key": data.config.key(),
         "generator_source": generator_source_digest(),
         "size": size, "config": asdict(data.config), "npz": npz_path.name,
-        "bytes": npz_path.stat().st_size, "sha256": _sha256(npz_path),
+        "bytes": npz_path.stat().st_size, "sha256": sha256_file(npz_path),
         "n_cycles": len(data.cycles), "n_streams": len(data.streams),
         "generation_seconds": data.generation_seconds, "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
@@ -164,7 +157,7 @@ def load_synthetic(npz_path: Path, manifest_path: Path, cfg: SynthConfig) -> Syn
         raise DataError(f"{npz_path}: data file missing")
     if npz_path.stat().st_size != manifest.get("bytes"):
         raise DataError(f"{npz_path}: size {npz_path.stat().st_size} != {manifest.get('bytes')} in the manifest (truncated?)")
-    if _sha256(npz_path) != manifest.get("sha256"):
+    if sha256_file(npz_path) != manifest.get("sha256"):
         raise DataError(f"{npz_path}: sha256 mismatch with the manifest (corrupt file)")
     try:
         with np.load(npz_path, allow_pickle=False) as z:

@@ -22,8 +22,53 @@ SPLITS = ("train", "val", "test")
 CONDITIONS = ("speed", "incline_deg", "step_height_m")
 
 
+class ChannelSubsets:
+    """What a frozen dataclass of per-cycle arrays with a ``channels`` list (:class:`GaitCycles`,
+    :class:`pdckd.data.unlabelled.UnlabelledCycles`) derives from them: its sensors, a subset of its
+    cycles, and the same cycles on a sensor subset. ``_WHAT`` names the set in errors."""
+
+    _WHAT = "these cycles"
+
+    def _arrays(self) -> dict[str, np.ndarray]:
+        """Every array that is present (absent conditions left out; ``channels`` is not per cycle)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if f.name != "channels" and getattr(self, f.name) is not None}
+
+    @property
+    def sensors(self) -> tuple[str, ...]:
+        """The IMUs of ``channels`` (pdckd.sensors.segments_of)."""
+        from pdckd.sensors import segments_of
+
+        return segments_of(self.channels)
+
+    def take(self, idx: np.ndarray):
+        return type(self)(**{k: v[idx] for k, v in self._arrays().items()}, channels=self.channels)
+
+    def with_sensors(self, sensors):
+        """The same cycles restricted to a sensor subset (names, ``"pelvis,thigh,shank"``, or the
+        segments of a channel list).
+
+        Raises:
+            DataError: a sensor these cycles do not have (the message names both sets), an unknown name.
+        """
+        from pdckd.sensors import channels_of, parse_sensors
+
+        segs = parse_sensors(sensors)
+        missing = [s for s in segs if s not in self.sensors]
+        if missing:
+            raise DataError(f"{self._WHAT} has sensors {list(self.sensors)}; cannot select {list(segs)} "
+                            f"(missing {missing})")
+        want = channels_of(segs)
+        if want == self.channels:
+            return self
+        idx = [self.channels.index(c) for c in want]
+        arrays = self._arrays()
+        arrays["x"] = np.ascontiguousarray(self.x[..., idx])
+        return type(self)(**arrays, channels=want)
+
+
 @dataclass(frozen=True)
-class GaitCycles:
+class GaitCycles(ChannelSubsets):
     """N gait cycles, each resampled to 101 points (heel strike to next heel strike, 0..100 %).
 
     The walking conditions (:data:`CONDITIONS`) are optional: None when the source does not state
@@ -81,43 +126,8 @@ class GaitCycles:
             raise DataError(f"{f} must be None or ({n},) finite numbers, got shape {a.shape} dtype {a.dtype}")
         object.__setattr__(self, f, a.astype(np.float32, copy=False))
 
-    def _arrays(self) -> dict[str, np.ndarray]:
-        """Every array that is present (absent conditions left out; ``channels`` is not per cycle)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)
-                if f.name != "channels" and getattr(self, f.name) is not None}
-
     def __len__(self) -> int:
         return int(self.x.shape[0])
-
-    @property
-    def sensors(self) -> tuple[str, ...]:
-        """The IMUs of ``channels`` (pdckd.sensors.segments_of)."""
-        from pdckd.sensors import segments_of
-
-        return segments_of(self.channels)
-
-    def take(self, idx: np.ndarray) -> "GaitCycles":
-        return GaitCycles(**{k: v[idx] for k, v in self._arrays().items()}, channels=self.channels)
-
-    def with_sensors(self, sensors) -> "GaitCycles":
-        """The same cycles restricted to a sensor subset (names or ``"pelvis,thigh,shank"``).
-
-        Raises:
-            DataError: a sensor these cycles do not have, or an unknown name.
-        """
-        from pdckd.sensors import channels_of, parse_sensors
-
-        segs = parse_sensors(sensors)
-        missing = [s for s in segs if s not in self.sensors]
-        if missing:
-            raise DataError(f"these cycles have sensors {list(self.sensors)}; cannot select {missing}")
-        want = channels_of(segs)
-        if want == self.channels:
-            return self
-        idx = [self.channels.index(c) for c in want]
-        arrays = self._arrays()
-        arrays["x"] = np.ascontiguousarray(self.x[..., idx])
-        return GaitCycles(**arrays, channels=want)
 
     def select(self, split: str) -> "GaitCycles":
         if split not in SPLITS:

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from pdckd.errors import DataError
-from pdckd.io import atomic_write_bytes
+from pdckd.io import atomic_write_bytes, sha256_file
 
 from .dataset import CONDITIONS, SPLITS, GaitCycles
 from .synthetic import SIZES, SynthConfig, resample_cycles, sample_subject, simulate_trial
@@ -154,13 +154,6 @@ def generate_population(cfg: SynthConfig, role: str, subjects: range, *, progres
     )
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
 
 def _paths(root: Path, role: str, size: str, key: str) -> tuple[Path, Path]:
     stem = f"population-{role}-{size}-{key}"
@@ -176,7 +169,7 @@ def _load_cached(npz: Path, man: Path, key: str, digest: str) -> GaitCycles:
         raise DataError(f"{man}: written for another population (key {m.get('key')}, need {key})")
     if m.get("generator_source") != digest:
         raise DataError(f"{man}: written by other generator code (source {m.get('generator_source')}, this code {digest})")
-    if not npz.is_file() or npz.stat().st_size != m.get("bytes") or _sha256(npz) != m.get("sha256"):
+    if not npz.is_file() or npz.stat().st_size != m.get("bytes") or sha256_file(npz) != m.get("sha256"):
         raise DataError(f"{npz}: missing, truncated or not the file its manifest describes")
     return GaitCycles.load(npz)
 
@@ -227,7 +220,7 @@ def load_population(role: str, size: str = "default", n: int | None = None, *, s
                 manifest = {"format": _FORMAT, "key": key, "role": role, "size": size, "base_key": cfg.key(),
                             "config": asdict(cfg), "first_subject": subjects.start, "n_subjects": len(subjects),
                             "generator_source": digest, "npz": npz.name, "bytes": npz.stat().st_size,
-                            "sha256": _sha256(npz), "n_cycles": len(cycles),
+                            "sha256": sha256_file(npz), "n_cycles": len(cycles),
                             "generation_seconds": time.perf_counter() - t0,
                             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
                 atomic_write_bytes(man, json.dumps(manifest, indent=1).encode())

@@ -28,7 +28,7 @@ from pdckd.errors import DataError
 from pdckd.io import atomic_savez
 from pdckd.schema import ACTIVITIES, CHANNELS, SEQ_LEN
 
-from .dataset import GaitCycles
+from .dataset import ChannelSubsets, GaitCycles
 from .fingerprint import ROUND_DECIMALS
 
 log = logging.getLogger(__name__)
@@ -38,7 +38,7 @@ NO_SPLIT = -1
 
 
 @dataclass(frozen=True)
-class UnlabelledCycles:
+class UnlabelledCycles(ChannelSubsets):
     """N IMU-only gait cycles (heel strike to heel strike, 101 points), no moments.
 
     ``split``: the subject's split in its labelled source (0/1/2 train/val/test) or :data:`NO_SPLIT`;
@@ -47,6 +47,8 @@ class UnlabelledCycles:
     or a sensor subset, :mod:`pdckd.sensors`; saved in the file only for a subset). ``pdckd.core.train``
     restricts a pool to the training channels (:meth:`with_sensors`) and refuses one that lacks some.
     """
+
+    _WHAT = "IMU-only pool"
 
     x: np.ndarray  # (N, 101, C) float32 raw units (m/s^2, rad/s); C = len(channels)
     duration: np.ndarray  # (N,) float32 s
@@ -84,42 +86,6 @@ class UnlabelledCycles:
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
-
-    def _arrays(self) -> dict[str, np.ndarray]:
-        """The per-cycle arrays (``channels`` is not per cycle)."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "channels"}
-
-    @property
-    def sensors(self) -> tuple[str, ...]:
-        """The IMUs of ``channels`` (pdckd.sensors.segments_of)."""
-        from pdckd.sensors import segments_of
-
-        return segments_of(self.channels)
-
-    def take(self, idx: np.ndarray) -> "UnlabelledCycles":
-        return UnlabelledCycles(**{k: v[idx] for k, v in self._arrays().items()}, channels=self.channels)
-
-    def with_sensors(self, sensors) -> "UnlabelledCycles":
-        """The same cycles restricted to a sensor subset (names, ``"pelvis,thigh,shank"``, or the
-        segments of a channel list).
-
-        Raises:
-            DataError: a sensor this pool does not have (the message names both sets), an unknown name.
-        """
-        from pdckd.sensors import channels_of, parse_sensors
-
-        segs = parse_sensors(sensors)
-        missing = [s for s in segs if s not in self.sensors]
-        if missing:
-            raise DataError(f"IMU-only pool has sensors {list(self.sensors)}; cannot select {list(segs)} "
-                            f"(missing {missing})")
-        want = channels_of(segs)
-        if want == self.channels:
-            return self
-        idx = [self.channels.index(c) for c in want]
-        arrays = self._arrays()
-        arrays["x"] = np.ascontiguousarray(self.x[..., idx])
-        return UnlabelledCycles(**arrays, channels=want)
 
     def save(self, path: str | os.PathLike) -> Path:
         extra = {} if self.channels == CHANNELS else {"channels": np.array(self.channels)}

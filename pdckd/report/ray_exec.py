@@ -57,7 +57,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable
 
-from pdckd.io import atomic_write_bytes, atomic_write_json
+from pdckd.io import atomic_write_bytes, atomic_write_json, sha256_file
 
 from .errors import ExecutorError
 from .jobs import Job, Outcome, _first_line, _link, log_tail, run_in_dir
@@ -390,14 +390,14 @@ def _task_main(spec: dict, *deps: dict) -> dict:
     if not shared:
         for rel, (sha, box) in spec["inputs"].items():
             p = base / rel
-            if not (p.is_file() and _sha256(p) == sha):  # the same bytes already here (an earlier task): reuse
+            if not (p.is_file() and sha256_file(p) == sha):  # the same bytes already here (an earlier task): reuse
                 atomic_write_bytes(p, ray.get(box[0]))
             shipped[(p.stat().st_size, sha)] = rel
         for dep in deps:
             got = {rel: c for rel, c in dep.get("files", {}).items() if c[0] == "bytes"}
             for rel, (_, content) in got.items():
                 sha = hashlib.sha256(content).hexdigest()
-                if not ((base / rel).is_file() and _sha256(base / rel) == sha):  # a task beside it wrote it already
+                if not ((base / rel).is_file() and sha256_file(base / rel) == sha):  # a task beside it wrote it already
                     atomic_write_bytes(base / rel, content)
                 shipped[(len(content), sha)] = rel
     args = tuple(str(base / a.rel) if isinstance(a, _Rel) else a for a in spec["args"])
@@ -426,14 +426,7 @@ def _collect(d: Path, base: Path, shipped: dict[tuple[int, str], str]) -> dict[s
             continue
         rel = p.relative_to(base).as_posix()
         size = p.stat().st_size
-        src = shipped.get((size, _sha256(p))) if size in sizes else None
+        src = shipped.get((size, sha256_file(p))) if size in sizes else None
         out[rel] = ("link", src) if src is not None and src != rel else ("bytes", p.read_bytes())
     return out
 
-
-def _sha256(p: Path) -> str:
-    h = hashlib.sha256()
-    with open(p, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
