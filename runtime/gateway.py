@@ -1,8 +1,8 @@
 """Reference gateway service: IMU packets over UDP in, joint torques out, many wearers on one core.
 
     python -m pdckd.runtime.gateway --model models/ --listen 127.0.0.1:9750 [--wearers 0-255]
-        [--tick-ms 20] [--calibration DIR] [--subscribe 127.0.0.1:9751] [--stats-json PATH]
-        [--duration S] [--max-packets N]
+        [--tick-ms 20] [--calibration DIR] [--subscribe 127.0.0.1:9751 | unix:/run/ctl.sock]
+        [--log torques.jsonl | torques.csv] [--reuse-port] [--stats-json PATH] [--duration S] [--max-packets N]
 
 Standard library asyncio + numpy + onnxruntime (the runtime's dependencies) only. The wire format
 is pdckd.runtime.packet (versioned, documented there and in docs/contracts.md).
@@ -26,10 +26,12 @@ the estimator sees the timestamp gap, resets that wearer's segmentation and repo
 stream event (counted under ``events``). Then one torque message per wearer that had packets
 (per-sample torques and completed cycles, packet.encode_torque) goes to every subscriber.
 
-Subscribers: ``--subscribe HOST:PORT`` at start, or any client sending a subscribe datagram.
-Publishing is a non-blocking UDP send; when a subscriber's socket buffer is full (or the
-transport's queue holds more than 1 MiB) the message is dropped and counted
-(``publish_dropped``): a slow subscriber never stalls the tick.
+Subscribers (pdckd.runtime.publish): ``--subscribe HOST:PORT`` at start, or any client sending a
+subscribe datagram; ``--subscribe unix:PATH`` a local datagram socket another process has bound
+(a controller on the gateway's machine). Publishing never blocks: a message a subscriber cannot
+take now is dropped and counted (``publish_dropped``; ``publish_unreachable`` for a Unix path
+nobody has bound), so a slow subscriber never stalls the tick. ``--log PATH.jsonl|.csv`` also
+writes every published result from a background thread (``PATH.partial`` until a clean stop).
 
 Load shedding (the rule): at each tick the gateway measures its *backlog*, the age of the oldest
 waiting packet. If it exceeds ``--shed-ms`` (40 ms: with a 20 ms tick a packet normally waits
@@ -41,7 +43,15 @@ re-admitted (oldest shed first, 5 % at a time) after the backlog stayed below a 
 ``--shed-ms`` for 5 s. Shed and re-admitted wearers are counted (``wearers_shed``, ``readmitted``).
 
 Calibration: ``--calibration DIR`` holds ``wearer_<id>.json`` files (Calibration.save); a
-wearer's file is applied when its first packet arrives. Shutdown: SIGINT/SIGTERM (or
+wearer's file is applied when its first packet arrives. Or over the wire (kind 5, packet.py): a
+stored calibration applied at once, or "record S seconds (standing first) and fit"; the sender
+gets a kind-18 reply (applied with the angles, recording, or refused with the reason — a likely
+segment swap is refused, never fitted). The fit runs inside the tick that completes the
+recording (tens of ms, once per wearer session).
+
+Several processes on one port: ``--reuse-port`` (SO_REUSEPORT, Linux): the kernel spreads
+senders over the processes by their source address, so each wearer (one sending socket) stays
+with one process; or ``--shard K/P`` on one port each. Shutdown: SIGINT/SIGTERM (or
 ``--duration`` / ``--max-packets``) stop the receive loop, run a last tick for the waiting
 packets, print the counters as JSON (and write them with ``--stats-json``), close the socket.
 """
@@ -72,15 +82,15 @@ from .calibration import Calibration
 from .errors import GatewayConfigError, PacketError, PdckdRuntimeError
 from .estimator import TorqueEstimator
 from .multistream import MultiStreamEstimator
+from .publish import MAX_SUBSCRIBERS, PUBLISH_QUEUE_LIMIT, TorqueLog, UdpSubscribers, UnixSubscriber, parse_subscriber
+from .wire_calibration import CalibrationMessages
 
 log = logging.getLogger(__name__)
 
 REFUSALS = ("truncated", "malformed", "wrong_channels", "unknown_wearer", "duplicate", "late", "shed")
 RECENT_SEQS = 256  # duplicates are recognised among a wearer's last this many seqs
 HALF = pk.SEQ_MOD // 2
-PUBLISH_QUEUE_LIMIT = 1 << 20  # bytes waiting in the transport: beyond, messages are dropped
 STATS_WINDOW = 200_000  # tick and queue times kept for the percentiles
-MAX_SUBSCRIBERS = 64  # more subscribe requests are refused (counted): the list cannot grow without bound
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -110,9 +120,10 @@ def parse_wearers(text: str) -> frozenset[int]:
 class _Wearer:
     """One wearer's admission state: the newest seq pushed, the recent seqs, its waiting packets."""
 
-    __slots__ = ("last", "recent", "recent_q", "queue", "counts", "admitted_at")
+    __slots__ = ("last", "recent", "recent_q", "queue", "counts", "admitted_at", "recording")
 
     def __init__(self, admitted_at: int):
+        self.recording: dict | None = None  # a calibration being recorded: request, reply address, raw blocks
         self.last: int | None = None  # newest seq pushed to the estimator
         self.recent: set[int] = set()
         self.recent_q: deque[int] = deque()
@@ -127,7 +138,7 @@ class _Wearer:
             self.recent.discard(self.recent_q.popleft())
 
 
-class Gateway(asyncio.DatagramProtocol):
+class Gateway(CalibrationMessages, asyncio.DatagramProtocol):
     """The service's state and logic, independent of the event loop plumbing (``serve``).
 
     Args:
@@ -137,11 +148,14 @@ class Gateway(asyncio.DatagramProtocol):
         tick_s: seconds between ticks. shed_s: backlog age that triggers shedding (see module doc).
         calibration_dir: folder of ``wearer_<id>.json`` calibrations.
         per_sample: per-sample torques as well as cycles (the steps model).
+        log_path: ``*.jsonl`` / ``*.csv`` torque log (pdckd.runtime.publish.TorqueLog), or None.
+        unix_subscribers: local datagram socket paths to publish to.
     """
 
     def __init__(self, model, *, wearers: Iterable[int] | None = None, tick_s: float = 0.020,
                  shed_s: float = 0.040, calibration_dir: str | os.PathLike | None = None, per_sample: bool = True,
-                 max_packets: int | None = None, shard: tuple[int, int] | None = None):
+                 max_packets: int | None = None, shard: tuple[int, int] | None = None,
+                 log_path: str | os.PathLike | None = None, unix_subscribers: Iterable[str] = ()):
         self.estimator = model if isinstance(model, TorqueEstimator) else TorqueEstimator(model, threads=1)
         self.multi = MultiStreamEstimator(self.estimator, [], per_sample=per_sample)
         self.channels = len(self.estimator.channels)
@@ -156,10 +170,12 @@ class Gateway(asyncio.DatagramProtocol):
         self.max_packets = max_packets
         self.wearers: dict[int, _Wearer] = {}
         self.shed: list[int] = []  # shed wearers, oldest shed first
-        self.subscribers: dict[tuple, int] = {}  # address -> messages dropped
         self.counts: Counter = Counter()  # gateway-wide: received, accepted, refusals, published, ...
+        self.udp = UdpSubscribers(self.counts)
+        self.subscribers = self.udp.addresses  # address -> messages dropped (UDP)
+        self.unix = [UnixSubscriber(p, self.counts) for p in unix_subscribers]
+        self.log = None if log_path is None else TorqueLog(log_path, self.estimator.joints, self.counts)
         self.unknown_ids: Counter = Counter()  # refused unknown ids (first 64 distinct)
-        self.transport: asyncio.DatagramTransport | None = None
         # bounded (a service runs for days): the latest STATS_WINDOW values
         self.tick_ms: deque[float] = deque(maxlen=STATS_WINDOW)  # processing time per tick (ms)
         self.queue_ms: deque[float] = deque(maxlen=STATS_WINDOW)  # age of a wearer's oldest packet at its tick (ms)
@@ -172,8 +188,23 @@ class Gateway(asyncio.DatagramProtocol):
         self._active: list | None = None  # [cpu, wall] at the first tick with packets, then at the latest
 
     # ---- receive ---------------------------------------------------------------------------------
+    @property
+    def transport(self) -> asyncio.DatagramTransport | None:
+        return self.udp.transport
+
+    @transport.setter
+    def transport(self, t) -> None:
+        self.udp.transport = t
+
     def connection_made(self, transport) -> None:
         self.transport = transport
+
+    def close(self) -> None:
+        """Finish the torque log (rename it complete) and close the local sockets."""
+        if self.log is not None:
+            self.log.close()
+        for u in self.unix:
+            u.close()
 
     def datagram_received(self, data: bytes, addr) -> None:
         """Never raises: an exception in handling one datagram is counted (``internal_error``)."""
@@ -199,6 +230,9 @@ class Gateway(asyncio.DatagramProtocol):
             self._refuse(e.reason, None)
             return
         kind, wid = head[0], head[2]
+        if kind == pk.KIND_CALIBRATE:
+            self._calibrate_request(data, wid, addr)
+            return
         if kind != pk.KIND_IMU:
             self._control(kind, addr)
             return
@@ -234,13 +268,9 @@ class Gateway(asyncio.DatagramProtocol):
 
     def _control(self, kind: int, addr) -> None:
         if kind == pk.KIND_SUBSCRIBE:
-            if addr in self.subscribers or len(self.subscribers) < MAX_SUBSCRIBERS:
-                self.subscribers.setdefault(addr, 0)
-                self.counts["subscribe"] += 1
-            else:
-                self.counts["subscribe_refused"] += 1
+            self.counts["subscribe" if self.udp.add(addr) else "subscribe_refused"] += 1
         elif kind == pk.KIND_UNSUBSCRIBE:
-            self.subscribers.pop(addr, None)
+            self.udp.remove(addr)
             self.counts["unsubscribe"] += 1
         elif kind == pk.KIND_STATS_REQUEST:
             if self.transport is not None:
@@ -314,12 +344,21 @@ class Gateway(asyncio.DatagramProtocol):
                 log.error("tick failed: %s", e)
                 res = {}
             now = time.monotonic()
+            logged = []
             for wid, r in res.items():
                 self.counts["events"] += len(r.events)
                 for e in r.events:
                     self.wearers[wid].counts["event_" + e.kind] += 1
                 self.counts["cycles"] += len(r.cycles)
                 self._publish(wid, seqs[wid], now, r)
+                if self.log is not None:
+                    logged.append((wid, seqs[wid], r))
+            if self.log is not None:
+                self.log.put(logged)
+            for wid in packets:  # after the push: a recording's last tick is still estimated as recorded
+                w = self.wearers[wid]
+                if w.recording is not None:
+                    self._record(wid, w, *packets[wid])
             self.counts["ticks"] += 1
             self.counts["samples"] += sum(p[0].shape[0] for p in packets.values())
             self.tick_ms.append((timing.now_ns() - t_start) / 1e6)
@@ -330,7 +369,7 @@ class Gateway(asyncio.DatagramProtocol):
         self._shed_rule(0.0 if oldest is None else (t_start - oldest) / 1e9)
 
     def _publish(self, wid: int, seq: int, now: float, r) -> None:
-        if not self.subscribers or self.transport is None:
+        if not (self.udp.addresses and self.transport is not None) and not self.unix:
             return
         s = r.samples
         if s is None:
@@ -338,13 +377,9 @@ class Gateway(asyncio.DatagramProtocol):
         else:
             t, ph, tq = s.t, s.phase, s.torque
         msg = pk.encode_torque(wid, seq, now, t, ph, tq, [(c.start, c.end, c.ood, c.torque) for c in r.cycles])
-        for addr in self.subscribers:
-            if self.transport.get_write_buffer_size() > PUBLISH_QUEUE_LIMIT:
-                self.subscribers[addr] += 1
-                self.counts["publish_dropped"] += 1
-                continue
-            self.transport.sendto(msg, addr)
-            self.counts["published"] += 1
+        self.udp.send(msg)
+        for u in self.unix:
+            u.send(msg)
 
     def _shed_rule(self, backlog_s: float) -> None:
         """The documented rule (module docstring): shed the newest-admitted 10 % when the backlog
@@ -361,6 +396,10 @@ class Gateway(asyncio.DatagramProtocol):
                 self.wearers[wid].last = None
                 self.wearers[wid].recent.clear()
                 self.wearers[wid].recent_q.clear()
+                if self.wearers[wid].recording is not None:  # its samples stop: the recording cannot finish
+                    self._reply(self.wearers[wid].recording["addr"], wid, "refused", "shed",
+                                "the wearer was shed (gateway over capacity) while recording")
+                    self.wearers[wid].recording = None
                 self.multi.reset(wid)
             self.counts["wearers_shed"] += k
             self.counts["shed_events"] += 1
@@ -385,7 +424,8 @@ class Gateway(asyncio.DatagramProtocol):
             return float(np.percentile(np.fromiter(v, float, len(v)), q)) if v else None
         cpu, wall = time.process_time() - self.cpu0, time.monotonic() - self.wall0
         return {"counts": dict(self.counts), "refusals": {r: self.counts[r] for r in REFUSALS},
-                "wearers": len(self.wearers), "shed_now": len(self._shed_ids), "subscribers": len(self.subscribers),
+                "wearers": len(self.wearers), "shed_now": len(self._shed_ids),
+                "subscribers": len(self.udp) + len(self.unix),
                 "unknown_ids": {str(k): v for k, v in self.unknown_ids.items()},
                 "per_wearer": {str(k): dict(w.counts) for k, w in self.wearers.items()},
                 "tick_ms": {"n": len(self.tick_ms), "p50": pct(self.tick_ms, 50), "p99": pct(self.tick_ms, 99),
@@ -399,19 +439,27 @@ class Gateway(asyncio.DatagramProtocol):
 
 
 async def serve(gw_args: dict, listen: tuple[str, int], *, subscribe: list[tuple[str, int]] = (),
-                duration: float | None = None, ready=None) -> dict:
+                duration: float | None = None, ready=None, reuse_port: bool = False) -> dict:
     """Run a Gateway on ``listen`` until SIGINT/SIGTERM, ``duration`` s or ``max_packets``; returns
-    its final stats. ``ready(gateway)`` is called once the socket is bound."""
+    its final stats. ``ready(gateway)`` is called once the socket is bound. ``reuse_port``: bind
+    with SO_REUSEPORT, so that several gateway processes share the port (module docstring)."""
     loop = asyncio.get_running_loop()
     gw = Gateway(**gw_args)
     fam = socket.AF_INET6 if ":" in listen[0] else socket.AF_INET
     sock = socket.socket(fam, socket.SOCK_DGRAM)
+    if reuse_port:
+        if not hasattr(socket, "SO_REUSEPORT"):
+            sock.close()
+            gw.close()
+            raise GatewayConfigError("--reuse-port: this platform has no SO_REUSEPORT; use --shard K/P on one port each")
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)  # bursts of many wearers (capped by rmem_max)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 8 << 20)
     try:
         sock.bind(listen)
     except OSError as e:
         sock.close()
+        gw.close()
         raise GatewayConfigError(f"--listen {listen[0]}:{listen[1]}: cannot bind ({e})") from None
     transport, _ = await loop.create_datagram_endpoint(lambda: gw, sock=sock)
     for a in subscribe:
@@ -448,6 +496,7 @@ async def serve(gw_args: dict, listen: tuple[str, int], *, subscribe: list[tuple
             except (NotImplementedError, RuntimeError):
                 pass
         transport.close()
+        gw.close()
     return gw.stats()
 
 
@@ -462,7 +511,12 @@ def main(argv: list[str] | None = None) -> int:
                          "enough for the array path; the wait stays below half the 50 ms latency target)")
     ap.add_argument("--shed-ms", type=float, default=40.0, help="backlog age that sheds wearers (default 40)")
     ap.add_argument("--calibration", help="folder of wearer_<id>.json calibrations")
-    ap.add_argument("--subscribe", action="append", default=[], help="HOST:PORT to publish torques to (repeatable)")
+    ap.add_argument("--subscribe", action="append", default=[],
+                    help="HOST:PORT (UDP) or unix:PATH (a local datagram socket) to publish torques to (repeatable)")
+    ap.add_argument("--log", help="also write every published result to this .jsonl or .csv file (PATH.partial until "
+                                  "a clean stop)")
+    ap.add_argument("--reuse-port", action="store_true",
+                    help="bind with SO_REUSEPORT: several gateway processes on one port, each sender kept by one")
     ap.add_argument("--no-per-sample", action="store_true", help="cycles only (no steps model)")
     ap.add_argument("--duration", type=float, help="stop after this many seconds")
     ap.add_argument("--max-packets", type=int, help="stop after this many datagrams")
@@ -472,7 +526,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if a.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         listen = parse_address(a.listen)
-        subs = [parse_address(s) for s in a.subscribe]
+        subs = [parse_subscriber(s) for s in a.subscribe]
         if not (a.tick_ms > 0 and a.shed_ms > 0 and math.isfinite(a.tick_ms)):
             raise GatewayConfigError(f"--tick-ms {a.tick_ms} / --shed-ms {a.shed_ms}; expected positive numbers")
         if a.calibration is not None and not Path(a.calibration).is_dir():
@@ -487,10 +541,12 @@ def main(argv: list[str] | None = None) -> int:
                 raise GatewayConfigError(f"--shard {a.shard!r}; expected K/P with 0 <= K < P, e.g. 0/2") from None
             shard = (k_, p_)
         gw_args = dict(shard=shard, model=a.model, wearers=parse_wearers(a.wearers), tick_s=a.tick_ms / 1e3, shed_s=a.shed_ms / 1e3,
-                       calibration_dir=a.calibration, per_sample=not a.no_per_sample, max_packets=a.max_packets)
+                       calibration_dir=a.calibration, per_sample=not a.no_per_sample, max_packets=a.max_packets,
+                       log_path=a.log, unix_subscribers=[v for k, v in subs if k == "unix"])
         print(f"gateway: listening on {listen[0]}:{listen[1]} (model {a.model}, wearers {a.wearers}, tick {a.tick_ms:g} ms)",
               file=sys.stderr, flush=True)
-        stats = asyncio.run(serve(gw_args, listen, subscribe=subs, duration=a.duration,
+        stats = asyncio.run(serve(gw_args, listen, subscribe=[v for k, v in subs if k == "udp"], duration=a.duration,
+                                  reuse_port=a.reuse_port,
                                   ready=lambda g: print("gateway: ready", file=sys.stderr, flush=True)))
     except PdckdRuntimeError as e:
         print(f"gateway: {e}", file=sys.stderr)

@@ -5,7 +5,8 @@ Every datagram starts with the same 28-byte little-endian header (``struct`` for
     offset size field     meaning
     0      4    magic     b"PDCK"
     4      1    version   1 (a receiver refuses other versions: reason "malformed")
-    5      1    kind      1 IMU samples, 2 subscribe, 3 unsubscribe, 4 stats request, 16 torque, 17 stats
+    5      1    kind      1 IMU samples, 2 subscribe, 3 unsubscribe, 4 stats request, 5 calibrate,
+                          16 torque, 17 stats, 18 calibration reply
     6      2    width     IMU: channels per sample C (must equal the manifest's, 24); torque: joints J
     8      4    wearer    uint32 wearer id
     12     4    seq       uint32 sequence number, +1 per IMU packet of a wearer (wraps modulo 2**32);
@@ -34,6 +35,17 @@ Control (kinds 2, 3, 4): header only (wearer, seq, n, t0 ignored). Subscribe reg
 sender's address for torque messages (all wearers); stats request gets one kind-17 reply, the
 header followed by UTF-8 JSON (the gateway's counters).
 
+Calibrate (kind 5, sender -> gateway): the header's ``wearer`` and a UTF-8 JSON object as body,
+either ``{"calibration": <Calibration.to_json()>}`` (apply a stored calibration now) or
+``{"record_s": S, "standing_s": s}`` (the wearer stands still for s seconds, then walks: the gateway
+records the next S seconds of that wearer's raw samples, fits ``StreamingEstimator.calibrate``
+on them and applies it). The gateway answers the sender with kind 18: the header (``wearer``)
+and a UTF-8 JSON object ``{"wearer", "state": "applied" | "recording" | "refused", "reason"
+(refused: "malformed", "unknown_wearer", "calibration", "segment_swap", "busy", "shed"), "error" (text),
+"angles_deg" (applied: per segment)}``. A recording wearer is estimated uncalibrated until the
+fit; after it the wearer's stream restarts (a ``calibrated`` count, no torque glued across the
+change of rotation).
+
 Why binary and versioned: a 10-sample packet is 28 + 960 bytes (JSON would be ~4x that and need
 parsing per value); the magic and version let a gateway refuse a sender of another generation by
 name instead of reading garbage as samples. Why float32: the model computes in float32 and a
@@ -54,8 +66,9 @@ MAGIC = b"PDCK"
 VERSION = 1
 HEADER = struct.Struct("<4sBBHIIHHd")
 HEADER_SIZE = HEADER.size  # 28
-KIND_IMU, KIND_SUBSCRIBE, KIND_UNSUBSCRIBE, KIND_STATS_REQUEST = 1, 2, 3, 4
-KIND_TORQUE, KIND_STATS = 16, 17
+KIND_IMU, KIND_SUBSCRIBE, KIND_UNSUBSCRIBE, KIND_STATS_REQUEST, KIND_CALIBRATE = 1, 2, 3, 4, 5
+KIND_TORQUE, KIND_STATS, KIND_CALIBRATION = 16, 17, 18
+MAX_JSON = 60_000  # bytes of a JSON body (a calibration is ~1 kB): fits one datagram
 FLAG_TIMES = 1
 MAX_SAMPLES = 1024  # per packet: 5 s at 200 Hz; more is a sender bug, not a radio packet
 SEQ_MOD = 1 << 32
@@ -177,12 +190,31 @@ def decode_torque(data: bytes, seq_len: int) -> TorqueMessage:
                          rec["torque"].astype(np.float32), cycles)
 
 
+def encode_json(kind: int, body: dict, wearer: int = 0) -> bytes:
+    """A header (``kind``, ``wearer``) followed by ``body`` as UTF-8 JSON (stats, calibrate, calibration)."""
+    return HEADER.pack(MAGIC, VERSION, kind, 0, wearer, 0, 0, 0, 0.0) + json.dumps(body).encode()
+
+
+def decode_json(data: bytes, kind: int) -> tuple[int, dict]:
+    """(wearer, body) of a JSON-bodied message of ``kind``. Raises PacketError ("malformed", "truncated")."""
+    k, _, wearer, *_ = parse_header(data)
+    if k != kind:
+        raise PacketError(f"kind {k}; expected {kind}", reason="malformed", wearer=wearer)
+    if len(data) - HEADER_SIZE > MAX_JSON:
+        raise PacketError(f"JSON body of {len(data) - HEADER_SIZE} bytes; at most {MAX_JSON}", reason="malformed",
+                          wearer=wearer)
+    try:
+        body = json.loads(data[HEADER_SIZE:].decode())
+    except (UnicodeDecodeError, ValueError) as e:
+        raise PacketError(f"body is not UTF-8 JSON ({e})", reason="malformed", wearer=wearer) from None
+    if not isinstance(body, dict):
+        raise PacketError(f"JSON body is a {type(body).__name__}; expected an object", reason="malformed", wearer=wearer)
+    return wearer, body
+
+
 def encode_stats(stats: dict) -> bytes:
-    return HEADER.pack(MAGIC, VERSION, KIND_STATS, 0, 0, 0, 0, 0, 0.0) + json.dumps(stats).encode()
+    return encode_json(KIND_STATS, stats)
 
 
 def decode_stats(data: bytes) -> dict:
-    kind = parse_header(data)[0]
-    if kind != KIND_STATS:
-        raise PacketError(f"kind {kind}; expected {KIND_STATS} (stats)", reason="malformed")
-    return json.loads(data[HEADER_SIZE:].decode())
+    return decode_json(data, KIND_STATS)[1]

@@ -35,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "A pool with more sensors than --sensors is restricted to them; one lacking a sensor is refused")
     p.add_argument("--baseline", default=None, choices=("larger", "fitnets"))
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--teacher-seed", type=int, default=None,
+                   help="the teacher's seed when it is not --seed (e.g. 0: distil from the shipped teacher; a teacher "
+                        "is reused only under its own key, which holds this seed)")
     p.add_argument("--threads", type=int, default=2, help="torch intra-op threads (per process under torchrun)")
     p.add_argument("--device", default="auto",
                    help="auto (best available: cuda > mps > cpu), cpu, cuda, cuda:N or mps; an explicit device that is "
@@ -132,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg = make_config(args.preset, variant=args.variant, physics=args.physics, baseline=args.baseline,
                               seed=args.seed, student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs,
                               teacher_preset=args.teacher_preset, physics_gate=args.physics_gate,
-                              unlabelled=args.unlabelled)
+                              unlabelled=args.unlabelled, teacher_seed=args.teacher_seed)
         except ValueError as e:  # e.g. --unlabelled with a labels-only variant: a usage error
             raise TrainingError(str(e)) from e
         if args.hidden is not None:

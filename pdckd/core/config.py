@@ -20,7 +20,7 @@ BASELINES = ("larger", "fitnets")  # paper Table 6
 PHYSICS = ("robust", "naive")  # Cholesky SPD inertia vs unconstrained (paper Table 4)
 PHYSICS_GATES = ("none", "swing")  # L_phy everywhere (paper eq. 9) vs only in detected swing (pdckd.core.gate)
 #: fields added after the run keys of earlier runs were recorded, with the value that leaves a key as it was
-_KEY_NEUTRAL = {"physics_gate": "none", "unlabelled": None}
+_KEY_NEUTRAL = {"physics_gate": "none", "unlabelled": None, "teacher_seed": None}
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,9 @@ class TrainConfig:
     seed: int = 0
     physics_gate: str = "none"  # where L_phy applies: "none" = every sample (eq. 9), "swing" (pdckd.core.gate)
     unlabelled: str | None = None  # --unlabelled SPEC: the IMU-only pool (pdckd.data.unlabelled), None = no pool
+    # the teacher's seed when it is not the student's: students of several seeds distilled from one teacher
+    # (the shipped one, seed 0) vary only what a user who retrains the student varies; None = ``seed``
+    teacher_seed: int | None = None
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -88,8 +91,14 @@ def teacher_key_of(config: dict) -> str:
     arch = asdict(TEACHER_PRESETS[config["teacher_preset"]])
     blob = json.dumps({"t": config["teacher_preset"], "arch": arch, "e": config["teacher_epochs"],
                        "b": config["batch_size"], "lr": config["lr"], "wd": config["weight_decay"],
-                       "seed": config["seed"], "aug": config["augment"]}, sort_keys=True, default=list)
+                       "seed": teacher_seed_of(config), "aug": config["augment"]}, sort_keys=True, default=list)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def teacher_seed_of(config: dict) -> int:
+    """The seed the teacher of a stored config was (or is to be) trained with: ``teacher_seed``, else ``seed``."""
+    ts = config.get("teacher_seed")
+    return int(config["seed"] if ts is None else ts)
 
 
 #: 0.620 M parameters (2-layer GRU, hidden 244, with adapter and head): the paper's "Larger

@@ -276,6 +276,8 @@ def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = 
     ``device``: where the teacher trains and is returned; under torchrun every rank trains it
     (DDP) and rank 0 alone writes ``teacher.pt``."""
     key, fp = cfg.teacher_key(), fp or data_fingerprint(data)
+    if cfg.teacher_seed is not None:  # the teacher trains (initialisation, shuffling) as a run of its own seed would
+        cfg = replace(cfg, seed=cfg.teacher_seed, teacher_seed=None)
     why = []
     for cand in (out / "teacher.pt", SHIPPED_MODELS / f"teacher_{cfg.teacher_preset}.pt"):
         t, reason = _load_teacher(cand, key, fp, data.channels)

@@ -139,11 +139,13 @@ def _pools(threads: int | None):
 
 def train_fronts(hiddens: list[int], variants: list[str], seeds: list[int], preset: str, epochs: int, out: Path,
                  data_spec: str, teacher_epochs: int | None, teacher_preset: str | None = None,
-                 device: str = "cpu", threads: int | None = None) -> dict[tuple, Path]:
+                 device: str = "cpu", threads: int | None = None, teacher_seed: int | None = None) -> dict[tuple, Path]:
     """Train (or reuse) every variant × size × seed; returns {(variant, hidden, seed): run dir}.
 
     ``threads``: torch and BLAS/OpenMP pools of this process for the training, as a Ray task of
     ``--threads`` CPUs has them (same pools, same summation order: the same numbers); None leaves them.
+    ``teacher_seed``: every seed's students distil the teacher of this seed (e.g. the shipped one, 0),
+    so the seeds vary the student only; None = one teacher per seed.
 
     Layout ``out/seed<s>/<variant>/h<H>/`` (pdckd.core.train.run's files). The first run of a seed trains
     its teacher; the others get a copy (same key and data: run() reuses it, never retrains)."""
@@ -159,13 +161,13 @@ def train_fronts(hiddens: list[int], variants: list[str], seeds: list[int], pres
     todo = [(s, v, h) for s in seeds for v in variants for h in hiddens]
     for k, (seed, variant, h) in enumerate(todo, 1):
         cfg = make_config(preset, seed=seed, student_epochs=epochs, teacher_epochs=teacher_epochs,
-                          teacher_preset=teacher_preset, **parse_recipe(variant))
+                          teacher_preset=teacher_preset, teacher_seed=teacher_seed, **parse_recipe(variant))
         cfg = replace(cfg, student=replace(cfg.student, hidden=h))
         if data is None:
             data, desc = load_cycles(data_spec, size=cfg.data_size)
         d = out / f"seed{seed}" / variant / f"h{h}"
         d.mkdir(parents=True, exist_ok=True)
-        teacher = next((p for (v2, h2, s2), p in dirs.items() if s2 == seed), None)
+        teacher = next((p for (v2, h2, s2), p in dirs.items() if s2 == seed or teacher_seed is not None), None)
         if teacher is not None:
             src = _teacher_of(teacher)
             if src is not None and not (d / "teacher.pt").exists() and src != d / "teacher.pt":
@@ -184,7 +186,7 @@ def train_fronts(hiddens: list[int], variants: list[str], seeds: list[int], pres
 def train_fronts_ray(hiddens: list[int], variants: list[str], seeds: list[int], preset: str, epochs: int, out: Path,
                      data_spec: str, teacher_epochs: int | None, teacher_preset: str | None = None, *, threads: int = 1,
                      device: str = "cpu", address: str | None = None, shared_fs: bool | None = None,
-                     progress: bool = True) -> tuple[dict[tuple, Path], list[dict]]:
+                     progress: bool = True, teacher_seed: int | None = None) -> tuple[dict[tuple, Path], list[dict]]:
     """:func:`train_fronts` as Ray tasks (pdckd.report.ray_exec): same run directories and run keys.
 
     The data are staged once (``out/data/``, what every task reads or is sent); the teacher of each
@@ -211,16 +213,20 @@ def train_fronts_ray(hiddens: list[int], variants: list[str], seeds: list[int], 
         for variant in variants:
             for h in hiddens:
                 cfg = make_config(preset, seed=seed, student_epochs=epochs, teacher_epochs=teacher_epochs,
-                                  teacher_preset=teacher_preset, **parse_recipe(variant))  # as train_fronts
+                                  teacher_preset=teacher_preset, teacher_seed=teacher_seed,
+                                  **parse_recipe(variant))  # as train_fronts
                 todo.append((variant, h, seed, replace(cfg, student=replace(cfg.student, hidden=h))))
     data, desc = load_cycles(data_spec, size=todo[0][3].data_size)
     data_path, fp = stage_data(data, out, desc)
     teachers = {s: next(c for _, _, s2, c in todo if s2 == s) for s in seeds}
     jobs, names = [], {}
+    tnames = {}  # seed -> the name of the job training its teacher (one job per teacher directory)
     for s, c in teachers.items():
-        if not teacher_done(out, c, fp):
-            td = teacher_dir(out, c)
-            jobs.append(Job(f"teacher/seed{s}", "teacher", td, (c, str(data_path), fp, str(td), device),
+        td = teacher_dir(out, c)
+        first = next((n for s2, n in tnames.items() if teacher_dir(out, teachers[s2]) == td), None)
+        tnames[s] = first or f"teacher/seed{s}"
+        if first is None and not teacher_done(out, c, fp):
+            jobs.append(Job(tnames[s], "teacher", td, (c, str(data_path), fp, str(td), device),
                             estimate_s=2.0, inputs=(data_path,)))
     pending_teachers = {j.name for j in jobs}
     for v, h, s, c in todo:
@@ -232,7 +238,7 @@ def train_fronts_ray(hiddens: list[int], variants: list[str], seeds: list[int], 
             log.info("%s: reusing finished run", d)
             continue
         td = teacher_dir(out, c)
-        tname = f"teacher/seed{s}"
+        tname = tnames[s]
         jobs.append(Job(name, "run", d, (c, str(data_path), fp, str(d), str(td), desc, device, False), estimate_s=1.0,
                         deps=(tname,) if tname in pending_teachers else (),
                         inputs=(data_path,) if tname in pending_teachers else (data_path, td / "teacher.pt")))
@@ -527,6 +533,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=None,
                    help="student epochs per run when training (default: the preset's, 40 for default)")
     p.add_argument("--teacher-epochs", type=int, default=None, help="teacher epochs (default: the preset's)")
+    p.add_argument("--teacher-seed", type=int, default=None,
+                   help="distil every seed's students from the teacher of this seed (e.g. 0, the shipped teacher: "
+                        "the seeds then vary the student only); default: one teacher per seed")
     p.add_argument("--data", default="synthetic", help="'synthetic', a GaitCycles .npz or a Camargo folder")
     p.add_argument("--out", type=Path, default=Path("runs/pareto"), help="training runs go here (resumable)")
     p.add_argument("--threads", type=int, default=2,
@@ -574,14 +583,15 @@ def main(argv: list[str] | None = None) -> int:
                     a.epochs, a.out, a.data, a.teacher_epochs, a.teacher_preset)
             missing = []
             if a.executor == "ray":
-                dirs, missing = train_fronts_ray(*args, threads=a.threads, device=a.device, address=a.address)
+                dirs, missing = train_fronts_ray(*args, threads=a.threads, device=a.device, address=a.address,
+                                                 teacher_seed=a.teacher_seed)
                 if not dirs:
                     raise ParetoError("no run finished: " + "; ".join(f"{m['variant']}/h{m['hidden']}/seed{m['seed']}: "
                                                                      f"{m['error']}" for m in missing[:3]))
             else:
-                dirs = train_fronts(*args, device=a.device, threads=a.threads)
+                dirs = train_fronts(*args, device=a.device, threads=a.threads, teacher_seed=a.teacher_seed)
             source = {"source": "trained", "preset": a.preset, "student_epochs": a.epochs, "variants": a.variants,
-                      "seeds": a.seeds, "teacher_preset": a.teacher_preset, "data": a.data, "out": str(a.out),
+                      "seeds": a.seeds, "teacher_seed": a.teacher_seed, "teacher_preset": a.teacher_preset, "data": a.data, "out": str(a.out),
                       "executor": a.executor, "address": a.address, "device": a.device, "missing": missing}
             machine = machine_record(a.threads)
             res = fronts(dirs, a.threads, a.runs, a.tolerance, a.latency_budget_us or None, kd_variant="all")

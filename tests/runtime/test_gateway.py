@@ -169,7 +169,8 @@ def test_no_datagram_makes_the_service_raise(gw, data):
     gw.tick()
     assert gw.counts["internal_error"] == 0 and gw.counts["tick_errors"] == 0
     assert gw.counts["received"] == sum(gw.counts[k] for k in gwm.REFUSALS) + gw.counts["accepted"] + \
-        sum(gw.counts[k] for k in ("subscribe", "subscribe_refused", "unsubscribe", "stats_requests"))
+        sum(gw.counts[k] for k in ("subscribe", "subscribe_refused", "unsubscribe", "stats_requests",
+                                        "calibrate_requests"))
 
 
 def test_a_failing_tick_is_counted_and_the_service_goes_on(gw, stream, monkeypatch):
