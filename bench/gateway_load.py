@@ -2,11 +2,14 @@
 
     python -m pdckd.bench.gateway_load --model models/ [--wearers 64 128 256] [--processes 1 2]
         [--seconds 5] [--loss 0.01 --dup 0.01 --reorder 0.01 --garbage 0.01] [--check]
-        [--json OUT.json] [--png OUT.png] [--max-packets N]
+        [--spread shard|reuseport] [--json OUT.json] [--png OUT.png] [--max-packets N]
 
 For each number of wearers N (and each number of gateway processes P) it starts P gateway
-processes on 127.0.0.1 (P > 1: wearer sharding, process k serves the ids with id % P == k and
-listens on its own port; the generator sends wearer w to process w % P), replays N synthetic
+processes on 127.0.0.1 (P > 1, ``--spread shard``: wearer sharding, process k serves the ids with
+id % P == k and listens on its own port; the generator sends wearer w to process w % P.
+``--spread reuseport``: all P processes bind one port with SO_REUSEPORT and every wearer sends
+from its own socket, so the kernel's hash of the source address keeps each wearer with one
+process; the split is the kernel's, reported as ``wearers_per_process``), replays N synthetic
 wearers (pdckd.runtime.demo streams, each its own cadence and noise) at 200 Hz in packets of
 ``--packet-samples`` (10: one packet per wearer per 50 ms, wearers staggered over the period),
 subscribes to the torques, and stops by itself after ``--seconds`` or ``--max-packets``.
@@ -69,6 +72,7 @@ class LoadSettings:
     tick_ms: float = 20.0  # the gateway's default
     seed: int = 0
     check: bool = False
+    spread: str = "shard"  # P > 1: "shard" (a port per process) or "reuseport" (one port, SO_REUSEPORT)
 
     @property
     def clean(self) -> bool:
@@ -89,13 +93,16 @@ def _streams(n: int, seconds: float) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def _start_gateways(model: Path, n: int, procs: int, cfg: LoadSettings, sub_port: int, tmp: Path) -> list[dict]:
     gws = []
+    shared = _free_port() if procs > 1 and cfg.spread == "reuseport" else None
     for k in range(procs):
-        port = _free_port()
+        port = shared or _free_port()
         stats = tmp / f"gw{k}.json"
         cmd = [sys.executable, "-m", "pdckd.runtime.gateway", "--model", str(model), "--listen", f"{LOOPBACK}:{port}",
                "--wearers", f"0-{n - 1}", "--subscribe", f"{LOOPBACK}:{sub_port}", "--tick-ms", str(cfg.tick_ms),
                "--duration", str(cfg.seconds + 30.0), "--stats-json", str(stats)]
-        if procs > 1:
+        if shared is not None:
+            cmd += ["--reuse-port"]
+        elif procs > 1:
             cmd += ["--shard", f"{k}/{procs}"]
         env = dict(os.environ, OMP_NUM_THREADS="1")
         p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, text=True)
@@ -139,8 +146,11 @@ def run_load(model: Path, n: int, procs: int, cfg: LoadSettings, streams=None) -
     sub.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
     sub.bind((LOOPBACK, 0))
     sub.setblocking(False)
-    snd = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    snd.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 8 << 20)
+    reuse = procs > 1 and cfg.spread == "reuseport"
+    # one sending socket, or one per wearer (reuseport: the kernel spreads source addresses, not wearers)
+    snds = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n if reuse else 1)]
+    for snd in snds:
+        snd.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, (8 << 20) // len(snds) + (64 << 10))
     with tempfile.TemporaryDirectory() as td:
         gws = _start_gateways(model, n, procs, cfg, sub.getsockname()[1], Path(td))
         ports = [g["port"] for g in gws]
@@ -191,6 +201,7 @@ def run_load(model: Path, n: int, procs: int, cfg: LoadSettings, streams=None) -
                 if total_sends >= cfg.max_packets:
                     break
                 dst = (LOOPBACK, ports[w % procs])
+                snd = snds[w % len(snds)]
                 loss, dup, reorder, garbage = fate[w, i]
                 data = pk_bytes[w][i]
                 send_ns[w, i] = timing.now_ns()
@@ -215,7 +226,7 @@ def run_load(model: Path, n: int, procs: int, cfg: LoadSettings, streams=None) -
                     sent["garbage"] += 1
                 total_sends += 1
         for w, data in held.items():
-            snd.sendto(data, (LOOPBACK, ports[w % procs]))
+            snds[w % len(snds)].sendto(data, (LOOPBACK, ports[w % procs]))
             sent["packets"] += 1
         t_send_end = time.monotonic()
         deadline = t_send_end + 1.0  # torques of the last packets
@@ -227,7 +238,8 @@ def run_load(model: Path, n: int, procs: int, cfg: LoadSettings, streams=None) -
         stats = _stop_gateways(gws)
         drain()
     sub.close()
-    snd.close()
+    for snd in snds:
+        snd.close()
     counts = {}
     for s in stats:
         for k, v in s["counts"].items():
@@ -237,7 +249,8 @@ def run_load(model: Path, n: int, procs: int, cfg: LoadSettings, streams=None) -
     cpu = [s["active_cpu_s"] for s in stats]
     lat = np.asarray(lat_ms) if lat_ms else np.zeros(1)
     rec = {
-        "wearers": n, "processes": procs, "seconds": wall, "packet_samples": ps,
+        "wearers": n, "processes": procs, "spread": cfg.spread if procs > 1 else None, "seconds": wall,
+        "packet_samples": ps, "wearers_per_process": [s["wearers"] for s in stats],
         "faults": {"loss": cfg.loss, "dup": cfg.dup, "reorder": cfg.reorder, "garbage": cfg.garbage},
         "sent": sent, "gateway_counts": counts, "refusals": refusals,
         "packets_in": counts.get("received", 0), "accepted": counts.get("accepted", 0),
@@ -343,13 +356,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument(f"--{f}", type=float, default=0.0, help=f"probability per packet of {f}")
     ap.add_argument("--max-packets", type=int, default=2_000_000, help="stop sending after this many packets")
     ap.add_argument("--check", action="store_true", help="compare every torque with the in-process estimator (clean runs)")
+    ap.add_argument("--spread", choices=("shard", "reuseport"), default="shard",
+                    help="with several processes: a port each (wearer id %% P) or one SO_REUSEPORT port")
     ap.add_argument("--json")
     ap.add_argument("--png")
     a = ap.parse_args(argv)
     if not (0 < a.seconds <= 600 and all(0 < n <= 100_000 for n in a.wearers) and all(1 <= p <= 16 for p in a.processes)):
         raise SystemExit("gateway_load: --seconds in (0, 600], --wearers in 1..100000, --processes in 1..16")
     cfg = LoadSettings(seconds=a.seconds, packet_samples=a.packet_samples, loss=a.loss, dup=a.dup, reorder=a.reorder,
-                       garbage=a.garbage, max_packets=a.max_packets, check=a.check)
+                       garbage=a.garbage, max_packets=a.max_packets, check=a.check, spread=a.spread)
     from .machine import load_average
 
     res = {"load_average_start": load_average()}

@@ -19,3 +19,21 @@ def test_soak_with_faults_counts_every_refusal_and_shuts_down_cleanly(tiny_artif
     assert c["seq_gaps"] > 0 and c["lost_packets"] >= rec["sent"]["lost_on_purpose"] - rec["sent"]["reordered"]
     assert rec["messages_received"] == rec["messages_out"] > 0  # every torque message arrived
     assert rec["latency_ms"]["n"] > 0 and rec["latency_ms"]["p50"] > 0
+
+
+def test_two_reuseport_gateways_split_the_wearers_and_keep_each_with_one(tiny_artifacts):
+    """SO_REUSEPORT: two processes on one port; every wearer sends from its own socket, so each is
+    served by exactly one process (its seqs arrive in one place: no gaps, no duplicates) and every
+    packet is accepted by one of them."""
+    import socket
+
+    import pytest
+
+    if not hasattr(socket, "SO_REUSEPORT"):
+        pytest.skip("no SO_REUSEPORT on this platform")
+    rec = run_load(tiny_artifacts, 8, 2, LoadSettings(seconds=1.5, spread="reuseport", seed=1))
+    c = rec["gateway_counts"]
+    assert rec["gateway_exit_codes"] == [0, 0] and rec["spread"] == "reuseport"
+    assert sum(rec["wearers_per_process"]) == 8  # no wearer seen by both processes
+    assert rec["accepted"] == rec["sent"]["packets"] > 0 and c.get("seq_gaps", 0) == 0
+    assert rec["messages_received"] == rec["messages_out"] > 0
