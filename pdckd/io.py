@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import IO, Any, Callable
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "atomic_copy",
-           "atomic_savez", "atomic_torch_save", "atomic_savefig", "sha256_file"]
+           "atomic_savez", "atomic_torch_save", "atomic_savefig", "sha256_file", "PartialFile"]
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> Path:
@@ -57,6 +57,35 @@ def atomic_write(path: str | os.PathLike, write: Callable[[IO[bytes]], Any]) -> 
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+class PartialFile:
+    """A file written over a long time (a service's log): ``<path>.partial`` until ``commit``.
+
+    For content too long-lived to build in memory first, the name carries the contract instead: the
+    file under ``path`` appears only complete (flushed, fsynced, renamed); a process that dies
+    leaves ``<path>.partial``, which no reader takes for the finished file.
+
+    Args:
+        path: the destination; its parent folder must exist. ``newline=""`` for csv writers.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, newline: str | None = None):
+        self.path = Path(path)
+        self.partial = self.path.with_name(self.path.name + ".partial")
+        self.file = open(self.partial, "w", encoding="utf-8", newline=newline)  # noqa: SIM115  closed by commit
+
+    def commit(self) -> Path:
+        """Flush, fsync, close and rename to ``path``."""
+        self.file.flush()
+        os.fsync(self.file.fileno())
+        self.file.close()
+        os.replace(self.partial, self.path)
+        return self.path
+
+    def abandon(self) -> None:
+        """Close, leaving ``<path>.partial`` (what a crash leaves: the content is not complete)."""
+        self.file.close()
 
 
 def _mode_for(path: Path) -> int:

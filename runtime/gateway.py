@@ -82,7 +82,7 @@ from .calibration import Calibration
 from .errors import GatewayConfigError, PacketError, PdckdRuntimeError
 from .estimator import TorqueEstimator
 from .multistream import MultiStreamEstimator
-from .publish import MAX_SUBSCRIBERS, PUBLISH_QUEUE_LIMIT, TorqueLog, UdpSubscribers, UnixSubscriber, parse_subscriber
+from .publish import MAX_SUBSCRIBERS, PUBLISH_QUEUE_LIMIT, TorqueLog, UdpSubscribers, UnixSubscriber
 from .wire_calibration import CalibrationMessages
 
 log = logging.getLogger(__name__)
@@ -100,6 +100,16 @@ def parse_address(text: str) -> tuple[str, int]:
     if not sep or not host or not port.isdigit() or not 0 <= int(port) < 65536:
         raise GatewayConfigError(f"address {text!r}; expected HOST:PORT, e.g. 127.0.0.1:9750")
     return host, int(port)
+
+
+def parse_subscriber(text: str) -> tuple[str, object]:
+    """``unix:/path`` -> ("unix", path); ``HOST:PORT`` -> ("udp", (host, port)). Raises GatewayConfigError."""
+    if text.startswith("unix:"):
+        path = text[len("unix:"):]
+        if not path:
+            raise GatewayConfigError(f"--subscribe {text!r}; expected unix:/path/to/socket")
+        return "unix", path
+    return "udp", parse_address(text)
 
 
 def parse_wearers(text: str) -> frozenset[int]:

@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pdckd.io import PartialFile
+
 from .errors import GatewayConfigError
 
 log = logging.getLogger(__name__)
@@ -111,18 +113,6 @@ class UnixSubscriber:
         self.sock.close()
 
 
-def parse_subscriber(text: str) -> tuple[str, object]:
-    """``unix:/path`` -> ("unix", path); ``HOST:PORT`` -> ("udp", (host, port)). Raises GatewayConfigError."""
-    if text.startswith("unix:"):
-        path = text[len("unix:"):]
-        if not path:
-            raise GatewayConfigError(f"--subscribe {text!r}; expected unix:/path/to/socket")
-        return "unix", path
-    from .gateway import parse_address
-
-    return "udp", parse_address(text)
-
-
 def _f32(v) -> str:
     return f"{float(v):.9g}"  # 9 significant digits round-trip every float32
 
@@ -147,8 +137,8 @@ class TorqueLog:
             raise GatewayConfigError(f"--log {path}: folder {self.path.parent} does not exist")
         self.joints, self.counts = tuple(joints), counts
         self.cycles_path = self.path.with_suffix(".cycles.csv") if self.fmt == "csv" else None
-        self._files = [open(self._partial(p), "w", newline="", encoding="utf-8")
-                       for p in (self.path, self.cycles_path) if p is not None]
+        self._out = [PartialFile(p, newline="") for p in (self.path, self.cycles_path) if p is not None]
+        self._files = [o.file for o in self._out]
         if self.fmt == "csv":
             self._w = [csv.writer(f) for f in self._files]
             self._w[0].writerow(["wearer", "seq", "t", "phase", *self.joints, "status"])
@@ -157,10 +147,6 @@ class TorqueLog:
         self._q: queue.Queue = queue.Queue(LOG_QUEUE)
         self._thread = threading.Thread(target=self._run, name="pdckd-torque-log", daemon=True)
         self._thread.start()
-
-    @staticmethod
-    def _partial(p: Path) -> Path:
-        return p.with_name(p.name + ".partial")
 
     def put(self, items: list) -> None:
         """One tick's ``[(wearer, seq, PushResult)]``; dropped and counted when the writer is behind."""
@@ -213,11 +199,8 @@ class TorqueLog:
         """Write what is queued, then rename the ``.partial`` files to their names (a clean close only)."""
         self._q.put(None)
         self._thread.join()
-        for f in self._files:
-            f.flush()
-            os.fsync(f.fileno())
-            f.close()
-        if self.error is None:
-            for p in (self.path, self.cycles_path):
-                if p is not None:
-                    os.replace(self._partial(p), p)
+        for o in self._out:
+            if self.error is None:
+                o.commit()
+            else:  # the writer failed: the file is not complete and keeps its .partial name
+                o.abandon()

@@ -170,8 +170,8 @@ def test_log_options_are_checked(est, tmp_path):
         publish.TorqueLog(tmp_path / "t.txt", est.joints, {})
     with pytest.raises(GatewayConfigError, match="does not exist"):
         publish.TorqueLog(tmp_path / "no" / "t.csv", est.joints, {})
-    assert publish.parse_subscriber("unix:/tmp/x.sock") == ("unix", "/tmp/x.sock")
-    assert publish.parse_subscriber("127.0.0.1:9751") == ("udp", ("127.0.0.1", 9751))
+    assert gwm.parse_subscriber("unix:/tmp/x.sock") == ("unix", "/tmp/x.sock")
+    assert gwm.parse_subscriber("127.0.0.1:9751") == ("udp", ("127.0.0.1", 9751))
 
 
 def _replies(g):
