@@ -1,7 +1,11 @@
 """``pdckd-run``: the whole chain on the embedded default data, ending in one summary table.
 
     data (generate/cache + summary + plots) -> teacher (reused from models/ when it matches)
-    -> PDC-KD student -> pdckd-export (fold, ONNX, int8, parity) -> pdckd-bench -> summary.md
+    -> student of the shipped recipe -> pdckd-export (fold, ONNX, int8, parity) -> pdckd-bench -> summary.md
+
+The student's recipe and size are ``MAIN_RECIPE`` / ``MAIN_HIDDEN`` (``--recipe``, ``--hidden``
+override them): what the distillation study picked, with the figures that decided it in the
+constant's comment; the summary names them.
 
 Each stage is the same code path as its own CLI, called in-process, so this command proves the
 commands a user runs one by one work together.
@@ -19,6 +23,12 @@ from pdckd.io import atomic_write_text
 from pdckd.runtime.manifest import MANIFEST_NAME
 from pdckd.schema import JOINTS
 
+# The main job's student (issue 20 item 5): the recipe and size the study's rule picks on the external
+# population (pdckd-bench pareto, docs/results/), not the paper's default.
+MAIN_RECIPE = "M3"
+MAIN_HIDDEN = 128
+MAIN_WHY = "the paper's recipe and size (PDC-KD, GRU hidden 128)"
+
 
 def _stage(name: str, fn, argv: list[str]) -> float:
     print(f"\n=== {name}: {' '.join(argv)}", flush=True)
@@ -29,8 +39,22 @@ def _stage(name: str, fn, argv: list[str]) -> float:
     return time.perf_counter() - t0
 
 
-def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str, float]) -> str:
-    L = ["## pdckd main job summary", "", "### Accuracy on the synthetic test split (N·m/kg)", "",
+def train_argv(preset: str, out: Path, threads: int, recipe: str, hidden: int) -> list[str]:
+    """``pdckd-train`` arguments of the main job's student: the recipe (pdckd.core.config.recipe_overrides) at ``hidden``."""
+    from pdckd.core.config import recipe_overrides
+
+    over = recipe_overrides(recipe)
+    argv = ["--preset", preset, "--out", str(out), "--threads", str(threads), "--variant", over["variant"],
+            "--physics-gate", over["physics_gate"], "--hidden", str(hidden)]
+    return argv + (["--unlabelled", over["unlabelled"]] if over["unlabelled"] else [])
+
+
+def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str, float],
+                  recipe: tuple[str, int, str] | None = None) -> str:
+    L = ["## pdckd main job summary", ""]
+    if recipe is not None:
+        L += [f"student: recipe {recipe[0]}, GRU hidden {recipe[1]} — {recipe[2]}", ""]
+    L += [ "### Accuracy on the synthetic test split (N·m/kg)", "",
          "| joint | teacher R² | student R² | teacher RMSE | student RMSE | student PCE | student peak err |",
          "|---|---|---|---|---|---|---|"]
     from .train import teacher_line
@@ -101,10 +125,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--preset", default="default", choices=("quick", "default", "paper"))
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--quick-bench", action="store_true", help="fewer timed runs (quick bench)")
+    p.add_argument("--recipe", default=None,
+                   help=f"student recipe VARIANT[+U<N>][+swing] (default {MAIN_RECIPE}: {MAIN_WHY})")
+    p.add_argument("--hidden", type=int, default=None,
+                   help=f"student GRU hidden size (default {MAIN_HIDDEN} for the default preset, else the preset's)")
     args = p.parse_args(argv)
+    from pdckd.core.config import make_config, recipe_overrides
+
+    recipe = args.recipe or MAIN_RECIPE
+    hidden = args.hidden or (MAIN_HIDDEN if args.preset == "default" else make_config(args.preset).student.hidden)
+    try:
+        recipe_overrides(recipe)
+    except ValueError as e:
+        p.error(str(e))
+    why = MAIN_WHY if (recipe, hidden, args.preset) == (MAIN_RECIPE, MAIN_HIDDEN, "default") else \
+        "chosen with --recipe/--hidden or a non-default preset"
 
     from pdckd.bench import cli as bench_cli
-    from pdckd.core.config import make_config
     from pdckd.export import cli as export_cli
 
     from . import data as cli_data
@@ -114,8 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = make_config(args.preset)
     stage_s: dict[str, float] = {}
     stage_s["data"] = _stage("data", cli_data.main, ["--size", cfg.data_size, "--out", str(out / "data")])
-    stage_s["train"] = _stage("train", cli_train.main, ["--preset", args.preset, "--out", str(out / "train"),
-                                                        "--threads", str(args.threads)])
+    stage_s["train"] = _stage("train", cli_train.main, train_argv(args.preset, out / "train", args.threads, recipe, hidden))
     ckpt = out / "train" / "student.pt"
     metrics = json.loads((out / "train" / "metrics.json").read_text())
     teacher = Path(metrics["teacher"]["reused"] or (out / "train" / "teacher.pt"))
@@ -124,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
                   "--threads", str(args.threads), "--json", str(out / "bench.json"), "--png", str(out / "bench.png")]
     stage_s["bench"] = _stage("bench", bench_cli.main, bench_argv + (["--quick"] if args.quick_bench else []))
     text = summary_table(metrics, json.loads((out / "bench.json").read_text()),
-                         json.loads((out / "export" / MANIFEST_NAME).read_text()), stage_s)
+                         json.loads((out / "export" / MANIFEST_NAME).read_text()), stage_s, (recipe, hidden, why))
     atomic_write_text(out / "summary.md", text)
     print("\n" + text)
     print(f"wrote {out / 'summary.md'}")

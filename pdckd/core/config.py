@@ -123,6 +123,32 @@ PRESETS: dict[str, TrainConfig] = {
 }
 
 
+RECIPE_HELP = "VARIANT[+U<N>][+swing], e.g. M0, M3, M3+U16, M3+U64+swing"
+
+
+def recipe_overrides(name: str) -> dict:
+    """A recipe name -> TrainConfig overrides: ``VARIANT[+U<N>][+swing]`` is the loss variant, an
+    IMU-only pool of N synthetic subjects (``unlabelled="synthetic:N"``) and the swing-gated physics
+    term. The one spelling the study (``pdckd-bench pareto --variants``) and the main job share.
+
+    Raises:
+        ValueError: not a recipe, or a combination no loss has (a pool without a label-free term,
+            a gate without the physics term).
+    """
+    import re
+
+    m = re.fullmatch(r"(M[0-3])(?:\+U(\d+))?(\+swing)?", name)
+    if not m:
+        raise ValueError(f"recipe {name!r}: expected {RECIPE_HELP}")
+    variant, pool, swing = m.group(1), m.group(2), m.group(3)
+    if pool is not None and (int(pool) < 1 or variant == "M0"):
+        raise ValueError(f"recipe {name!r}: +U<N> needs N >= 1 and a label-free term (M1..M3)")
+    if swing and variant != "M3":
+        raise ValueError(f"recipe {name!r}: +swing gates the physics term, which only M3 has")
+    return {"variant": variant, "unlabelled": f"synthetic:{int(pool)}" if pool else None,
+            "physics_gate": "swing" if swing else "none"}
+
+
 def make_config(preset: str, **overrides) -> TrainConfig:
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; expected one of {tuple(PRESETS)}")

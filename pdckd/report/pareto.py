@@ -84,23 +84,14 @@ FRONTS_SCHEMA = "pdckd-bench-pareto-fronts"  # fronts mode: other layout than th
 FRONTS_SCHEMA_VERSION = 1
 
 
-RECIPE_HELP = "VARIANT[+U<N>][+swing], e.g. M0, M3, M3+U16, M3+U64+swing"
-
-
 def parse_recipe(name: str) -> dict:
-    """``VARIANT[+U<N>][+swing]`` -> TrainConfig overrides (module docstring). Raises ParetoError."""
-    import re
+    """``VARIANT[+U<N>][+swing]`` -> TrainConfig overrides (pdckd.core.config.recipe_overrides). Raises ParetoError."""
+    from pdckd.core.config import recipe_overrides
 
-    m = re.fullmatch(r"(M[0-3])(?:\+U(\d+))?(\+swing)?", name)
-    if not m:
-        raise ParetoError(f"recipe {name!r}: expected {RECIPE_HELP}")
-    variant, pool, swing = m.group(1), m.group(2), m.group(3)
-    if pool is not None and (int(pool) < 1 or variant == "M0"):
-        raise ParetoError(f"recipe {name!r}: +U<N> needs N >= 1 and a label-free term (M1..M3)")
-    if swing and variant != "M3":
-        raise ParetoError(f"recipe {name!r}: +swing gates the physics term, which only M3 has")
-    return {"variant": variant, "unlabelled": f"synthetic:{int(pool)}" if pool else None,
-            "physics_gate": "swing" if swing else "none"}
+    try:
+        return recipe_overrides(name)
+    except ValueError as e:
+        raise ParetoError(str(e)) from None
 
 
 def test_r2(ckpt: dict, path: Path) -> list[float]:
@@ -521,6 +512,8 @@ def render(doc: dict) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from pdckd.core.config import RECIPE_HELP  # torch is imported by the core: only when parsing
+
     p = argparse.ArgumentParser(prog="pdckd-bench pareto", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoints", type=Path, nargs="+", default=None, help="pre-trained student checkpoints")
