@@ -23,11 +23,16 @@ from pdckd.io import atomic_write_text
 from pdckd.runtime.manifest import MANIFEST_NAME
 from pdckd.schema import JOINTS
 
-# The main job's student (issue 20 item 5): the recipe and size the study's rule picks on the external
-# population (pdckd-bench pareto, docs/results/), not the paper's default.
-MAIN_RECIPE = "M3"
+# The main job's student (issue 20 item 5): the recipe and size the distillation study's rule picks on the
+# external population (docs/results/2026-12-20_distillation_v5.md; 3 student seeds distilled from the shipped
+# teacher, R² mean of joints): labels only at hidden 128, 0.9353 ± 0.0026; PDC-KD with an IMU-only pool of 16
+# subjects at 128, 0.9352 ± 0.0018 (paired −0.0001: level, not better); the best hidden-32 recipe (the same
+# pool) 0.9189, 0.016 below, outside the rule's 0.01. So the main job trains labels only, and says so.
+MAIN_RECIPE = "M0"
 MAIN_HIDDEN = 128
-MAIN_WHY = "the paper's recipe and size (PDC-KD, GRU hidden 128)"
+MAIN_WHY = ("labels only: on the external population no distillation recipe beats it at this size "
+            "(PDC-KD + IMU-only pool of 16 subjects: −0.0001 R², 3 seeds), and hidden 32 is 0.016 R² below "
+            "(docs/results/2026-12-20_distillation_v5.md)")
 
 
 def _stage(name: str, fn, argv: list[str]) -> float:
