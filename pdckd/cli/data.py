@@ -24,14 +24,18 @@ from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS, SAMPLE_RATE_HZ, TORQUE_UN
 
 def _conditions(c, acts: list[int]) -> dict:
     """Per activity: speed range (m/s) and the inclines (deg) / step heights (m) present, as simulated."""
-    if c.speed is None:
-        return {}
     out = {}
     for a in acts:
-        sel = c.activity == a
-        out[ACTIVITIES[a]] = {"speed_mps": [round(float(c.speed[sel].min()), 2), round(float(c.speed[sel].max()), 2)],
-                              "inclines_deg": sorted({round(float(x), 1) for x in c.incline_deg[sel] if x > 0}),
-                              "step_heights_m": sorted({round(float(x), 3) for x in c.step_height_m[sel] if x > 0})}
+        sel, row = c.activity == a, {}
+        sp = None if c.speed is None else c.speed[sel][~np.isnan(c.speed[sel])]  # NaN: not stated for the cycle
+        if sp is not None and sp.size:
+            row["speed_mps"] = [round(float(sp.min()), 2), round(float(sp.max()), 2)]
+        if c.incline_deg is not None:
+            row["inclines_deg"] = sorted({round(float(x), 1) for x in c.incline_deg[sel] if x > 0})
+        if c.step_height_m is not None:
+            row["step_heights_m"] = sorted({round(float(x), 3) for x in c.step_height_m[sel] if x > 0})
+        if row:
+            out[ACTIVITIES[a]] = row
     return out
 
 

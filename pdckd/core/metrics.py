@@ -236,7 +236,10 @@ def _condition_arrays(src, n: int) -> dict[str, np.ndarray]:
         v = get(k)
         if v is None:
             continue
-        v = _arr(v, k)
+        v = np.asarray(v)
+        if not np.issubdtype(v.dtype, np.number) or np.isinf(v).any():  # NaN: not stated for that cycle (grouped nowhere)
+            raise DataError(f"{k} must be real numbers or NaN, got dtype {v.dtype} (or inf)")
+        v = v.astype(np.float64)
         if v.shape != (n,):
             raise DataError(f"{k} must be ({n},) (one value per cycle), got {v.shape}")
         out[k] = v
@@ -246,13 +249,14 @@ def _condition_arrays(src, n: int) -> dict[str, np.ndarray]:
 def _speed_groups(v: np.ndarray) -> list[tuple[dict, np.ndarray]]:
     edges = (-np.inf, *SPEED_EDGES, np.inf)
     bins = np.digitize(v, SPEED_EDGES)  # 0 .. len(SPEED_EDGES); a value on an edge goes to the upper bin
+    known = ~np.isnan(v)  # NaN: a cycle whose speed the source does not state (digitize puts it in the last bin)
     return [({"lo": None if np.isinf(edges[b]) else edges[b], "hi": None if np.isinf(edges[b + 1]) else edges[b + 1]},
-             bins == b) for b in range(len(edges) - 1)]
+             (bins == b) & known) for b in range(len(edges) - 1)]
 
 
 def _value_groups(v: np.ndarray) -> list[tuple[dict, np.ndarray]]:
     r = np.round(v, 6)  # float32 storage noise must not split one condition into two
-    return [({"value": float(u)}, r == u) for u in np.unique(r)]
+    return [({"value": float(u)}, r == u) for u in np.unique(r[~np.isnan(r)])]  # NaN: not stated, no group
 
 
 def by_condition(pred, target, cycles_or_arrays) -> dict:

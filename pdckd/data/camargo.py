@@ -60,7 +60,9 @@ Either can be forced with ``acc_units=`` / ``gyro_units=``. Output is m/s^2 and 
 
 Conditions: ``conditions/<trial>`` holds the ``labels`` table for levelground/ramp/stair but a
 ``speed`` table (Header, Speed) for the treadmill; treadmill cycles take their activity from the
-folder, so that file is not read. ``SubjectInfo.mat`` is the MATLAB table ``data`` (Subject,
+folder, and their speed from that table (the map's ``[speed]``: the mean belt speed over the
+cycle's samples, ``GaitCycles.speed``; NaN for the other modes' cycles, whose speed the release
+does not state), so accuracy can be broken down by speed as on the synthetic data. ``SubjectInfo.mat`` is the MATLAB table ``data`` (Subject,
 Weight, Height).
 
 Moment signs (see ``CAMARGO_MOMENT_SIGNS``; pdckd's convention, ``pdckd.schema``: internal moment,
@@ -330,8 +332,13 @@ def _trial_activity(cmap: ColumnMap, subject: str, mode: str, mode_dir: Path, st
 
 def _load_trial(cmap: ColumnMap, subject: str, session: str, mode: str, mode_dir: Path, stem: str, mass: float,
                 acc_units: str, gyro_units: str, opt: CamargoOptions, first_index: int) -> TrialCycles:
-    roles = [r for r in cmap.files if r != cmap.activity_table]
+    # the label table is read by _trial_activity; the speed table only where the map says trials have it
+    roles = [r for r in cmap.files if r != cmap.activity_table
+             and (cmap.speed is None or r != cmap.speed.table or cmap.speed_applies(mode))]
     paths = {r: _table_path(mode_dir, cmap.files[r], stem) for r in roles}
+    sp = cmap.speed.table if cmap.speed is not None else None
+    if sp in paths and not paths[sp].is_file():  # speed is an annotation: without its table the cycles' speed is NaN
+        logger.warning("%s: not found; the cycles of this %s trial carry no speed (NaN)", paths.pop(sp), mode)
     for r, p in paths.items():
         if not p.is_file():
             raise DataError(f"{p}: file not found (trial {stem!r} has no {cmap.files[r]} table)")

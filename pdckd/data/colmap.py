@@ -63,6 +63,11 @@ of the map's sensors, a missing entry or a bad value is a ``DataError`` naming t
     rules = [["normal_walk", "treadmill"], ["stairs_\\d+_up", "stair_ascent"]]
     # (layout "camargo": source = "labels", table/column of the label table, [activity.labels.<mode>])
 
+    [speed]                         # optional: walking (belt) speed per cycle, m/s: the mean of a column
+    table = "speed"                 #   over the cycle's samples (GaitCycles.speed; metrics by speed bin)
+    column = "Speed"
+    groups = ["treadmill"]          #   camargo layout: the mode folders whose trials have that table
+
     [calibration]                   # optional: sensor-to-segment calibration per trial (runtime/calibration.py)
     standing = [0.0, 1.0]           # s from the trial's start: quiet standing
     walking = [1.0, 8.0]            # s: level walking
@@ -93,7 +98,7 @@ HS_SOURCES = ("phase", "force", "detector")
 ACC_UNITS = ("g", "m/s^2")
 GYRO_UNITS = ("rad/s", "deg/s")
 
-_TOP = {"map", "files", "channels", "units", "moments", "heel_strike", "mass", "activity", "calibration"}
+_TOP = {"map", "files", "channels", "units", "moments", "heel_strike", "mass", "activity", "calibration", "speed"}
 _KEYS = {
     "map": {"name", "layout", "time", "sample_rate_hz", "mat_variable", "unconfirmed", "confirmed", "description",
             "source", "sensors"},
@@ -103,6 +108,7 @@ _KEYS = {
     "mass": {"values", "file", "subject_column", "mass_column"},
     "activity": {"source", "rules", "default", "table", "column", "labels", "folders"},
     "calibration": {"standing", "walking"},
+    "speed": {"table", "column", "groups"},
 }
 
 
@@ -163,6 +169,12 @@ class ColumnMap:
     description: str = ""
     sensors: tuple[str, ...] = tuple(SEGMENTS)  # the IMUs present, in SEGMENTS order
     confirmed: tuple[str, ...] = ()
+    speed: Source | None = None  # [speed]: the column whose mean over a cycle is its speed (m/s)
+    speed_groups: tuple[str, ...] | None = None  # camargo: the mode folders with the speed table (None: all)
+
+    def speed_applies(self, group: str) -> bool:
+        """Whether trials of ``group`` (a camargo mode folder) carry the speed table."""
+        return self.speed is not None and (self.speed_groups is None or group in self.speed_groups)
 
     @property
     def segments(self) -> tuple[str, ...]:
@@ -183,6 +195,8 @@ class ColumnMap:
         hs = self.heel_strike
         if hs.table == role and hs.column not in cols:
             cols.append(hs.column)
+        if self.speed is not None and self.speed.table == role and self.speed.column not in cols:
+            cols.append(self.speed.column)
         return cols
 
     def channel_column(self, channel: str) -> str:
@@ -431,7 +445,17 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
             raise _err(where, "calibration", f"the sensor-to-segment calibration (runtime/calibration.py) needs all "
                                              f"four IMUs; this map has {list(sensors)}")
 
+    sp = _table(doc, "speed", where, required=False)
+    speed, speed_groups = None, None
+    if sp:
+        speed = Source(_str(sp, "table", "speed", where), _str(sp, "column", "speed", where))
+        g = sp.get("groups")
+        if g is not None and not (isinstance(g, list) and g and all(isinstance(x, str) for x in g)):
+            raise _err(where, "speed", f"groups must be a non-empty list of mode folders, got {g!r}")
+        speed_groups = None if g is None else tuple(g)
     roles_used = {s.table for s in (*channels.values(), *moments.values())} | ({hss.table} - {None})
+    if speed is not None:
+        roles_used.add(speed.table)
     if a_source == "labels":
         roles_used |= {act.get("table")} - {None}
     unknown_roles = sorted(r for r in roles_used if r not in files)
@@ -450,7 +474,7 @@ def parse_map(doc: Mapping[str, Any], where: str = "<map>") -> ColumnMap:
         activity_labels={g: {re.sub(r"[^a-z]", "", k.lower()): v for k, v in lab.items()} for g, lab in labels.items()},
         activity_folders=dict(folders), calibration=calibration, unconfirmed=tuple(unconfirmed),
         description=_str(m, "description", "map", where, "") or "", sensors=sensors,
-        confirmed=tuple(_strings(m, "confirmed", where)),
+        confirmed=tuple(_strings(m, "confirmed", where)), speed=speed, speed_groups=speed_groups,
     )
 
 

@@ -72,8 +72,9 @@ class GaitCycles(ChannelSubsets):
     """N gait cycles, each resampled to 101 points (heel strike to next heel strike, 0..100 %).
 
     The walking conditions (:data:`CONDITIONS`) are optional: None when the source does not state
-    them (an imported recording may not), else float32 (N,) finite. Every method that rebuilds a
-    GaitCycles (take, select, save/load) carries them.
+    them (an imported recording may not), else float32 (N,), NaN for a cycle the source states it
+    for not (an import whose treadmill trials carry the belt speed and whose overground trials do
+    not); never infinite. Every method that rebuilds a GaitCycles (take, select, save/load) carries them.
 
     ``channels`` names the columns of ``x``: the 24 of ``schema.CHANNELS`` (the default) or a sensor
     subset (:mod:`pdckd.sensors`: whole IMUs, same order). A subset is saved as an extra ``channels``
@@ -122,8 +123,9 @@ class GaitCycles(ChannelSubsets):
         if a is None:
             return
         a = np.asarray(a)
-        if a.shape != (n,) or not np.issubdtype(a.dtype, np.number) or not np.isfinite(a).all():
-            raise DataError(f"{f} must be None or ({n},) finite numbers, got shape {a.shape} dtype {a.dtype}")
+        if a.shape != (n,) or not np.issubdtype(a.dtype, np.number) or np.isinf(a).any():
+            raise DataError(f"{f} must be None or ({n},) numbers (NaN: not stated for that cycle; never inf), "
+                            f"got shape {a.shape} dtype {a.dtype}")
         object.__setattr__(self, f, a.astype(np.float32, copy=False))
 
     def __len__(self) -> int:

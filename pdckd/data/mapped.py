@@ -479,6 +479,7 @@ class TrialCycles:
     pool_x: list[np.ndarray] = field(default_factory=list)  # each (101, C): usable IMU, NaN moments
     pool_duration: list[float] = field(default_factory=list)
     pool_activity: list[int] = field(default_factory=list)
+    speed: list[float] | None = None  # per kept cycle, m/s (the map's [speed] column), when the trial has it
 
 
 @dataclass(frozen=True)
@@ -579,11 +580,12 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
         if g.shape[0] > 1:
             dominant[seg] = "xyz"[int(np.argmax(g.var(axis=0)))]
 
+    speed_of = _speed_of(cmap, read)
     hs, valid = _heel_strikes(cmap, read, times, t_imu, imu_x)
     if hs.size < 2:
         logger.warning("%s: fewer than 2 right heel strikes (%s): no cycles", trial, hs_src.kind)
     frac = np.linspace(0.0, 1.0, SEQ_LEN)  # (101,) 0..100 % of the cycle
-    xs, ys, durations, activities = [], [], [], []
+    xs, ys, durations, activities, speeds = [], [], [], [], []
     kept: Counter = Counter()
     dropped: Counter = Counter()
     pooled: Counter = Counter()
@@ -620,13 +622,33 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
         ys.append(y)
         durations.append(dur)
         activities.append(ACTIVITIES.index(act))
+        if speed_of is not None:
+            speeds.append(speed_of(t0, t1))
         kept[act] += 1
     files = tuple(sorted({str(p) for p, _ in read.values()} | ({str(activity.timebase[0])} if activity.timebase else set())))
     report = TrialReport(
         subject=subject, mode=group, trial=trial, heel_strikes=int(hs.size), kept=dict(kept), dropped=dict(dropped),
         first_index=first_index, acc_units=acc_u, gyro_units=gyro_u, labelled_by=activity.labelled_by,
         gyro_dominant_axis=dominant, files=files, calibration_deg=cal_deg, pooled=dict(pooled))
-    return TrialCycles(xs, ys, durations, activities, report, pool_x, pool_d, pool_a)
+    return TrialCycles(xs, ys, durations, activities, report, pool_x, pool_d, pool_a,
+                       speeds if speed_of is not None else None)
+
+
+def _speed_of(cmap: ColumnMap, read):
+    """``(t0, t1) -> m/s``: the mean of the map's [speed] column over the cycle's samples (NaN where the
+    table has none there, or a NaN in them: not a speed), or None when this trial has no speed table."""
+    if cmap.speed is None or cmap.speed.table not in read:
+        return None
+    path, cols = read[cmap.speed.table]
+    t, v = cols[cmap.time[cmap.speed.table]], cols[cmap.speed.column].astype(np.float64)
+    if np.isfinite(v).any() and not (np.nanmin(v) >= 0 and np.nanmax(v) < 10):
+        raise DataError(f"{path}: column {cmap.speed.column!r} ranges {np.nanmin(v):.3g}..{np.nanmax(v):.3g}; "
+                        "expected a walking speed in m/s (0..10)")
+
+    def of(t0: float, t1: float) -> float:
+        i0, i1 = np.searchsorted(t, t0, side="left"), np.searchsorted(t, t1, side="right")
+        return float(v[i0:i1].mean()) if i1 > i0 else float("nan")
+    return of
 
 
 def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.ndarray):
@@ -753,6 +775,9 @@ def finish(cmap: ColumnMap, root: Path, parts: list[TrialCycles], subjects: Sequ
         subject=np.array([ids[s] for s in subj], dtype=np.int32), activity=act,
         mass=np.array([masses[s] for s in subj], dtype=np.float32),
         split=np.array([split_of[s] for s in subj], dtype=np.int8),
+        # speed per cycle where a trial has the map's [speed] table, NaN elsewhere (not a speed); None without one
+        speed=np.array([v for p in parts for v in (p.speed or [np.nan] * len(p.x))], dtype=np.float32)
+        if any(p.speed is not None for p in parts) else None,
     )
     report = LoadReport(
         root=str(root), trials=trials, subject_ids=ids,

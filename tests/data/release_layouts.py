@@ -85,6 +85,12 @@ def _save(path: Path, cols: dict, fmt: str, variable: str = "data") -> None:
         matio.save_to_mat(str(path.with_suffix(".mat")), {variable: df}, version="v7")
 
 
+def belt_speed(t: np.ndarray) -> np.ndarray:
+    """The treadmill trials' belt speed, m/s: a ramp from 1.0 to 1.4 over the trial (each cycle's
+    mean differs, so the importer's per-cycle averaging is tested, not a constant)."""
+    return 1.0 + 0.4 * (t - t[0]) / (t[-1] - t[0])
+
+
 def write_camargo_subject_info(root: Path, masses: dict[str, float], fmt: str = "mat") -> None:
     _save(root / "SubjectInfo", {"Subject": list(masses), "Weight": [float(m) for m in masses.values()],
                                  "Height": [1.75] * len(masses)}, fmt)
@@ -108,7 +114,7 @@ def write_camargo_trial(root: Path, trial: dict, activity: str, subject: str = "
     _save(mdir / "id" / stem, ident, fmt)
     _save(mdir / "gcRight" / stem, {"Header": t, "HeelStrike": _ramp(t, trial["heel_strikes"])}, fmt)
     if label is None:  # treadmill: the conditions file holds the belt speed, not labels
-        _save(mdir / "conditions" / stem, {"Header": t, "Speed": np.full_like(t, 1.2)}, fmt, variable="speed")
+        _save(mdir / "conditions" / stem, {"Header": t, "Speed": belt_speed(t)}, fmt, variable="speed")
     else:
         _save(mdir / "conditions" / stem, {"Header": t, "Label": [label] * t.size}, fmt, variable="labels")
     return mdir

@@ -5,6 +5,7 @@ unit detection on walking-only trials of every activity."""
 
 from __future__ import annotations
 
+import tomllib
 from dataclasses import replace
 
 import numpy as np
@@ -18,7 +19,8 @@ from pdckd.data.synthetic import resample_cycles
 from pdckd.errors import DataError
 from pdckd.schema import ACTIVITIES, CHANNELS, GRAVITY, SEGMENTS
 from pdckd.sensors import channels_of
-from release_layouts import generator_trial, write_camargo_subject_info, write_camargo_trial, write_dataset_b_trial
+from release_layouts import (belt_speed, generator_trial, write_camargo_subject_info, write_camargo_trial,
+                             write_dataset_b_trial)
 
 # linear (truth) vs cubic (importer) interpolation between 5 ms samples of the generator's torque:
 # measured differences stay below 0.01 N*m/kg; 0.03 leaves room without hiding a wrong sign/scale (~1)
@@ -83,6 +85,17 @@ def test_camargo_release_layout_imports(tmp_path):
         assert set(cycles.activity[sel].tolist()) == {ACTIVITIES.index(act)}
         assert float(cycles.mass[sel][0]) == pytest.approx(tr["mass"], rel=1e-6)
     assert report.sign_checks == {"AB06": "passed", "AB07": "passed"}
+    # treadmill cycles carry the belt speed (mean over the cycle's samples), level-ground cycles NaN (not stated)
+    hs, t = tm["heel_strikes"], tm["t"]
+    want = [belt_speed(t)[(t >= a) & (t <= b)].mean() for a, b in zip(hs[:-1], hs[1:])]
+    # the importer's heel strikes (interpolated on the phase ramp) may take or leave one boundary sample:
+    # 0.4 m/s over the trial moves a ~220-sample mean by ~1e-4 per sample; a wrong average is off by >= 0.01
+    np.testing.assert_allclose(cycles.speed[cycles.subject == 7], want, rtol=0, atol=3e-4)
+    assert np.isnan(cycles.speed[cycles.subject == 6]).all() and np.ptp(want) > 0.2
+    from pdckd.core.metrics import by_condition
+
+    bc = by_condition(cycles.y, cycles.y, cycles)  # speed bins hold the treadmill cycles only
+    assert sum(g["n_cycles"] for g in bc["speed"]) == int((cycles.subject == 7).sum())
 
 
 def test_dataset_b_layout_imports_on_three_imus_with_per_kg_moments(tmp_path):
@@ -165,3 +178,35 @@ def test_dataset_b_virtual_imus_give_all_24_channels(tmp_path):
     assert np.abs(cycles.x - want_x).mean() / np.abs(want_x).mean() < 0.05
     assert any(p.endswith("_imu_real.csv (matches no [files] template of scherpereel2023_virtual)")
                for p in report.ignored)
+
+
+def test_speed_section_of_a_map_is_checked():
+    from pdckd.data.colmap import parse_map
+
+    doc = tomllib.loads(builtin_map("camargo2021").read_text())
+    cm = parse_map(doc)
+    assert cm.speed.column == "Speed" and cm.speed_applies("treadmill") and not cm.speed_applies("ramp")
+    for bad, match in (({"table": "nowhere", "column": "Speed"}, r"role\(s\) \['nowhere'\]"),
+                       ({"table": "speed", "column": "Speed", "groups": []}, "non-empty list"),
+                       ({"table": "speed"}, "missing key 'column'")):
+        with pytest.raises(DataError, match=match):
+            parse_map({**doc, "speed": bad})
+
+
+def test_cycles_whose_speed_is_not_stated_round_trip_as_nan(tmp_path):
+    from pdckd.data.dataset import GaitCycles
+
+    tm = generator_trial("treadmill", subject=1)
+    y = resample_cycles(tm["t"], tm["torque"], tm["heel_strikes"])
+    x = resample_cycles(tm["t"], tm["imu"], tm["heel_strikes"])
+    n = x.shape[0]
+    z = np.zeros(n, np.int32)
+    speed = np.where(np.arange(n) % 2 == 0, 1.2, np.nan)
+    c = GaitCycles(x=x.astype(np.float32), y=y.astype(np.float32), duration=np.diff(tm["heel_strikes"]), subject=z,
+                   activity=z, mass=np.full(n, 70.0), split=z.astype(np.int8), speed=speed)
+    c.save(tmp_path / "c.npz")
+    back = GaitCycles.load(tmp_path / "c.npz")
+    assert np.array_equal(np.isnan(back.speed), np.isnan(speed)) and np.allclose(back.speed[::2], 1.2)
+    with pytest.raises(DataError, match="never inf"):
+        GaitCycles(x=c.x, y=c.y, duration=c.duration, subject=z, activity=z, mass=c.mass, split=c.split,
+                   speed=np.full(n, np.inf))
