@@ -153,7 +153,9 @@ def test_take_select_save_load_keep_the_conditions(quick, tmp_path):
     assert mixed.incline_deg.dtype == np.float32 and mixed.take(idx).incline_deg.shape == (3,)
 
 
-@pytest.mark.parametrize("bad", [np.zeros(3, np.float32), np.full(1, np.nan), np.zeros((1, 1)), np.array(["a"])])
+# NaN is allowed (a cycle whose condition the source does not state: an overground cycle of a recording
+# whose treadmill trials carry the belt speed); inf never is
+@pytest.mark.parametrize("bad", [np.zeros(3, np.float32), np.full(1, np.inf), np.zeros((1, 1)), np.array(["a"])])
 def test_bad_conditions_are_rejected(quick, bad):
     c = quick.cycles.take(np.arange(1 if bad.shape != (3,) else 2))
     with pytest.raises(DataError, match="speed"):
