@@ -82,7 +82,7 @@ from .calibration import Calibration
 from .errors import GatewayConfigError, PacketError, PdckdRuntimeError
 from .estimator import TorqueEstimator
 from .multistream import MultiStreamEstimator
-from .publish import MAX_SUBSCRIBERS, PUBLISH_QUEUE_LIMIT, TorqueLog, UdpSubscribers, UnixSubscriber
+from .publish import TorqueLog, UdpSubscribers, UnixSubscriber
 from .wire_calibration import CalibrationMessages
 
 log = logging.getLogger(__name__)
@@ -182,7 +182,6 @@ class Gateway(CalibrationMessages, asyncio.DatagramProtocol):
         self.shed: list[int] = []  # shed wearers, oldest shed first
         self.counts: Counter = Counter()  # gateway-wide: received, accepted, refusals, published, ...
         self.udp = UdpSubscribers(self.counts)
-        self.subscribers = self.udp.addresses  # address -> messages dropped (UDP)
         self.unix = [UnixSubscriber(p, self.counts) for p in unix_subscribers]
         self.log = None if log_path is None else TorqueLog(log_path, self.estimator.joints, self.counts)
         self.unknown_ids: Counter = Counter()  # refused unknown ids (first 64 distinct)
@@ -198,6 +197,11 @@ class Gateway(CalibrationMessages, asyncio.DatagramProtocol):
         self._active: list | None = None  # [cpu, wall] at the first tick with packets, then at the latest
 
     # ---- receive ---------------------------------------------------------------------------------
+    @property
+    def subscribers(self) -> dict[tuple, int]:
+        """UDP subscriber address -> messages dropped (publish.UdpSubscribers)."""
+        return self.udp.addresses
+
     @property
     def transport(self) -> asyncio.DatagramTransport | None:
         return self.udp.transport
@@ -354,17 +358,14 @@ class Gateway(CalibrationMessages, asyncio.DatagramProtocol):
                 log.error("tick failed: %s", e)
                 res = {}
             now = time.monotonic()
-            logged = []
             for wid, r in res.items():
                 self.counts["events"] += len(r.events)
                 for e in r.events:
                     self.wearers[wid].counts["event_" + e.kind] += 1
                 self.counts["cycles"] += len(r.cycles)
                 self._publish(wid, seqs[wid], now, r)
-                if self.log is not None:
-                    logged.append((wid, seqs[wid], r))
             if self.log is not None:
-                self.log.put(logged)
+                self.log.put([(wid, seqs[wid], r) for wid, r in res.items()])
             for wid in packets:  # after the push: a recording's last tick is still estimated as recorded
                 w = self.wearers[wid]
                 if w.recording is not None:
@@ -472,7 +473,7 @@ async def serve(gw_args: dict, listen: tuple[str, int], *, subscribe: list[tuple
         gw.close()
         raise GatewayConfigError(f"--listen {listen[0]}:{listen[1]}: cannot bind ({e})") from None
     transport, _ = await loop.create_datagram_endpoint(lambda: gw, sock=sock)
-    for a in subscribe:
+    for a in subscribe:  # the operator's own subscribers: not subject to the datagram subscribers' bound
         gw.subscribers.setdefault(a, 0)
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:

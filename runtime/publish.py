@@ -138,9 +138,9 @@ class TorqueLog:
         self.joints, self.counts = tuple(joints), counts
         self.cycles_path = self.path.with_suffix(".cycles.csv") if self.fmt == "csv" else None
         self._out = [PartialFile(p, newline="") for p in (self.path, self.cycles_path) if p is not None]
-        self._files = [o.file for o in self._out]
+        self._write = self._jsonl if self.fmt == "jsonl" else self._csv
         if self.fmt == "csv":
-            self._w = [csv.writer(f) for f in self._files]
+            self._w = [csv.writer(o.file) for o in self._out]
             self._w[0].writerow(["wearer", "seq", "t", "phase", *self.joints, "status"])
             self._w[1].writerow(["wearer", "seq", "start", "end", "ood", "status", "k", *self.joints])
         self.error: BaseException | None = None
@@ -165,14 +165,14 @@ class TorqueLog:
                 return
             try:
                 for wid, seq, r in items:
-                    (self._jsonl if self.fmt == "jsonl" else self._csv)(wid, seq, r)
+                    self._write(wid, seq, r)
             except Exception as e:  # noqa: BLE001  a disk error ends the log, never the service
                 self.error = e
                 log.error("torque log %s: %s; logging stopped", self.path, e)
                 return
 
     def _jsonl(self, wid, seq, r) -> None:
-        f = self._files[0]
+        f = self._out[0].file
         s = r.samples
         if s is not None:
             st = s.status

@@ -77,7 +77,7 @@ class CalibrationMessages:
         """Add a tick's raw block to the wearer's recording; fit and apply once it spans record_s."""
         rec = w.recording
         rec["t"].append(t)
-        rec["x"].append(np.array(x))  # a copy: the packet's view dies with the datagram
+        rec["x"].append(x)  # a view of the datagram (it keeps the bytes alive); concatenated once, at the fit
         if rec["t"][-1][-1] - rec["t"][0][0] < rec["record_s"]:
             return
         w.recording = None

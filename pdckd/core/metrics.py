@@ -42,13 +42,14 @@ __all__ = ["r2", "rmse", "nrmse", "pcc", "peak_index", "peak_error", "pce_fit", 
            "SPEED_EDGES", "subject_bootstrap_r2", "BOOTSTRAP_RESAMPLES"]
 
 
-def _arr(a, name: str) -> np.ndarray:
+def _arr(a, name: str, *, allow_nan: bool = False) -> np.ndarray:
+    """float64 copy of a real array; NaN/inf refused (``allow_nan``: NaN allowed, inf still refused)."""
     a = np.asarray(a)
     if not np.issubdtype(a.dtype, np.number) or np.iscomplexobj(a):
         raise DataError(f"{name} must be a real numeric array, got dtype {a.dtype}")
     a = a.astype(np.float64)
-    if not np.isfinite(a).all():
-        raise DataError(f"{name} contains NaN/inf")
+    if np.isinf(a).any() if allow_nan else not np.isfinite(a).all():
+        raise DataError(f"{name} contains {'inf' if allow_nan else 'NaN/inf'}")
     return a
 
 
@@ -236,10 +237,7 @@ def _condition_arrays(src, n: int) -> dict[str, np.ndarray]:
         v = get(k)
         if v is None:
             continue
-        v = np.asarray(v)
-        if not np.issubdtype(v.dtype, np.number) or np.isinf(v).any():  # NaN: not stated for that cycle (grouped nowhere)
-            raise DataError(f"{k} must be real numbers or NaN, got dtype {v.dtype} (or inf)")
-        v = v.astype(np.float64)
+        v = _arr(v, k, allow_nan=True)  # NaN: not stated for that cycle (grouped nowhere)
         if v.shape != (n,):
             raise DataError(f"{k} must be ({n},) (one value per cycle), got {v.shape}")
         out[k] = v

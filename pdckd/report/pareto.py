@@ -211,14 +211,15 @@ def train_fronts_ray(hiddens: list[int], variants: list[str], seeds: list[int], 
     data_path, fp = stage_data(data, out, desc)
     teachers = {s: next(c for _, _, s2, c in todo if s2 == s) for s in seeds}
     jobs, names = [], {}
-    tnames = {}  # seed -> the name of the job training its teacher (one job per teacher directory)
+    tnames, by_dir = {}, {}  # seed -> the name of the job training its teacher; one job per teacher directory
     for s, c in teachers.items():
         td = teacher_dir(out, c)
-        first = next((n for s2, n in tnames.items() if teacher_dir(out, teachers[s2]) == td), None)
-        tnames[s] = first or f"teacher/seed{s}"
-        if first is None and not teacher_done(out, c, fp):
-            jobs.append(Job(tnames[s], "teacher", td, (c, str(data_path), fp, str(td), device),
-                            estimate_s=2.0, inputs=(data_path,)))
+        if td not in by_dir:
+            by_dir[td] = f"teacher/seed{s}"
+            if not teacher_done(out, c, fp):
+                jobs.append(Job(by_dir[td], "teacher", td, (c, str(data_path), fp, str(td), device),
+                                estimate_s=2.0, inputs=(data_path,)))
+        tnames[s] = by_dir[td]
     pending_teachers = {j.name for j in jobs}
     for v, h, s, c in todo:
         d = out / f"seed{s}" / v / f"h{h}"

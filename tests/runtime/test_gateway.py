@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from pdckd.runtime import Calibration, StreamingEstimator, TorqueEstimator
 from pdckd.runtime import gateway as gwm
 from pdckd.runtime import packet as pk
+from pdckd.runtime import publish
 from pdckd.runtime.errors import GatewayConfigError, PacketError
 
 
@@ -134,7 +135,7 @@ def test_shed_wearers_are_refused_then_readmitted(gw, stream, monkeypatch):
 
 
 def test_slow_subscriber_costs_messages_not_the_tick(gw, stream):
-    gw.transport.backlog = 10 * gwm.PUBLISH_QUEUE_LIMIT
+    gw.transport.backlog = 10 * publish.PUBLISH_QUEUE_LIMIT
     for i in range(3):
         gw.datagram_received(_imu(stream, 0, i), ("127.0.0.1", 5))
         gw.tick()
@@ -185,9 +186,9 @@ def test_a_failing_tick_is_counted_and_the_service_goes_on(gw, stream, monkeypat
 
 
 def test_subscribers_are_bounded(gw):
-    for port in range(gwm.MAX_SUBSCRIBERS + 5):
+    for port in range(publish.MAX_SUBSCRIBERS + 5):
         gw.datagram_received(pk.encode_control(pk.KIND_SUBSCRIBE), ("127.0.0.1", 10000 + port))
-    assert len(gw.subscribers) == gwm.MAX_SUBSCRIBERS and gw.counts["subscribe_refused"] == 6  # one was there
+    assert len(gw.subscribers) == publish.MAX_SUBSCRIBERS and gw.counts["subscribe_refused"] == 6  # one was there
 
 
 def test_config_errors_name_the_option():
