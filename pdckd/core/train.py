@@ -237,8 +237,7 @@ def _val_record(model: nn.Module, x: torch.Tensor, y: torch.Tensor, d: torch.Ten
     """Validation metrics (float64, numpy). ``x`` may be on the training device; ``y``, ``d`` and
     ``x_host`` (the same cycles on the CPU, for PCE; default ``x``) are CPU tensors."""
     pred = predict(model, x).numpy()
-    m = evaluate(pred, y.numpy(), x=(x if x_host is None else x_host).numpy(), duration=d.numpy(),
-                 channels=None if channels == CHANNELS else channels)
+    m = evaluate(pred, y.numpy(), x=(x if x_host is None else x_host).numpy(), duration=d.numpy(), channels=channels)
     return {"val": {"r2": m["r2"], "rmse": m["rmse"], "pce": m["pce"]}}
 
 
@@ -288,10 +287,8 @@ def get_teacher(cfg: TrainConfig, data: GaitCycles, out: Path, progress: bool = 
     log.info("training the teacher: %s", "; ".join(why))
     torch.manual_seed(cfg.seed)
     tr, va = data.select("train"), data.select("val")
-    tcfg = TEACHER_PRESETS[cfg.teacher_preset]
-    if data.channels != CHANNELS:  # a sensor subset (pdckd.sensors): the same architecture on fewer inputs
-        tcfg = replace(tcfg, n_channels=len(data.channels))
-    teacher = Teacher(tcfg)
+    # the preset's architecture on the data's channels (a sensor subset, pdckd.sensors: fewer inputs)
+    teacher = Teacher(replace(TEACHER_PRESETS[cfg.teacher_preset], n_channels=len(data.channels)))
     teacher.set_normalization(*normalization_stats(tr.x, data.channels))
     teacher = teacher.to(device)
     net = _sync_batchnorm(teacher, device)
@@ -392,12 +389,10 @@ def train_student(cfg: TrainConfig, data: GaitCycles, teacher: Teacher, out: Pat
     xv_host, yv, dv = (torch.from_numpy(a) for a in (va.x, va.y, va.duration))
     xv = xv_host.to(device)
     teacher = teacher.to(device)
-    full = data.channels == CHANNELS
-    student = Student(cfg.student if full else replace(cfg.student, n_channels=len(data.channels)))
+    student = Student(replace(cfg.student, n_channels=len(data.channels)))  # 24: the preset's config, unchanged
     student.set_normalization(*normalization_stats(tr.x, data.channels))
     student = student.to(device)
-    physics = (PhysicsModel(robust=cfg.physics == "robust") if full else
-               PhysicsModel(robust=cfg.physics == "robust", channels=data.channels)).to(device)
+    physics = PhysicsModel(robust=cfg.physics == "robust", channels=data.channels).to(device)
     modules: dict[str, nn.Module] = {"student": student, "physics": physics}
     timing: dict[str, float] = {}
     labels_only = cfg.baseline == "larger" or cfg.variant == "M0"
@@ -521,13 +516,12 @@ def _external_metrics(external, models: dict[str, nn.Module], channels: tuple[st
     c = external.cycles
     if c.channels != tuple(channels):
         c = c.with_sensors(segments_of(channels))
-    ch = None if c.channels == CHANNELS else c.channels
     preds = {name: predict(m, torch.from_numpy(c.x)).numpy() for name, m in models.items()}
-    res = {name: evaluate(p, c.y, x=c.x, duration=c.duration, channels=ch) for name, p in preds.items()}
+    res = {name: evaluate(p, c.y, x=c.x, duration=c.duration, channels=c.channels) for name, p in preds.items()}
     ci = subject_bootstrap_r2(c.y, preds, c.subject, pairs=(("teacher", "student"),) if len(preds) > 1 else ())
     return {"population": {"fingerprint": external.fingerprint, "size": external.size,
                            "subjects": len(external.subjects), "first_subject": int(external.subjects[0]),
-                           "cycles": len(c), **({} if ch is None else {"sensors": list(c.sensors)})},
+                           "cycles": len(c), **({} if c.channels == CHANNELS else {"sensors": list(c.sensors)})},
             **res, "r2_ci95": ci}
 
 
@@ -591,8 +585,7 @@ def run(cfg: TrainConfig, data: GaitCycles, out: str | os.PathLike, *, data_desc
     res, by_cond = {}, {}
     for name, model in (("student", student), ("teacher", teacher)):
         pred = predict(model, xte).numpy()
-        res[name] = evaluate(pred, yte, x=te.x, duration=te.duration,
-                             channels=None if data.channels == CHANNELS else data.channels)
+        res[name] = evaluate(pred, yte, x=te.x, duration=te.duration, channels=data.channels)
         if any(getattr(te, c) is not None for c in CONDITIONS) and len(te):
             by_cond[name] = by_condition(pred, yte, te)  # R² per speed bin / incline / step height
     metrics = {"config": cfg.to_dict(), "run_key": cfg.run_key(), "data": data_desc or {},

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from pdckd.errors import DataError
-from pdckd.schema import ACTIVITIES, CHANNELS, JOINTS
+from pdckd.schema import ACTIVITIES, JOINTS
 
 from .format import f, md_table
 from .protocol import run_dir, teacher_dir
@@ -51,13 +51,13 @@ def _score(model, ext) -> dict:
     from pdckd.core.train import predict
 
     pred = predict(model, torch.from_numpy(ext.x)).numpy()  # (N, T, J)
-    ch = None if ext.channels == CHANNELS else ext.channels
-    res = {"all": {"n_cycles": len(ext), **evaluate(pred, ext.y, x=ext.x, duration=ext.duration, channels=ch)}}
+    res = {"all": {"n_cycles": len(ext), **evaluate(pred, ext.y, x=ext.x, duration=ext.duration,
+                                                    channels=ext.channels)}}
     for a, name in enumerate(ACTIVITIES):
         m = ext.activity == a
         if m.any():
             res[name] = {"n_cycles": int(m.sum()),
-                         **evaluate(pred[m], ext.y[m], x=ext.x[m], duration=ext.duration[m], channels=ch)}
+                         **evaluate(pred[m], ext.y[m], x=ext.x[m], duration=ext.duration[m], channels=ext.channels)}
     return res
 
 

@@ -92,13 +92,6 @@ def curve_indices(activity: np.ndarray) -> list[tuple[str, int]]:
     return out
 
 
-def _channels(cycles):
-    """``evaluate``'s channels: None for the 24 (the default path), else the cycles' sensor subset."""
-    from pdckd.schema import CHANNELS
-
-    return None if cycles.channels == CHANNELS else cycles.channels
-
-
 def per_activity(pred: np.ndarray, cycles) -> dict[str, dict]:
     """``evaluate`` on each activity's test cycles (PCE's rigid body fitted per activity subset)."""
     from pdckd.core.metrics import evaluate
@@ -109,7 +102,7 @@ def per_activity(pred: np.ndarray, cycles) -> dict[str, dict]:
         if m.any():
             res[name] = {"n_cycles": int(m.sum()),
                          **evaluate(pred[m], cycles.y[m], x=cycles.x[m], duration=cycles.duration[m],
-                                    channels=_channels(cycles))}
+                                    channels=cycles.channels)}
     return res
 
 
@@ -131,7 +124,7 @@ def noise_sensitivity(student, cycles, sigmas=NOISE_SIGMAS, seed: int = NOISE_SE
     for s in sigmas:
         xn = (cycles.x + s * eps * std).astype(np.float32)
         pred = predict(student, torch.from_numpy(xn)).numpy()
-        m = evaluate(pred, cycles.y, x=cycles.x, duration=cycles.duration, channels=_channels(cycles))
+        m = evaluate(pred, cycles.y, x=cycles.x, duration=cycles.duration, channels=cycles.channels)
         rows.append({"sigma": float(s), **{k: m[k] for k in ("r2", "rmse", "pce", "peak_error_mean")}})
     return {"sigmas": [float(s) for s in sigmas], "seed": seed, "rows": rows,
             "pce_design": "clean IMU (noise enters through the prediction only)"}
@@ -160,7 +153,7 @@ def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str, device: s
     info = {"teacher_key": cfg.teacher_key(), "data_fingerprint": fp, "seed": cfg.seed,
             "teacher_preset": cfg.teacher_preset, "teacher_epochs": cfg.teacher_epochs,
             "train_seconds": tinfo["train_seconds"], "reused": tinfo["reused"], "params": count_params(teacher),
-            "test": evaluate(pred, te.y, x=te.x, duration=te.duration, channels=_channels(te)),
+            "test": evaluate(pred, te.y, x=te.x, duration=te.duration, channels=te.channels),
             "per_activity": per_activity(pred, te),
             "curves": {"cycles": [{"activity": a, "index": i, "pred": pred[i]} for a, i in idx]},
             "wall_seconds": time.perf_counter() - t0, "peak_rss_mb": peak_rss_mb()}
