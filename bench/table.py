@@ -77,7 +77,8 @@ def parity_table(doc: dict) -> str:
     q = p.get("int8")
     if isinstance(q, dict):
         for k, label in (("max_abs_vs_fp32", "int8 max abs vs fp32"), ("rmse_increase_rel", "int8 RMSE increase (rel.)"),
-                         ("r2_drop", "int8 R² drop"), ("compression", "int8 compression (fp32/int8 bytes)")):
+                         ("r2_drop", "int8 R² drop"), ("weight_compression", "int8 weight matrices (fp32/int8 bytes)"),
+                         ("compression", "int8 file (fp32/int8 bytes)")):
             if k in q:
                 rows.append(f"| {label} | {_max(q[k]):.4g} | {q.get('passed')} |")
     rows.append(f"| all checks | {len(p.get('mismatches') or [])} mismatches | {p.get('passed')} |")

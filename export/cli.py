@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-abs", type=float, default=Budget.fp32_max_abs, help="fp32 max |error| per joint, N*m/kg")
     p.add_argument("--int8-rmse-rel", type=float, default=Budget.int8_rmse_rel, help="int8 RMSE increase budget (relative)")
     p.add_argument("--int8-r2-drop", type=float, default=Budget.int8_r2_drop, help="int8 R^2 drop budget")
-    p.add_argument("--min-compression", type=float, default=Budget.int8_min_compression, help="fp32/int8 bytes, at least")
+    p.add_argument("--min-compression", type=float, default=Budget.int8_min_compression, help="fp32/int8 bytes of the weight matrices, at least (default %(default)g; the file ratio is reported)")
     p.add_argument("--acc-full-scale-g", type=float, default=16.0,
                    help="accelerometer range recorded in the manifest, g (default 16): the runtime refuses input beyond it")
     p.add_argument("--gyro-full-scale-dps", type=float, default=2000.0,
@@ -101,8 +101,8 @@ def render_table(manifest: dict, out: Path) -> str:
         i8 = par["int8"]
         lines.append(f"int8 vs fp32: RMSE +{'/'.join(f'{100 * x:.2f}' for x in i8['rmse_increase_rel'])} % "
                      f"(budget {100 * par['budget']['int8_rmse_rel']:g} %), R2 drop {'/'.join(f'{x:.4f}' for x in i8['r2_drop'])} "
-                     f"(budget {par['budget']['int8_r2_drop']:g}), {i8['compression']:.2f}x smaller "
-                     f"(need {par['budget']['int8_min_compression']:g}x)")
+                     f"(budget {par['budget']['int8_r2_drop']:g}), weight matrices {i8['weight_compression']:.2f}x smaller "
+                     f"(need {par['budget']['int8_min_compression']:g}x; file {i8['compression']:.2f}x)")
     lines += ["", f"default_variant: {manifest['default_variant']}  ({manifest['default_rule']})", "verification: passed"]
     return "\n".join(lines)
 

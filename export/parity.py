@@ -7,7 +7,10 @@ Every fp32 path is compared with the *unfolded* PyTorch student (the model that 
     the graph that is quantised)
 
 by the maximum absolute error per joint (N*m/kg). The int8 model is judged against the labels:
-its RMSE and R^2 per joint versus those of onnxruntime fp32, and its file size versus fp32.
+its RMSE and R^2 per joint versus those of onnxruntime fp32, and the bytes of its weight matrices
+versus fp32's (the file ratio is reported beside it: a Scan graph's fixed ~8 KB of structure and the
+fp32 biases make the file ratio fall with the model's size, 2.65x at hidden 64, while the matrices
+stay ~3.9x smaller at every size; the check is there to catch weights that were not quantised).
 Every failed check is collected; the caller raises one ParityError listing all of them.
 """
 
@@ -32,7 +35,7 @@ class Budget:
     fp32_max_abs: float = 1e-4  # N*m/kg, per joint, every fp32 path vs PyTorch unfolded
     int8_rmse_rel: float = 0.02  # int8 RMSE vs labels may exceed fp32's by at most 2 % (relative), per joint
     int8_r2_drop: float = 0.005  # int8 R^2 vs labels may be at most 0.005 below fp32's, per joint
-    int8_min_compression: float = 3.0  # fp32 bytes / int8 bytes
+    int8_min_compression: float = 3.0  # fp32 / int8 bytes of the weight matrices (matrix_bytes)
 
 
 def session(path: str | Path, threads: int = 1) -> ort.InferenceSession:
@@ -126,8 +129,18 @@ def check_fp32(report: ParityReport, name: str, pred: np.ndarray, ref: np.ndarra
                                  f"exceeds {report.budget.fp32_max_abs:g} over {pred.shape[0]} cycles")
 
 
+def matrix_bytes(model: onnx.ModelProto) -> int:
+    """Bytes of the weight matrices: initializers with two or more axes longer than 1, in the graph
+    and every subgraph (a Scan body holds the recurrent matrix). Biases (the GRU op's (1, 6H) too),
+    scales and zero points have at most one."""
+    def walk(g: onnx.GraphProto) -> int:
+        n = sum(onnx.numpy_helper.to_array(t).nbytes for t in g.initializer if sum(d > 1 for d in t.dims) >= 2)
+        return n + sum(walk(a.g) for node in g.node for a in node.attribute if a.type == onnx.AttributeProto.GRAPH)
+    return walk(model.graph)
+
+
 def check_int8(report: ParityReport, pred_fp32: np.ndarray, pred_int8: np.ndarray, y: np.ndarray,
-               fp32_bytes: int, int8_bytes: int) -> None:
+               fp32_bytes: int, int8_bytes: int, fp32_matrix_bytes: int, int8_matrix_bytes: int) -> None:
     b = report.budget
     acc32 = {"rmse": rmse_per_joint(pred_fp32, y), "r2": r2_per_joint(pred_fp32, y)}
     acc8 = {"rmse": rmse_per_joint(pred_int8, y), "r2": r2_per_joint(pred_int8, y)}
@@ -136,15 +149,18 @@ def check_int8(report: ParityReport, pred_fp32: np.ndarray, pred_int8: np.ndarra
            for r8, r32 in zip(acc8["rmse"], acc32["rmse"])]
     drop = [r32 - r8 for r8, r32 in zip(acc8["r2"], acc32["r2"])]
     compression = fp32_bytes / int8_bytes if int8_bytes else 0.0
+    weights = fp32_matrix_bytes / int8_matrix_bytes if int8_matrix_bytes else 0.0
     report.int8 = {"rmse_increase_rel": rel, "r2_drop": drop, "compression": compression,
-                   "max_abs_vs_fp32": max_abs_per_joint(pred_int8, pred_fp32),
-                   "fp32_bytes": fp32_bytes, "int8_bytes": int8_bytes}
+                   "weight_compression": weights, "max_abs_vs_fp32": max_abs_per_joint(pred_int8, pred_fp32),
+                   "fp32_bytes": fp32_bytes, "int8_bytes": int8_bytes,
+                   "fp32_matrix_bytes": fp32_matrix_bytes, "int8_matrix_bytes": int8_matrix_bytes}
     for j, r, d in zip(JOINTS, rel, drop):
         if not (r <= b.int8_rmse_rel):
             report.mismatches.append(f"int8 {j}: RMSE vs labels rises {100 * r:.2f} % over fp32 (budget {100 * b.int8_rmse_rel:g} %)")
         if not (d <= b.int8_r2_drop):
             report.mismatches.append(f"int8 {j}: R^2 vs labels drops {d:.4f} below fp32 (budget {b.int8_r2_drop:g})")
-    if not compression >= b.int8_min_compression:
-        report.mismatches.append(f"int8: file {int8_bytes} B is only {compression:.2f}x smaller than fp32 "
-                                 f"{fp32_bytes} B (need >= {b.int8_min_compression:g}x)")
+    if not weights >= b.int8_min_compression:
+        report.mismatches.append(f"int8: weight matrices {int8_matrix_bytes} B are only {weights:.2f}x smaller than "
+                                 f"fp32's {fp32_matrix_bytes} B (need >= {b.int8_min_compression:g}x; "
+                                 f"files {int8_bytes} / {fp32_bytes} B)")
     report.int8["passed"] = not any(m.startswith("int8") for m in report.mismatches)

@@ -253,7 +253,9 @@ def _verify(d: Path, student, folded: FoldedStudent, built: _Built, x: np.ndarra
         # batch 1, as deployed (one cycle per call): dynamic quantisation picks activation scales per call
         # over the whole batch, so an int8 cycle's output depends slightly on the cycles batched with it
         y8 = parity.run_sequence(parity.session(d / INT8_FILE), x, batch=1)
-        parity.check_int8(rep, y32, y8, y, (d / FP32_FILE).stat().st_size, (d / INT8_FILE).stat().st_size)
+        f32, f8 = d / FP32_FILE, d / INT8_FILE
+        parity.check_int8(rep, y32, y8, y, f32.stat().st_size, f8.stat().st_size,
+                          parity.matrix_bytes(onnx.load(str(f32))), parity.matrix_bytes(onnx.load(str(f8))))
     if rep.mismatches:
         raise ParityError(rep.mismatches)
     return rep

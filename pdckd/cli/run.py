@@ -23,16 +23,17 @@ from pdckd.io import atomic_write_text
 from pdckd.runtime.manifest import MANIFEST_NAME
 from pdckd.schema import JOINTS
 
-# The main job's student (issue 20 item 5): the recipe and size the distillation study's rule picks on the
-# external population (docs/results/2026-12-20_distillation_v5.md; 3 student seeds distilled from the shipped
-# teacher, R² mean of joints): labels only at hidden 128, 0.9353 ± 0.0026; PDC-KD with an IMU-only pool of 16
-# subjects at 128, 0.9352 ± 0.0018 (paired −0.0001: level, not better); the best hidden-32 recipe (the same
-# pool) 0.9189, 0.016 below, outside the rule's 0.01. So the main job trains labels only, and says so.
-MAIN_RECIPE = "M0"
-MAIN_HIDDEN = 128
-MAIN_WHY = ("labels only: on the external population no distillation recipe beats it at this size "
-            "(PDC-KD + IMU-only pool of 16 subjects: −0.0001 R², 3 seeds), and hidden 32 is 0.016 R² below "
-            "(docs/results/2026-12-20_distillation_v5.md)")
+# The main job's student (issue 20 item 5): the recipe and size the distillation study's deployable rule picks
+# over hidden 32/64/128 on the external population (docs/results/2026-12-20_distillation_v5.md §5; 3 student
+# seeds distilled from the shipped teacher, R² mean of joints, paired vs labels-only hidden 128 = 0.9353):
+# PDC-KD + IMU-only pool of 16 subjects at hidden 64, 0.9306 ± 0.0054, lower 95 % bound −0.0090 inside the
+# rule's −0.01, 2.5x faster (ort p50 277 vs 689 µs); labels only at hidden 64 passes too (0.9295, −0.0084) and
+# the pool's +0.0011 over it is not resolved, so the tie-break (same parameters, higher R²) decides.
+MAIN_RECIPE = "M3+U16"
+MAIN_HIDDEN = 64
+MAIN_WHY = ("the deployable rule's pick over hidden 32/64/128: non-inferior to labels-only hidden 128 on the "
+            "external population (−0.0046 R², lower 95 % bound −0.0090, rule −0.01) at 2.5x less latency; "
+            "+0.0011 R² over labels-only hidden 64, not resolved (docs/results/2026-12-20_distillation_v5.md)")
 
 
 def _stage(name: str, fn, argv: list[str]) -> float:
@@ -118,7 +119,8 @@ def summary_table(metrics: dict, bench: dict, manifest: dict, stage_s: dict[str,
     q = par.get("int8")
     if q:
         L.append(f"| int8 vs fp32 | RMSE +{100 * max(q['rmse_increase_rel']):.2f} % rel., R² drop "
-                 f"{max(q['r2_drop']):.4f}, {q['compression']:.2f}x smaller |")
+                 f"{max(q['r2_drop']):.4f}, weight matrices {q.get('weight_compression', float('nan')):.2f}x "
+                 f"smaller (file {q['compression']:.2f}x) |")
     L.append(f"| verification | {'passed' if par.get('passed') else 'FAILED'} |")
     L += ["", "### Stage wall times (s)", "", " · ".join(f"{k} {v:.0f}" for k, v in stage_s.items())]
     return "\n".join(L) + "\n"

@@ -31,5 +31,5 @@ def test_shipped_student_exports_in_60_s(tmp_path):
     wall = time.perf_counter() - t0
     assert r.returncode == 0, r.stdout + r.stderr
     man = json.loads((out / "manifest.json").read_text())
-    assert man["parity"]["passed"] and man["parity"]["int8"]["compression"] >= 3.0
+    assert man["parity"]["passed"] and man["parity"]["int8"]["weight_compression"] >= 3.0
     assert wall <= 60.0, f"pdckd-export took {wall:.1f} s"

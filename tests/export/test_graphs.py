@@ -163,13 +163,20 @@ def test_dynamic_int8_quantises_the_recurrent_weights(tmp_path):
     assert np.abs(y8 - y).max() < 0.05 and np.abs(y8 - y).max() > 0  # quantised: close, but not identical
 
 
-def test_scan_int8_is_over_3x_smaller_at_the_default_size(tmp_path):
-    # size does not depend on training, so an untrained default-size (hidden 128) student is representative
-    s, f = _folded(hidden=128)
-    onnx_export.save_inline(onnx_export.export_sequence(f, opset=17, seq_len=101), tmp_path / "fp32.onnx")
-    q = quantize.quantize_dynamic_int8(gru_ops.build_matmul_gru(folded_weights(f), form="scan"), tmp_path / "q.onnx")
-    ratio = (tmp_path / "fp32.onnx").stat().st_size / q.stat().st_size
-    assert ratio >= 3.0, ratio
+@pytest.mark.parametrize("hidden", [32, 64, 128])
+def test_scan_int8_weight_matrices_are_over_3x_smaller_at_every_size(hidden, tmp_path):
+    # size does not depend on training, so an untrained student is representative. The parity check is on
+    # the weight matrices: the file ratio falls with size (a Scan graph's fixed structure), see parity.py
+    s, f = _folded(hidden=hidden)
+    fp32 = onnx_export.export_sequence(f, opset=17, seq_len=101)
+    q = quantize.quantize_dynamic_int8(gru_ops.build_matmul_gru(folded_weights(f), form="scan"), tmp_path / "q.onnx",
+                                       head_int8=False)
+    m8 = onnx.load(str(q))
+    g = 3 * hidden  # gate rows
+    # fp32: W_ih (1, 3H, 24), W_hh (1, 3H, H), head (H, 3) in float32; int8: the two GRU matrices in int8, head fp32
+    assert parity.matrix_bytes(fp32) == 4 * (g * 24 + g * hidden + hidden * 3)
+    assert parity.matrix_bytes(m8) == g * 24 + g * hidden + 4 * hidden * 3, "the Scan body's W_hh must be counted"
+    assert parity.matrix_bytes(fp32) / parity.matrix_bytes(m8) >= 3.5
 
 
 def test_unrolled_graph_is_large_which_is_why_scan_is_the_default():
