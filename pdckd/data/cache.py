@@ -140,25 +140,42 @@ def save_synthetic(data: SyntheticData, npz_path: Path, manifest_path: Path, siz
     atomic_write_bytes(manifest_path, json.dumps(manifest, indent=1).encode())
 
 
-def load_synthetic(npz_path: Path, manifest_path: Path, cfg: SynthConfig) -> SyntheticData:
-    """Load a cached dataset; raises DataError naming the problem if it is absent, foreign or corrupt."""
+def verify_manifest(npz_path: Path, manifest_path: Path, expect: dict[str, object]) -> dict:
+    """The manifest of a cached array file, after checking that it describes this file for this request.
+
+    The one owner of the cache's reuse decision (datasets here, populations in pdckd.data.population):
+    every ``expect`` entry (config key, format, generator version) must match, the manifest must have
+    been written by this generator code (:func:`generator_source_digest`, never raw float bytes), and
+    the file must have the manifest's size and sha256.
+
+    Raises:
+        DataError: naming the manifest or file and the first check that failed.
+    """
     if not manifest_path.is_file():
         raise DataError(f"{manifest_path}: no manifest (generation never completed)")
     try:
         manifest = json.loads(manifest_path.read_text())
     except (OSError, ValueError) as e:
         raise DataError(f"{manifest_path}: unreadable manifest: {e}") from e
-    if manifest.get("key") != cfg.key() or manifest.get("generator_version") != GENERATOR_VERSION:
-        raise DataError(f"{manifest_path}: written for another config or generator version")
-    if manifest.get("generator_source") != generator_source_digest():
+    wrong = [f"{k} {manifest.get(k)!r}, need {v!r}" for k, v in expect.items() if manifest.get(k) != v]
+    if wrong:
+        raise DataError(f"{manifest_path}: written for another config or generator version ({'; '.join(wrong)})")
+    digest = generator_source_digest()
+    if manifest.get("generator_source") != digest:
         raise DataError(f"{manifest_path}: written by other generator code (source {manifest.get('generator_source')}, "
-                        f"this code {generator_source_digest()})")
+                        f"this code {digest})")
     if not npz_path.is_file():
         raise DataError(f"{npz_path}: data file missing")
     if npz_path.stat().st_size != manifest.get("bytes"):
         raise DataError(f"{npz_path}: size {npz_path.stat().st_size} != {manifest.get('bytes')} in the manifest (truncated?)")
     if sha256_file(npz_path) != manifest.get("sha256"):
         raise DataError(f"{npz_path}: sha256 mismatch with the manifest (corrupt file)")
+    return manifest
+
+
+def load_synthetic(npz_path: Path, manifest_path: Path, cfg: SynthConfig) -> SyntheticData:
+    """Load a cached dataset; raises DataError naming the problem if it is absent, foreign or corrupt."""
+    manifest = verify_manifest(npz_path, manifest_path, {"key": cfg.key(), "generator_version": GENERATOR_VERSION})
     try:
         with np.load(npz_path, allow_pickle=False) as z:
             return _from_arrays(z, cfg, float(manifest.get("generation_seconds", float("nan"))))

@@ -160,17 +160,10 @@ def _paths(root: Path, role: str, size: str, key: str) -> tuple[Path, Path]:
     return root / f"{stem}.npz", root / f"{stem}.json"
 
 
-def _load_cached(npz: Path, man: Path, key: str, digest: str) -> GaitCycles:
-    try:
-        m = json.loads(man.read_text())
-    except (OSError, ValueError) as e:
-        raise DataError(f"{man}: unreadable manifest: {e}") from e
-    if m.get("format") != _FORMAT or m.get("key") != key:
-        raise DataError(f"{man}: written for another population (key {m.get('key')}, need {key})")
-    if m.get("generator_source") != digest:
-        raise DataError(f"{man}: written by other generator code (source {m.get('generator_source')}, this code {digest})")
-    if not npz.is_file() or npz.stat().st_size != m.get("bytes") or sha256_file(npz) != m.get("sha256"):
-        raise DataError(f"{npz}: missing, truncated or not the file its manifest describes")
+def _load_cached(npz: Path, man: Path, key: str) -> GaitCycles:
+    from .cache import verify_manifest
+
+    verify_manifest(npz, man, {"format": _FORMAT, "key": key})
     return GaitCycles.load(npz)
 
 
@@ -206,7 +199,7 @@ def load_population(role: str, size: str = "default", n: int | None = None, *, s
     cycles = None
     if use_cache and (man.exists() or npz.exists()):
         try:
-            cycles = _load_cached(npz, man, key, digest)
+            cycles = _load_cached(npz, man, key)
             log.info("loaded cached %s population %s (%d cycles)", role, npz, len(cycles))
         except DataError as e:
             log.warning("population cache unusable, regenerating: %s", e)

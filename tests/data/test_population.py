@@ -90,3 +90,28 @@ def test_population_cycles_are_cut_exactly_like_the_preset_dataset():
     np.testing.assert_allclose(mine.x, want.x, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(mine.y, want.y, rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(mine.duration, want.duration, rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "manifest_key"])
+def test_damaged_population_cache_is_named_and_regenerated(damage, tmp_path, monkeypatch, caplog):
+    # the population shares the dataset cache's manifest check (pdckd.data.cache.verify_manifest)
+    pop = P.load_population("pool", "quick", 1, cache_dir=tmp_path, progress=False)
+    npz, = tmp_path.glob("population-pool-*.npz")
+    man = npz.with_suffix(".json")
+    if damage == "truncate":
+        npz.write_bytes(npz.read_bytes()[:-100])
+    elif damage == "flip":
+        raw = bytearray(npz.read_bytes())
+        raw[len(raw) // 2] ^= 0xFF
+        npz.write_bytes(bytes(raw))
+    else:
+        man.write_text(man.read_text().replace(pop.key, "0" * len(pop.key)))
+    calls = []
+    real = P.generate_population
+    monkeypatch.setattr(P, "generate_population", lambda *a, **k: calls.append(1) or real(*a, **k))
+    with caplog.at_level("WARNING"):
+        again = P.load_population("pool", "quick", 1, cache_dir=tmp_path, progress=False)
+    assert calls == [1]
+    why = {"truncate": "truncated", "flip": "sha256 mismatch", "manifest_key": "another config"}[damage]
+    assert why in caplog.text and (npz.name in caplog.text or man.name in caplog.text)
+    np.testing.assert_array_equal(again.cycles.x, pop.cycles.x)
