@@ -34,6 +34,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from pdckd.core.config import TrainConfig
 from pdckd.io import atomic_write_text
 
 from .document import build_report
@@ -146,7 +147,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
              bench: str = "auto", progress: bool = True, echo: Callable[[str], None] = print,
              sizes: tuple[int, ...] = (), teacher_preset: str | None = None, sensors: str | None = None,
              test_data: str | None = None, executor: str = "local", address: str | None = None,
-             device: str = "cpu") -> dict:
+             device: str = "cpu", teacher_seed: int | None = None) -> dict:
     """Plan, run what is not cached, and write DIR/report.md, DIR/report.json, DIR/figures/*.png.
 
     ``sizes``: extra student sizes for the table "KD gain vs student size" (M0 and M3 at each);
@@ -156,7 +157,9 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     ``executor``: ``local`` (worker processes here, ``workers`` × ``threads``) or ``ray`` (one Ray task
     of ``threads`` CPUs per job, default 1, on the cluster at ``address`` or a local Ray with this
     machine's cores; ``workers`` is then Ray's business); ``device``: where each run trains
-    (``cuda``: one GPU per Ray task)."""
+    (``cuda``: one GPU per Ray task); ``teacher_seed``: every seed's students distil the teacher of
+    this seed (e.g. 0, the shipped one: one teacher instead of one per seed; the seeds then vary the
+    students only, and the teacher's rows hold one teacher)."""
     from tqdm.auto import tqdm
 
     from pdckd.data.source import load_cycles
@@ -192,7 +195,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
         except ValueError as e:
             raise ReportError(str(e)) from e
     specs = protocol(preset, seed_list, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
-                        sizes=tuple(sizes), teacher_preset=teacher_preset)
+                        sizes=tuple(sizes), teacher_preset=teacher_preset, teacher_seed=teacher_seed)
     cycles, desc = load_cycles(data, size=specs[0].cfg.data_size, sensors=sensors)
     ext = None
     if test_data is not None:  # loaded before any training: a bad file or a missing sensor fails now
@@ -206,9 +209,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
             raise ReportError(f"{sp.name}: its teacher differs from its seed's other runs; cannot share one")
 
     cached = {sp.name for sp in specs if run_done(out, sp, fp)}
-    t_jobs = [Job(f"teacher/seed{s}", "teacher", teacher_dir(out, c), (c, str(data_path), fp, str(teacher_dir(out, c)), device),
-                     estimate_s=1.0, history=("teacher_history.json", c.teacher_epochs), inputs=(data_path,))
-              for s, c in teacher_cfg.items() if not teacher_done(out, c, fp)]
+    t_jobs = teacher_jobs(out, teacher_cfg, fp, data_path, device)
     todo = [sp for sp in specs if not (sp.name in cached and extras_done(out, sp))]
     bset = bench_settings(bench, preset, min(2, cores))
     n_cost = 1
@@ -230,7 +231,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
         blocked = {}
         for s, c in teacher_cfg.items():
             if not teacher_done(out, c, fp):
-                oc = outcomes.get(f"teacher/seed{s}")
+                oc = outcomes.get(teacher_name(c))
                 blocked[s] = f"not run: the teacher of seed {s} failed ({oc.error if oc else 'not run'})"
         if executor == "ray":
             for n in [n for n, oc in outcomes.items() if oc.record.get("blocked_by")]:
@@ -252,14 +253,14 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
          "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
          "preset": preset, "seeds": seed_list, "groups": list(GROUPS),
          "sizes": sorted({*map(int, sizes), specs[0].cfg.student.hidden}) if sizes else [],
-         "base_hidden": specs[0].cfg.student.hidden, "teacher_preset": specs[0].cfg.teacher_preset,
+         "base_hidden": specs[0].cfg.student.hidden, "teacher_preset": specs[0].cfg.teacher_preset, "teacher_seed": teacher_seed,
          "epochs": {"student": specs[0].cfg.student_epochs, "teacher": specs[0].cfg.teacher_epochs},
          "data": {**desc, "fingerprint": fp, "file": str(data_path.relative_to(out))},
          "n_cycles": {s: int((cycles.split == i).sum()) for i, s in enumerate(("train", "val", "test"))},
          "machine": {"cores": cores, "workers": workers, "threads_per_worker": threads},
          "executor": {"name": executor, "address": address, "device": device},
          "runs": {sp.name: _collect_run(out, sp, outcomes, cached, blocked) for sp in specs},
-         "teachers": {s: _collect_teacher(out, c, fp, outcomes.get(f"teacher/seed{s}")) for s, c in teacher_cfg.items()},
+         "teachers": {s: _collect_teacher(out, c, fp, outcomes.get(teacher_name(c))) for s, c in teacher_cfg.items()},
          "costs": costs}
     R["params"] = {**_student_params(specs),
                    "teacher": next((t["params"] for t in R["teachers"].values() if t.get("status") == "ok"), None)}
@@ -285,6 +286,23 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     return {"report": out / "report.md", "json": out / "report.json", "failed": failed, "jobs_run": R["jobs_run_now"]}
 
 
+def teacher_name(cfg: TrainConfig) -> str:
+    """The job name of a config's teacher: the seed it trains with (``teacher_seed``, else ``seed``), so
+    seeds that share a teacher (``--teacher-seed``) share one job."""
+    return f"teacher/seed{cfg.teacher_seed if cfg.teacher_seed is not None else cfg.seed}"
+
+
+def teacher_jobs(out: Path, teacher_cfg: dict[int, TrainConfig], fp: str, data_path: Path, device: str) -> list[Job]:
+    """One job per distinct teacher still to train (not one per seed: a shared teacher trains once)."""
+    jobs: dict[str, Job] = {}
+    for c in teacher_cfg.values():
+        name, td = teacher_name(c), teacher_dir(out, c)
+        if name not in jobs and not teacher_done(out, c, fp):
+            jobs[name] = Job(name, "teacher", td, (c, str(data_path), fp, str(td), device), estimate_s=1.0,
+                             history=("teacher_history.json", c.teacher_epochs), inputs=(data_path,))
+    return list(jobs.values())
+
+
 def _run_job_of(out: Path, sp: RunSpec, data_path: Path, fp: str, desc: dict, device: str, deps: tuple = (),
                 inputs: tuple = ()) -> Job:
     d, td = run_dir(out, sp), teacher_dir(out, sp.cfg)
@@ -301,7 +319,7 @@ def _ray_jobs(out: Path, todo: list[RunSpec], t_jobs: list[Job], teacher_cfg: di
     pending = {j.name for j in t_jobs}
     r_jobs = []
     for sp in todo:
-        tname = f"teacher/seed{sp.seed}"
+        tname = teacher_name(teacher_cfg[sp.seed])
         cached_teacher = () if tname in pending else (teacher_dir(out, teacher_cfg[sp.seed]) / "teacher.pt",)
         r_jobs.append(_run_job_of(out, sp, data_path, fp, desc, device, deps=(tname,) if tname in pending else (),
                                   inputs=(data_path, *cached_teacher)))
@@ -344,7 +362,8 @@ def _plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cor
     groups = list(dict.fromkeys(sp.group for sp in specs))
     cfg = specs[0].cfg
     lines = [f"pdckd-report plan: preset {preset}, {seeds} seed(s) × {len(groups)} configurations ({', '.join(groups)}) "
-             f"= {len(specs)} student runs + {seeds} teacher(s) + 1 cost/latency job",
+             f"= {len(specs)} student runs + {len({teacher_name(sp.cfg) for sp in specs})} teacher(s) + 1 cost/latency job"
+             + (f" (every seed's students distil the teacher of seed {cfg.teacher_seed})" if cfg.teacher_seed is not None else ""),
              f"  epochs: student {cfg.student_epochs}, teacher {cfg.teacher_epochs} (the same for every configuration)",
              f"  data: {desc.get('source')} {desc.get('size', desc.get('path', ''))} (fingerprint {fp})",
              f"  cached: {len(cached)} run(s) finished before; to run now: {len(t_jobs)} teacher(s), {len(todo)} run(s)",
@@ -423,6 +442,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-data", default=None,
                    help="also evaluate every model on this other dataset (a GaitCycles .npz such as pdckd-data import's, "
                         "or a Camargo folder), per activity: the section 'Cross-dataset'")
+    p.add_argument("--teacher-seed", type=int, default=None,
+                   help="every seed's students distil the teacher of this seed (e.g. 0: the shipped one; "
+                        "one teacher instead of one per seed)")
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -437,7 +459,7 @@ def main(argv: list[str] | None = None) -> int:
                        student_epochs=args.student_epochs, teacher_epochs=args.teacher_epochs, bench=args.bench,
                        progress=not args.no_progress, sizes=tuple(args.sizes), teacher_preset=args.teacher_preset,
                        sensors=args.sensors, test_data=args.test_data, executor=args.executor,
-                       address=args.address, device=args.device)
+                       address=args.address, device=args.device, teacher_seed=args.teacher_seed)
     except (PdckdError, ValueError) as e:
         print(f"pdckd-report: error: {e}", file=sys.stderr)
         return 2

@@ -139,6 +139,7 @@ def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str, device: s
     from pdckd.core.device import select_device
     from pdckd.core.flops import count_params
     from pdckd.core.metrics import evaluate
+    from pdckd.core.config import teacher_seed_of
     from pdckd.core.train import get_teacher, predict
 
     d = Path(tdir)
@@ -150,7 +151,7 @@ def _teacher_job(cfg: TrainConfig, data_path: str, fp: str, tdir: str, device: s
     te = data.select("test")
     pred = predict(teacher, torch.from_numpy(te.x)).numpy()  # (N, T, J)
     idx = curve_indices(te.activity)
-    info = {"teacher_key": cfg.teacher_key(), "data_fingerprint": fp, "seed": cfg.seed,
+    info = {"teacher_key": cfg.teacher_key(), "data_fingerprint": fp, "seed": teacher_seed_of(cfg.to_dict()),
             "teacher_preset": cfg.teacher_preset, "teacher_epochs": cfg.teacher_epochs,
             "train_seconds": tinfo["train_seconds"], "reused": tinfo["reused"], "params": count_params(teacher),
             "test": evaluate(pred, te.y, x=te.x, duration=te.duration, channels=te.channels),

@@ -84,12 +84,14 @@ def size_group(variant: str, hidden: int) -> str:
 
 def protocol(preset: str, seeds: list[int], *, student_epochs: int | None = None,
              teacher_epochs: int | None = None, groups: tuple[str, ...] = tuple(GROUPS),
-             sizes: tuple[int, ...] = (), teacher_preset: str | None = None) -> list[RunSpec]:
+             sizes: tuple[int, ...] = (), teacher_preset: str | None = None,
+             teacher_seed: int | None = None) -> list[RunSpec]:
     """Every run of the protocol. Epoch overrides apply to every group alike (never per variant).
 
     ``sizes``: extra student hidden sizes; each adds an M0 and an M3 group ``M0-h<H>``/``M3-h<H>``
     (:func:`size_group`) with the same teacher, data and schedule. The preset's own size is
-    already the protocol's M0/M3 groups and adds nothing."""
+    already the protocol's M0/M3 groups and adds nothing. ``teacher_seed``: every run distils the
+    teacher of that seed (TrainConfig.teacher_seed) instead of its own seed's."""
     from dataclasses import replace
 
     unknown = [g for g in groups if g not in GROUPS]
@@ -98,7 +100,7 @@ def protocol(preset: str, seeds: list[int], *, student_epochs: int | None = None
     if any(int(h) < 1 for h in sizes):
         raise ReportError(f"student sizes (--sizes) must be >= 1, got {list(sizes)}")
     mk = lambda s, g: make_config(preset, seed=s, student_epochs=student_epochs, teacher_epochs=teacher_epochs,
-                                  teacher_preset=teacher_preset, **GROUPS[g])
+                                  teacher_preset=teacher_preset, teacher_seed=teacher_seed, **GROUPS[g])
     specs = [RunSpec(g, s, mk(s, g)) for s in seeds for g in groups]
     base = make_config(preset).student.hidden
     for s in seeds:

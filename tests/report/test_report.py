@@ -210,3 +210,29 @@ def test_a_failed_teacher_blocks_its_seed_and_the_report_still_renders(tmp_path)
     assert md.count("Not drawn: ValueError: no finished") == 6  # every figure, with the reason
     assert not list((tmp_path / "runs").glob("*/metrics.json"))
     assert {c["verdict"].split(" (")[0] for c in R["claims"]} <= {"no data", "not testable"}
+
+
+def test_teacher_seed_shares_one_teacher_across_seeds(tmp_path):
+    """--teacher-seed 0: one teacher job (not one per seed), every run of both seeds distils it, and the
+    student seeds still differ (they vary the students only)."""
+    from pdckd.report.cli import teacher_jobs, teacher_name
+
+    specs = rp.protocol("quick", [0, 1], student_epochs=1, teacher_epochs=1, teacher_seed=0)
+    tcfg = {s: next(sp.cfg for sp in specs if sp.seed == s) for s in (0, 1)}
+    assert {teacher_name(c) for c in tcfg.values()} == {"teacher/seed0"}
+    assert [j.name for j in teacher_jobs(tmp_path, tcfg, "fp", tmp_path / "d.npz", "cpu")] == ["teacher/seed0"]
+    assert len(teacher_jobs(tmp_path, {s: rp.protocol("quick", [s])[0].cfg for s in (0, 1)}, "fp",
+                            tmp_path / "d.npz", "cpu")) == 2  # without it: one per seed, as before
+    assert main([*ARGS, "--teacher-seed", "0", "--out", str(tmp_path)]) == 0
+    (tdir,) = (tmp_path / "teachers").iterdir()
+    assert json.loads((tdir / "info.json").read_text())["seed"] == 0
+    R = _strict_json(tmp_path / "report.json")
+    assert R["teacher_seed"] == 0 and all(r["status"] == "ok" for r in R["runs"].values())
+    ino = (tdir / "teacher.pt").stat().st_ino
+    for sp in specs:
+        d = rp.run_dir(tmp_path, sp)
+        assert (d / "teacher.pt").stat().st_ino == ino, sp.name  # the shared teacher, linked in
+        assert json.loads((d / "metrics.json").read_text())["teacher"]["reused"], sp.name
+    m = {sp.seed: json.loads((rp.run_dir(tmp_path, sp) / "metrics.json").read_text())["test"]["student"]["r2"]
+         for sp in specs if sp.group == "M0"}
+    assert m[0] != m[1]  # the seeds still vary the students
