@@ -13,7 +13,7 @@ import pytest
 
 from pdckd.data.camargo import load_camargo
 from pdckd.data.colmap import builtin_map, load_map, parse_map
-from pdckd.data.mapped import quasi_static_acc
+from pdckd.data.signals import quasi_static_acc
 from pdckd.data.source import import_directory
 from pdckd.data.synthetic import resample_cycles
 from pdckd.errors import DataError
