@@ -53,7 +53,8 @@ shown to be no more than ``--tolerance`` (default 0.01) worse: the lower 95 % bo
 paired by seed, is ≥ −tolerance (a point estimate decides only where there is one seed). Smaller is
 preferred because latency, memory and energy on the gateway grow with size; "shown", not merely
 "not shown worse", because with 3 seeds a mean within the tolerance can hide a deficit twice its
-size.
+size. Where several recipes pass at that size, the simplest (labels only first) is taken unless
+another's paired R² gain over it is resolved (:func:`_break_tie`): an unresolved higher mean is noise.
 """
 
 from __future__ import annotations
@@ -286,16 +287,48 @@ def choose_deployable(front: list[dict], tolerance: float = 0.01, latency_budget
                           f"(fastest: hidden {fastest['hidden']} at {fastest['p99_us']:.0f} µs)")
     best = max(ok, key=lambda r: r["r2_mean"])
     checks = {_row_id(r): _non_inferior(r, best, tolerance) for r in ok}
-    pick = min((r for r in ok if checks[_row_id(r)]["ok"]), key=lambda r: (r["params"], r["hidden"], -r["r2_mean"]))
+    smallest = min((r for r in ok if checks[_row_id(r)]["ok"]), key=lambda r: (r["params"], r["hidden"]))
+    pick, tie = _break_tie([r for r in ok if checks[_row_id(r)]["ok"] and r["params"] == smallest["params"]
+                            and r["hidden"] == smallest["hidden"]])
     budget = "no latency budget" if latency_budget_us is None else f"p99 ≤ {latency_budget_us:g} µs"
     return {"hidden": pick["hidden"], "recipe": pick.get("variant"), "best_recipe": best.get("variant"),
             "tolerance": tolerance, "latency_budget_us": latency_budget_us,
             "best_hidden": best["hidden"], "best_r2_mean": best["r2_mean"], "r2_mean": pick["r2_mean"],
             "excluded_by_latency": sorted(r["hidden"] for r in front if r not in ok),
-            "checks": {str(h): c for h, c in checks.items()},
+            "checks": {str(h): c for h, c in checks.items()}, "tie_break": tie,
             "rule": f"among sizes with {budget}, the smallest not worse than the best such size (hidden "
                     f"{best['hidden']}, {best['r2_mean']:.4f}) by more than {tolerance:g} mean test R²: the lower "
                     "95 % bound of its paired deficit when seeds are paired, else the point estimate"}
+
+
+def _simplicity(r: dict) -> tuple:
+    """Order of recipes by what they cost to train: labels only (no teacher, no pool) first."""
+    v = r.get("variant") or ""
+    return (v != "M0" and v != "M0-labels", "+" in v, v)
+
+
+def _break_tie(rows: list[dict]) -> tuple[dict, dict | None]:
+    """Several recipes pass the rule at the same size: the simplest (labels only first), unless another
+    recipe's paired R² gain over it is resolved (95 % interval above 0); then the best resolved one.
+    A higher mean that the seeds do not resolve does not decide: it would pick noise, and the
+    recipes also differ in what R² does not show (e.g. peak error)."""
+    from .stats import paired
+
+    if len(rows) == 1:
+        return rows[0], None
+    base = min(rows, key=_simplicity)
+    gains = {}
+    for r in rows:
+        if r is base:
+            continue
+        p = paired(r.get("r2_by_seed") or {}, base.get("r2_by_seed") or {})
+        lower = p["delta"] - p["ci95"] if p["n"] >= 2 and p["ci95"] is not None else None
+        gains[_row_id(r)] = {"delta": p["delta"], "lower95": lower, "resolved": lower is not None and lower > 0}
+    better = [r for r in rows if r is not base and gains[_row_id(r)]["resolved"]]
+    pick = max(better, key=lambda r: r["r2_mean"]) if better else base
+    return pick, {"base": _row_id(base), "gains_over_base": gains,
+                  "rule": "the simplest recipe (labels only first) unless another's paired R² gain over it is "
+                          "resolved (lower 95 % bound > 0)"}
 
 
 def _row_id(r: dict):
@@ -489,6 +522,11 @@ def render_fronts(doc: dict) -> str:
     rec = doc["recommendation"]
     tail = (f"deployable: hidden {rec['hidden']}, recipe {rec.get('recipe')} ({rec['rule']})" if rec.get("hidden") is not None
             else f"deployable: none ({rec.get('error')})")
+    if rec.get("tie_break"):
+        t = rec["tie_break"]
+        tail += ("\ntie at that size: " + t["rule"] + "; " + ", ".join(
+            f"{k} {g['delta']:+.4f} over {t['base']}" + (f" (lower 95 % {g['lower95']:+.4f})" if g["lower95"] is not None else "")
+            for k, g in t["gains_over_base"].items()))
     from .tables import KD_SIZE_TITLE, TEACHER_GAIN_TITLE
 
     note = "" if basis == "test" else ("\n\nAccuracy: the external population (subjects never trained or selected "

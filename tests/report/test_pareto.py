@@ -182,6 +182,24 @@ def test_deployable_rule_with_seeds_needs_the_paired_lower_bound_inside_the_tole
     assert rec["checks"]["64"]["lower95"] == pytest.approx(-0.005 - 4.302653 * 0.001 / np.sqrt(3), rel=1e-5)
 
 
+def test_tie_at_one_size_goes_to_labels_only_unless_a_gain_is_resolved():
+    """The v5 study's case: M0 and M3+U16 both pass at hidden 64; +0.0011 over M0 with a seed spread
+    that does not resolve it keeps labels only; a gain of 0.004 ± 0.0004 (resolved) picks the KD recipe."""
+    def row(v, h, by_seed, params):
+        return {"variant": v, "hidden": h, "r2_by_seed": dict(enumerate(by_seed)), "r2_mean": float(np.mean(by_seed)),
+                "p99_us": 100.0 + h, "params": params}
+
+    big = row("M0", 128, [0.9362, 0.9342, 0.9354], 92_931)
+    m0 = row("M0", 64, [0.9293, 0.9290, 0.9303], 34_691)
+    for kd, want in (([0.9331, 0.9301, 0.9288], "M0"), ([0.9333, 0.9329, 0.9345], "M3+U16")):
+        front = [big, m0, row("M3+U16", 64, kd, 34_691)]
+        rec = pareto.choose_deployable(front, 0.01, 1000)
+        assert (rec["hidden"], rec["recipe"]) == (64, want), rec["tie_break"]
+        g = rec["tie_break"]["gains_over_base"]["M3+U16/h64"]
+        assert rec["tie_break"]["base"] == "M0/h64" and g["resolved"] is (want == "M3+U16")
+    assert pareto.choose_deployable([big, m0], 0.01, 1000)["tie_break"] is None  # one recipe per size: no tie
+
+
 def test_recipes_parse_and_bad_ones_are_refused():
     assert pareto.parse_recipe("M3+U16+swing") == {"variant": "M3", "unlabelled": "synthetic:16", "physics_gate": "swing"}
     assert pareto.parse_recipe("M0") == {"variant": "M0", "unlabelled": None, "physics_gate": "none"}
