@@ -99,7 +99,7 @@ def render_table(manifest: dict, out: Path) -> str:
         lines.append(f"{k:8s} {v['bytes']:9d} {rmse:>26s} {r2:>22s} {v['latency']['p50_ms']:8.3f} {v['latency']['p99_ms']:8.3f}")
     if par.get("int8"):
         i8 = par["int8"]
-        lines.append(f"int8 vs fp32: RMSE +{'/'.join(f'{100 * x:.2f}' for x in i8['rmse_increase_rel'])} % "
+        lines.append(f"int8 vs fp32: RMSE {'/'.join(f'{100 * x:+.2f}' for x in i8['rmse_increase_rel'])} % "
                      f"(budget {100 * par['budget']['int8_rmse_rel']:g} %), R2 drop {'/'.join(f'{x:.4f}' for x in i8['r2_drop'])} "
                      f"(budget {par['budget']['int8_r2_drop']:g}), weight matrices {i8['weight_compression']:.2f}x smaller "
                      f"(need {par['budget']['int8_min_compression']:g}x; file {i8['compression']:.2f}x)")

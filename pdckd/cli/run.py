@@ -24,16 +24,18 @@ from pdckd.runtime.manifest import MANIFEST_NAME
 from pdckd.schema import JOINTS
 
 # The main job's student (issue 20 item 5): the recipe and size the distillation study's deployable rule picks
-# over hidden 32/64/128 on the external population (docs/results/2026-12-20_distillation_v5.md §5; 3 student
+# over hidden 32/64/128 on the external population (docs/results/2026-12-20_distillation_v5.md §5-6; 3 student
 # seeds distilled from the shipped teacher, R² mean of joints, paired vs labels-only hidden 128 = 0.9353):
-# PDC-KD + IMU-only pool of 16 subjects at hidden 64, 0.9306 ± 0.0054, lower 95 % bound −0.0090 inside the
-# rule's −0.01, 2.5x faster (ort p50 277 vs 689 µs); labels only at hidden 64 passes too (0.9295, −0.0084) and
-# the pool's +0.0011 over it is not resolved, so the tie-break (same parameters, higher R²) decides.
-MAIN_RECIPE = "M3+U16"
+# labels only at hidden 64, 0.9295 ± 0.0017, lower 95 % bound −0.0084 inside the rule's −0.01, 2.5x faster
+# (ort p50 277 vs 689 µs). PDC-KD + an IMU-only pool of 16 subjects at hidden 64 passes too (0.9306), but its
+# +0.0011 is not resolved and its Peak Error is resolved worse at the hip (+7.1 ± 4.1 %) and ankle
+# (+2.8 ± 1.4 %), so the tie goes to labels only (pdckd.report.pareto._break_tie).
+MAIN_RECIPE = "M0"
 MAIN_HIDDEN = 64
-MAIN_WHY = ("the deployable rule's pick over hidden 32/64/128: non-inferior to labels-only hidden 128 on the "
-            "external population (−0.0046 R², lower 95 % bound −0.0090, rule −0.01) at 2.5x less latency; "
-            "+0.0011 R² over labels-only hidden 64, not resolved (docs/results/2026-12-20_distillation_v5.md)")
+MAIN_WHY = ("labels only at hidden 64, the deployable rule's pick over hidden 32/64/128: non-inferior to "
+            "labels-only hidden 128 on the external population (−0.0057 R², lower 95 % bound −0.0084, rule −0.01) "
+            "at 2.5x less latency; PDC-KD + IMU-only pool ties it (+0.0011 R², not resolved) with a higher Peak Error "
+            "(hip +7 %, ankle +3 %, resolved) (docs/results/2026-12-20_distillation_v5.md)")
 
 
 def _stage(name: str, fn, argv: list[str]) -> float:
