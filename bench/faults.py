@@ -14,7 +14,7 @@ A cycle ``predict`` refuses (values beyond the sensors' full scale, e.g. deg/s r
 counts as detected by both: the runtime does not answer it. Per fault: the detection rate, and the
 torque error (RMSE per joint vs the cycle's labels, N*m/kg) of the cycles that slip through
 undetected (non-gait faults: no label applies, so n/a). The clean test row is the held-out false
-alarm rate. Cost: batch-1 time per cycle of the detector vs the model, interleaved (pdckd.timing).
+alarm rate. Cost: time per cycle of the detector vs the model, interleaved (pdckd.timing; see cost()).
 Writes ``faults.json`` and ``faults.md`` into ``--out`` and prints the table.
 """
 
@@ -86,23 +86,63 @@ def evaluate(est, val_x: np.ndarray, test_x: np.ndarray, test_y: np.ndarray, *, 
     return {"ood_threshold_before": ood_thr, "far": far, "rows": rows}
 
 
+def _plain_session(est):
+    """A session of the estimator's graph without the fused fault nodes (the model alone), under the
+    estimator's settings; None when its graph has none (then the estimator's own session is the model)."""
+    if est._fused_names is None:
+        return None
+    import onnx
+
+    from pdckd.export.fault_graph import strip_fault_outputs
+    from pdckd.runtime.session import open_session
+
+    plain = strip_fault_outputs(onnx.load_from_string(est.model_file.data))
+    return open_session(plain.SerializeToString(), est.settings, name=f"{est.path} without the fault nodes")
+
+
 def cost(est, x: np.ndarray, runs: int = 300, batch: int = 32) -> dict:
-    """Per-cycle time of the model and of the detector (input checks + torque envelope), interleaved:
-    at batch 1 (a stream's cycle as it completes) and at ``batch`` cycles per call (a gateway's
-    push of many wearers), where numpy's per-call overhead is shared."""
-    out = {}
+    """Per-cycle time of the model and of the detector, interleaved: at batch 1 (a stream's cycle as
+    it completes) and at ``batch`` cycles per call (a gateway's push of many wearers).
+
+    ``model``: the model graph alone (the fused fault nodes stripped: what predict cost before them),
+    with the runtime's output checks. ``model_and_detector``: what the runtime does per cycle with the
+    detector: ``predict_fused`` (one session call: torque and the fault quantities) and
+    ``cycle_status`` from them. The detector's cost is the difference of the two p50s (and of the two
+    minima, less sensitive to a shared machine's load). ``numpy_detector``: ``cycle_status`` with the
+    quantities computed in numpy instead (exports without the fused graph; the cost before issue 26's
+    fusion), timed on its own."""
+    plain = _plain_session(est)
+    name, out = est.manifest.input_name, est.manifest.output_name
+    res = {}
     for b in (1, batch):
         xb = np.ascontiguousarray(x[:b].astype(np.float32))  # (b, T, C)
         yb = est.predict_checked(xb)
-        t = run_interleaved({"model": lambda: est.predict_checked(xb), "detector": lambda: est.cycle_status(xb, yb)},
+        if plain is not None:
+            np.testing.assert_array_equal(plain.run([out], {name: xb})[0], yb)  # the model alone gives the same torque
+            model = lambda: est._checked_output(plain.run([out], {name: xb})[0], xb)  # noqa: E731
+        else:
+            model = lambda: est.predict_checked(xb)  # noqa: E731
+
+        def both():
+            y, fq = est.predict_fused(xb)
+            return est.cycle_status(xb, y, fq)
+
+        t = run_interleaved({"model": model, "model_and_detector": both,
+                             "numpy_detector": lambda: est.cycle_status(xb, yb)},
                             max(20, runs // b), rounds=20, warmup=10)
         s = {k: summarize(v).to_dict() for k, v in t.items()}
-        out[f"batch_{b}"] = {"model": s["model"], "detector": s["detector"], "cycles_per_call": b,
+        det_p50 = s["model_and_detector"]["p50_us"] - s["model"]["p50_us"]
+        det_min = s["model_and_detector"]["min_us"] - s["model"]["min_us"]
+        res[f"batch_{b}"] = {**s, "cycles_per_call": b, "fused": plain is not None,
                              "model_us_per_cycle": s["model"]["p50_us"] / b,
-                             "detector_us_per_cycle": s["detector"]["p50_us"] / b,
-                             "ratio_p50": s["detector"]["p50_us"] / s["model"]["p50_us"]}
-    out["target_ratio"] = 0.20
-    return out
+                             "detector_us_per_cycle": det_p50 / b, "detector_min_us_per_cycle": det_min / b,
+                             "numpy_detector_us_per_cycle": s["numpy_detector"]["p50_us"] / b,
+                             "ratio_p50": det_p50 / s["model"]["p50_us"],
+                             "ratio_min": det_min / s["model"]["min_us"]}
+    res["target_ratio"] = 0.20
+    res["definition"] = ("detector = p50(predict_fused + cycle_status) - p50(model graph alone); ratio = detector / "
+                         "model; ratio_min the same with minima")
+    return res
 
 
 def markdown(res: dict) -> str:
@@ -124,7 +164,10 @@ def markdown(res: dict) -> str:
             if k.startswith("batch_"):
                 out.append(f"Cost per cycle at {v['cycles_per_call']} cycle(s) per call (p50): model "
                            f"{v['model_us_per_cycle']:.1f} µs, detector {v['detector_us_per_cycle']:.1f} µs = "
-                           f"{100 * v['ratio_p50']:.1f} % of the model's (target ≤ 20 %).")
+                           f"{100 * v['ratio_p50']:.1f} % of the model's (target ≤ 20 %; minima: "
+                           f"{v['detector_min_us_per_cycle']:.1f} µs = {100 * v['ratio_min']:.1f} %; "
+                           f"{'fused into the model graph' if v['fused'] else 'numpy'}; the numpy path "
+                           f"{v['numpy_detector_us_per_cycle']:.1f} µs).")
     return "\n".join(out) + "\n"
 
 

@@ -108,12 +108,14 @@ class ParityReport:
     fp32: dict[str, dict] = field(default_factory=dict)  # path -> {"max_abs": [J], "passed": bool, "cycles": n}
     accuracy: dict[str, dict] = field(default_factory=dict)  # variant -> {"rmse": [J], "r2": [J]}
     int8: dict | None = None
+    fused: dict[str, dict] = field(default_factory=dict)  # variant -> fault_graph.check_fused's record
     mismatches: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return {"joints": list(JOINTS), "n_val_cycles": self.n_cycles, "n_reference_cycles": self.n_reference_cycles,
                 "budget": asdict(self.budget), "fp32_vs_pytorch_unfolded": self.fp32, "accuracy_vs_labels": self.accuracy,
-                "int8": self.int8, "int8_eval_batch": 1, "passed": not self.mismatches, "mismatches": list(self.mismatches)}
+                "int8": self.int8, "int8_eval_batch": 1, **({"fault_quantities_fused": self.fused} if self.fused else {}),
+                "passed": not self.mismatches, "mismatches": list(self.mismatches)}
 
 
 def _fmt(v: list[float]) -> str:
@@ -132,9 +134,14 @@ def check_fp32(report: ParityReport, name: str, pred: np.ndarray, ref: np.ndarra
 def matrix_bytes(model: onnx.ModelProto) -> int:
     """Bytes of the weight matrices: initializers with two or more axes longer than 1, in the graph
     and every subgraph (a Scan body holds the recurrent matrix). Biases (the GRU op's (1, 6H) too),
-    scales and zero points have at most one."""
+    scales and zero points have at most one. The fault detector's fused constants (``fault/*``,
+    pdckd.export.fault_graph: 0/1 selection matrices, the same fp32 bytes in both variants) are not
+    the model's weights and are left out: the check is whether the model's matrices were quantised."""
+    from .fault_graph import PREFIX
+
     def walk(g: onnx.GraphProto) -> int:
-        n = sum(onnx.numpy_helper.to_array(t).nbytes for t in g.initializer if sum(d > 1 for d in t.dims) >= 2)
+        n = sum(onnx.numpy_helper.to_array(t).nbytes for t in g.initializer
+                if sum(d > 1 for d in t.dims) >= 2 and not t.name.startswith(PREFIX))
         return n + sum(walk(a.g) for node in g.node for a in node.attribute if a.type == onnx.AttributeProto.GRAPH)
     return walk(model.graph)
 

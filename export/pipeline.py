@@ -1,7 +1,8 @@
 """The export stage end to end: checkpoint -> folded, checked, quantised, verified ONNX + manifest.
 
     load (weights_only) -> fold adapter+head -> export fp32 (GRU op) + step model + multi-step model
-    -> MatMul-form GRU -> int8 -> metadata_props stamped into every .onnx -> ONNX checker
+    -> MatMul-form GRU -> int8 -> the fault detector's quantities fused into the fp32 and int8 graphs
+    (pdckd.export.fault_graph) -> metadata_props stamped into every .onnx -> ONNX checker
     -> parity on validation cycles -> latency -> fault detector (fitted on training cycles, thresholds
     on validation: pdckd.export.detector) -> manifest (last) -> rename into place
 
@@ -35,7 +36,7 @@ from pdckd.schema import (
 
 from pdckd.sensors import segments_of
 
-from . import detector, gru_ops, latency, onnx_export, parity, quantize, steps
+from . import detector, fault_graph, gru_ops, latency, onnx_export, parity, quantize, steps
 from .cycles import resolve_cycles
 from .errors import ExportError, ParityError
 from .fold import FoldedStudent, folded_weights
@@ -169,13 +170,39 @@ class _Built:
     ir: dict[str, int]  # variant -> ONNX IR version
     matmul: Path | None  # scratch fp32 MatMul-form graph (verified, then deleted)
     int8: onnx.ModelProto | None
+    plain: dict[str, bytes] = field(default_factory=dict)  # variant -> the graph before fusing (for the parity check)
 
 
-def _build(d: Path, folded: FoldedStudent, data: GaitCycles, cfg: ExportConfig, seq_sig: dict, step_sig: dict) -> _Built:
-    """Write student.onnx, student_step.onnx and (unless --quantize none) student_int8.onnx; check each."""
+def _fused_signature(seq_sig: dict) -> dict:
+    T, J = seq_sig["outputs"][0]["shape"][1:]
+    from pdckd.runtime.faults import N_FEATS, PHYS_COLUMNS
+
+    return {"inputs": seq_sig["inputs"],
+            "outputs": [*seq_sig["outputs"], {"name": fault_graph.OUTPUT,
+                                              "shape": ["batch", N_FEATS + len(PHYS_COLUMNS) + T * J], "dtype": "float32"}]}
+
+
+def _fuse(path: Path, built: _Built, variant: str, sig: dict) -> onnx.ModelProto:
+    """Append the fault detector's quantities to the cycle graph at ``path`` (rewritten in place);
+    the graph before is kept in ``built.plain`` for the bitwise torque check."""
+    plain = onnx.load(str(path))
+    built.plain[variant] = plain.SerializeToString()
+    onnx_export.save_inline(fault_graph.append_fault_outputs(plain), path)
+    return onnx_export.check_onnx(path, expect=sig)
+
+
+def _build(d: Path, folded: FoldedStudent, data: GaitCycles, cfg: ExportConfig, seq_sig: dict, step_sig: dict,
+           fuse: bool = False) -> _Built:
+    """Write student.onnx, student_step.onnx and (unless --quantize none) student_int8.onnx; check each.
+    ``fuse``: append the fault detector's quantities to the two cycle graphs (four-IMU exports)."""
     log.info("exporting fp32 sequence and step models (opset %d)", cfg.opset)
     onnx_export.save_inline(onnx_export.export_sequence(folded, opset=cfg.opset, seq_len=SEQ_LEN), d / FP32_FILE)
     ir = {"fp32": onnx_export.check_onnx(d / FP32_FILE, expect=seq_sig).ir_version}
+    fused_sig = _fused_signature(seq_sig) if fuse else None
+    plain: dict[str, bytes] = {}
+    if fuse:
+        tmp = _Built(ir, None, None, plain)
+        _fuse(d / FP32_FILE, tmp, "fp32", fused_sig)
     onnx_export.save_inline(onnx_export.export_step(folded, opset=cfg.opset), d / STEP_FILE)
     ir["step"] = onnx_export.check_onnx(d / STEP_FILE, expect=step_sig).ir_version
     w = folded_weights(folded)
@@ -184,13 +211,13 @@ def _build(d: Path, folded: FoldedStudent, data: GaitCycles, cfg: ExportConfig, 
     ir["steps"] = onnx_export.check_onnx(d / STEPS_FILE, expect=steps.signature(len(w.layers), w.hidden, w.n_channels,
                                                                                   w.n_joints)).ir_version
     if cfg.form is None:
-        return _Built(ir, None, None)
+        return _Built(ir, None, None, plain)
     log.info("building the MatMul-form GRU (%s)", cfg.form)
     mm_model = gru_ops.build_matmul_gru(folded_weights(folded), form=cfg.form, seq_len=SEQ_LEN, opset=cfg.opset)
     mm_path = onnx_export.save_inline(mm_model, d / f".matmul_{cfg.form}_fp32.onnx")
     onnx_export.check_onnx(mm_path, expect=seq_sig)
     if cfg.quantize == "none":
-        return _Built(ir, mm_path, None)
+        return _Built(ir, mm_path, None, plain)
     log.info("quantising to int8 (%s)", cfg.quantize)
     if cfg.quantize == "dynamic":
         quantize.quantize_dynamic_int8(mm_model, d / INT8_FILE, per_channel=cfg.per_channel, head_int8=cfg.head_int8)
@@ -201,10 +228,12 @@ def _build(d: Path, folded: FoldedStudent, data: GaitCycles, cfg: ExportConfig, 
         quantize.quantize_static_int8(mm_model, d / INT8_FILE, np.asarray(train.x[:cfg.calib_cycles], np.float32),
                                       per_channel=cfg.per_channel, head_int8=cfg.head_int8)
     int8 = onnx_export.check_onnx(d / INT8_FILE, expect=seq_sig)
+    if fuse:
+        int8 = _fuse(d / INT8_FILE, _Built(ir, None, None, plain), "int8", fused_sig)
     ir["int8"] = int8.ir_version
     if not quantize.int8_weight_names(int8):
         raise ExportError(f"{INT8_FILE}: the quantiser left no int8 weights in the graph")
-    return _Built(ir, mm_path, int8)
+    return _Built(ir, mm_path, int8, plain)
 
 
 def _stamp(d: Path, built: _Built, meta: dict[str, str]) -> None:
@@ -256,6 +285,11 @@ def _verify(d: Path, student, folded: FoldedStudent, built: _Built, x: np.ndarra
         f32, f8 = d / FP32_FILE, d / INT8_FILE
         parity.check_int8(rep, y32, y8, y, f32.stat().st_size, f8.stat().st_size,
                           parity.matrix_bytes(onnx.load(str(f32))), parity.matrix_bytes(onnx.load(str(f8))))
+    for variant, plain in built.plain.items():  # the fused cycle graphs: torque bitwise, quantities vs numpy
+        f = d / (FP32_FILE if variant == "fp32" else INT8_FILE)
+        rep.fused[variant] = fault_graph.check_fused(parity.session(f), parity.session(plain), x)
+        if not rep.fused[variant]["passed"]:
+            rep.mismatches.append(f"{f.name}: fused fault quantities: {rep.fused[variant]['failures']}")
     if rep.mismatches:
         raise ParityError(rep.mismatches)
     return rep
@@ -318,7 +352,7 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles | str |
         L, H = folded.layers, folded.hidden
         seq_sig, step_sig = _signatures(L, H, len(channels))
         d = stage.path
-        built = _build(d, folded, data, cfg, seq_sig, step_sig)
+        built = _build(d, folded, data, cfg, seq_sig, step_sig, fuse=full)
         full_scale = cfg.full_scale.to_dict()
         _stamp(d, built, model_metadata(seq_sig, ckpt_sha, full_scale, FORMAT_VERSION, channels))
         rep = _verify(d, student, folded, built, x_val, y_val, cfg)
@@ -330,9 +364,10 @@ def run_export(checkpoint: str | Path, out: str | Path, data: GaitCycles | str |
                                                   parity.run_sequence(parity.session(d / FP32_FILE), x_val))
             det_entry = detector.manifest_entry(detector.write_detector(d, det, det_info))
 
-        models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op", ir_version=built.ir["fp32"])}
+        fo = {"fault_output": fault_graph.output_entry(seq_sig)} if full else {}  # the fused quantities (runtime reads)
+        models = {"fp32": file_entry(d / FP32_FILE, form="onnx GRU op", ir_version=built.ir["fp32"], **fo)}
         if built.int8 is not None:
-            models["int8"] = file_entry(d / INT8_FILE, form=f"matmul_{cfg.form}", ir_version=built.ir["int8"], quantization={
+            models["int8"] = file_entry(d / INT8_FILE, form=f"matmul_{cfg.form}", ir_version=built.ir["int8"], **fo, quantization={
                 "mode": cfg.quantize, "weights": "int8", "per_channel": cfg.per_channel, "head_int8": cfg.head_int8,
                 "activations": "uint8 per call (dynamic)" if cfg.quantize == "dynamic" else "uint8 static (MinMax calibration)",
                 "int8_initializers": sorted(quantize.int8_weight_names(built.int8))})

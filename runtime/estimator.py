@@ -21,7 +21,18 @@ import numpy as np
 
 from . import validation
 from .errors import ModelLoadError, ModelOutputError
-from .faults import UNCHECKED, CycleStatus, FaultDetector, apply_policy, check_policy, load_detector
+from .faults import (
+    FEATURES_VERSION,
+    FUSED_OUTPUT,
+    N_FEATS,
+    PHYS_COLUMNS,
+    UNCHECKED,
+    CycleStatus,
+    FaultDetector,
+    apply_policy,
+    check_policy,
+    load_detector,
+)
 from .manifest import Manifest, ModelFile, resolve
 from .plausibility import FullScale, check_full_scale
 from .session import DEFAULT, SessionSettings, make_session
@@ -78,7 +89,24 @@ class TorqueEstimator:
         self._out_names = [man.output_name]
         self.policy = check_policy(policy)
         self.detector: FaultDetector | None = load_detector(man)  # None: an export without one (statuses unchecked)
+        self._fused_names = None if self._fused_output(mf) is None else [man.output_name, FUSED_OUTPUT]
         log.info("loaded %s (%s, sha256 %s…) with %s", mf.path, mf.variant, mf.sha256[:12], self.settings)
+
+    def _fused_output(self, mf: ModelFile) -> str | None:
+        """FUSED_OUTPUT when the model graph computes the detector's quantities (pdckd.export.fault_graph)
+        in the features version this runtime's detector reads; else None (numpy computes them)."""
+        info = mf.entry.get("fault_output")
+        if self.detector is None or not isinstance(info, dict):
+            return None
+        width = N_FEATS + len(PHYS_COLUMNS) + self.seq_len * len(self.joints)
+        got = {o.name: o.shape for o in self._session.get_outputs()}
+        if info.get("name") != FUSED_OUTPUT or info.get("features_version") != FEATURES_VERSION \
+                or FUSED_OUTPUT not in got or got[FUSED_OUTPUT][-1] != width:
+            log.warning("%s: fused fault quantities %r (graph output shape %s) do not match this runtime's features "
+                        "version %d (width %d): computing them in numpy", mf.path, info, got.get(FUSED_OUTPUT),
+                        FEATURES_VERSION, width)
+            return None
+        return FUSED_OUTPUT
 
     # ---- what the model expects and returns -------------------------------------------------------
     @property
@@ -136,12 +164,14 @@ class TorqueEstimator:
         """
         xb, single = self._checked(x)  # (B, T, C) float32
         mass = None if body_mass is None else validation.body_mass(body_mass, xb.shape[0])
-        y = self.predict_checked(xb)
         pol = self.policy if policy is None else check_policy(policy)
         status = None
         if return_status or pol == "withhold":
-            status = self.cycle_status(xb, y)
+            y, fq = self.predict_fused(xb)
+            status = self.cycle_status(xb, y, fq)
             y, status = apply_policy(y, status, pol)
+        else:
+            y = self.predict_checked(xb)
         if mass is not None:
             y = (y * mass[:, None, None]).astype(np.float32)
         y = y[0] if single else y
@@ -153,13 +183,15 @@ class TorqueEstimator:
             out.append(status[0] if single else status)
         return out[0] if len(out) == 1 else tuple(out)
 
-    def cycle_status(self, xb: np.ndarray, torque: np.ndarray | None = None) -> list[CycleStatus]:
+    def cycle_status(self, xb: np.ndarray, torque: np.ndarray | None = None,
+                     fused: np.ndarray | None = None) -> list[CycleStatus]:
         """Status of each validated cycle xb (B, T, C) float32 (model frames, i.e. calibrated) given
         the model's torque for it (B, T, J) N*m/kg (None: input checks only); all ``unchecked`` when
-        the export has no detector."""
+        the export has no detector. ``fused``: what ``predict_fused`` returned with that torque (the
+        graph computed the detector's quantities in the same call); None: computed here in numpy."""
         if self.detector is None:
             return [UNCHECKED] * xb.shape[0]
-        return self.detector.check(xb, torque, self.joints)
+        return self.detector.check(xb, torque, self.joints, fused=fused)
 
     def ood_score(self, x):
         """Out-of-distribution score of one cycle (float) or a batch ((B,) float32): the largest
@@ -180,7 +212,20 @@ class TorqueEstimator:
         """``predict`` for input already validated (float32 C-contiguous (B, T, C), finite, within
         full scale): the streaming runtimes, whose samples passed their own checks. The output is
         still checked; returns (B, T, J) float32 N*m/kg."""
-        y = self._session.run(self._out_names, {self.manifest.input_name: xb})[0]  # (B, T, J)
+        return self._checked_output(self._session.run(self._out_names, {self.manifest.input_name: xb})[0], xb)
+
+    def predict_fused(self, xb: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """``predict_checked`` plus, in the same session call, the fault detector's quantities when
+        the graph computes them (an export with the detector fused, pdckd.export.fault_graph):
+        returns (torque (B, T, J) float32, fused (B, F) float32 or None) for ``cycle_status``. One
+        call, not two: a second onnxruntime call costs tens of µs of fixed overhead, the quantities
+        in numpy ~100 µs, the fused nodes ~35 µs (docs/results/2026-12-21_faults_h64.md)."""
+        if self._fused_names is None:
+            return self.predict_checked(xb), None
+        y, fq = self._session.run(self._fused_names, {self.manifest.input_name: xb})
+        return self._checked_output(y, xb), fq
+
+    def _checked_output(self, y: np.ndarray, xb: np.ndarray) -> np.ndarray:
         if y.shape != (xb.shape[0], self.seq_len, len(self.joints)):
             raise ModelOutputError(f"{self.path}: model returned shape {y.shape}; expected "
                                    f"{(xb.shape[0], self.seq_len, len(self.joints))}")

@@ -74,7 +74,7 @@ from .manifest import MANIFEST_NAME
 log = logging.getLogger(__name__)
 
 GRAVITY = 9.80665
-FORMAT, VERSION = "pdckd-fault-detector", 1
+FORMAT, VERSION = "pdckd-fault-detector", 2  # 2: features version 2 (FEATURES_VERSION)
 DETECTOR_FILE = "fault_detector.json"
 SEGMENTS = ("pelvis", "thigh", "shank", "foot")
 #: pdckd's channel order (pdckd.schema.CHANNELS, repeated: the runtime imports only the base layer)
@@ -93,6 +93,13 @@ ENVELOPE_MARGIN = {"fraction_of_range": 0.10, "absolute_n_m_kg": 0.1, "phase_win
 PHYSICS_CHECKS = ("units", "gravity", "no_gait", "chain", "periodic")  #: reasons, in physics_reasons' order
 STATUS_LABELS = ("ok", "suspect", "unchecked")
 POLICIES = ("flag", "withhold")
+#: graph outputs carrying quantities(x).feats / .phys when the export fused them into the model's graph
+#: (pdckd.export.fault_graph); FEATURES_VERSION names the feature definition both sides implement
+#: the graph output carrying, per cycle, [quantities(x).feats (79), .phys (40), the torque output
+#: flattened (T * J)] when the export fused the detector's arithmetic into the model's graph
+#: (pdckd.export.fault_graph): one session call gives the torque and everything the checks compare
+FUSED_OUTPUT = "fault_quantities"
+FEATURES_VERSION = 2  #: the feature definition of quantities(); the detector file and the fused graph name theirs
 
 
 class SegmentSwapError(CalibrationError):
@@ -175,73 +182,138 @@ class Quantities:
         return self.phys[:, PHYS_COLUMNS.index(name)]
 
 
-# quantities() works on one signal matrix Z (B, T, 34): the 24 channels, 7 integrated sagittal angles
-# (pelvis, thigh, shank, foot, hip, knee, ankle), 3 accelerometer tilts (thigh, shank, foot); both
-# extra groups come from one product x @ _W (24, 13): the 7 rates, then a_x and a_y of the leg sensors
-_W = np.zeros((24, 13), np.float32)
+# quantities() (and the same arithmetic fused into the model's graph: pdckd.export.fault_graph) work
+# on one signal matrix Z (B, T, 31): the 24 channels and 7 integrated sagittal angles (pelvis, thigh,
+# shank, foot, hip, knee, ankle: hip = thigh - pelvis, knee = thigh - shank, ankle = foot - shank).
+# Four reductions of Z make one vector per cycle, ``big`` (B, BIG): the mean, max and min of every
+# column, the Gram matrix E[z_i z_j] (every second moment) and Z itself (the angles along the cycle). The score's
+# features are a gather from it (no further arithmetic); the physics columns a gather plus a few
+# elementwise steps. Features version 2 (issue 26): raw second moments E[z^2], E[z_i z_j] replace the
+# version-1 sd and correlations, and each leg segment's a_x replaces its per-sample accelerometer
+# tilt (atan2 per sample) in the gyro/acc consistency pairs: the Mahalanobis score whitens the
+# features, so moments carry the same information as sd/correlation beside the means it also holds.
+_W = np.zeros((24, 7), np.float32)  # x @ _W: the 7 sagittal rates
 for _s in range(4):
     _W[_s * 6 + 5, _s] = 1  # {segment}_gyro_z -> its sagittal rate
 _W[[11, 5], 4] = [1, -1]  # hip = thigh - pelvis (flexion +)
 _W[[11, 17], 5] = [1, -1]  # knee = thigh - shank (flexion +)
 _W[[23, 17], 6] = [1, -1]  # ankle = foot - shank (dorsiflexion +)
-_W[[6, 12, 18], [7, 8, 9]] = 1  # a_x of thigh, shank, foot
-_W[[7, 13, 19], [10, 11, 12]] = 1  # a_y
-_K, _TH, _TILT = 34, 24, 31  # columns of Z; first angle column; first tilt column
+_K, _TH = 31, 24  # columns of Z; first angle column
+#: [x, cumsum(x) * dt] (B, T, 48) @ _WZ = Z (B, T, 31): the channels as they are, then the angles
+_WZ = np.zeros((48, _K), np.float32)
+_WZ[np.arange(24), np.arange(24)] = 1
+_WZ[24:, _TH:] = _W
+#: offsets of the parts of ``big``: mean (31), max (31), min (31), covariance (31 * 31, row-major), Z^T (31 * T, row-major)
+_MU, _MX, _MN, _G, _A = 0, _K, 2 * _K, 3 * _K, 3 * _K + _K * _K
+BIG = _A + SEQ_LEN * _K
 _GZ = np.array([5, 11, 17, 23])  # {segment}_gyro_z
 _ACC = np.array([s * 6 + a for s in range(4) for a in range(3)])  # (12,) {segment}_acc_{x,y,z}
 _GYRO = _ACC + 3
-_PAIRS_I = np.array([_TILT, _TILT + 1, _TILT + 2, 11, 17, 11])  # gyro/acc consistency (3), chain (3)
-_PAIRS_J = np.array([_TH + 1, _TH + 2, _TH + 3, 17, 23, 23])
-# V = [mean, sd, max, min] of Z's columns (B, 4 * 34): the score's summary features picked from it
-_LIN = np.concatenate([_ACC, _GZ, _K + _GZ, 2 * _K + _GZ, 3 * _K + _GZ, _K + _ACC])
-# the integrated angles picked from th (B, T * 7): hip/knee/ankle at ANGLE_POINTS, segments at the end
-# physics columns taken from V: every gyro channel's max and min, the shank's sagittal sd, knee/ankle min and max
-_PHYS_V = np.concatenate([2 * _K + _GYRO, 3 * _K + _GYRO, [_K + 17],
-                          [3 * _K + _TH + 5, 3 * _K + _TH + 6, 2 * _K + _TH + 5, 2 * _K + _TH + 6]])
-_KA_MEAN = np.array([_TH + 5, _TH + 6, _TH + 5, _TH + 6])  # mean knee, ankle (integrated), for min then max
-# segment tilts (pelvis, thigh, shank, foot) -> knee (thigh - shank), ankle (foot - shank), for min then max
-_TILT_DIFF = np.array([[0, 0, 0, 0], [1, 0, 1, 0], [-1, -1, -1, -1], [0, 1, 0, 1]], np.float32)
-_CUM = np.tril(np.ones((SEQ_LEN, SEQ_LEN), np.float32))  # (T, T): _CUM @ v = cumsum(v) along time
-_THF = np.concatenate([(ANGLE_POINTS[:, None] * 7 + np.arange(4, 7)).ravel(), (SEQ_LEN - 1) * 7 + np.arange(1, 4)])
+
+
+def _g(i, j):
+    return _G + np.asarray(i) * _K + np.asarray(j)
+
+
+def _ang(k, t):  # angle k (0..6: pelvis, thigh, shank, foot, hip, knee, ankle) at sample t
+    return _A + (_TH + np.asarray(k)) * SEQ_LEN + np.asarray(t)
+
+
+_PAIRS = (np.array([6, 12, 18, 11, 17, 11]), np.array([_TH + 1, _TH + 2, _TH + 3, 17, 23, 23]))  # a_x . angle (3), gyro chain (3)
+_SD = np.concatenate([_ACC, _GZ])  # the 16 columns whose sd is a feature
+#: the score's 79 features: FEAT_INDEX (57, a gather from big) = acc and sagittal-rate means (16),
+#: sagittal-rate max and min (8), hip/knee/ankle at ANGLE_POINTS (30), the 3 leg segments' net
+#: rotation over the cycle; then the sd of acc and sagittal rates (16) and the 6 correlations
+FEAT_INDEX = np.concatenate([_MU + _ACC, _MU + _GZ, _MX + _GZ, _MN + _GZ,
+                             _ang(np.tile([4, 5, 6], len(ANGLE_POINTS)), np.repeat(ANGLE_POINTS, 3)),
+                             _ang([1, 2, 3], SEQ_LEN - 1)])
+N_FEATS = FEAT_INDEX.size + _SD.size + _PAIRS[0].size  # 79
+# physics_from_big in three stages, each a product with a fixed matrix (the fused graph runs the same):
+# u = big[:, PHYS_INDEX]; s = sqrt(max([u*u, u] @ _S1, 1e-12)); t = num / max([s, u] @ _S2, floor);
+# phys = [u, s, t, atan(t)] @ _S3. Where a column is one term the product is exact (the other terms are
+# exact zeros); the knee/ankle sums and the squares' sums round as any float32 sum does.
+_U = {"acc": np.arange(0, 12), "var": 12, "ax": np.arange(13, 16), "ay": np.arange(16, 19),
+      "gyro": np.arange(19, 43), "ka": np.arange(43, 47), "ka_mean": np.arange(47, 51), "net": np.arange(51, 54)}
+PHYS_INDEX = np.concatenate([_MU + _ACC, [_g(17, 17)],  # mean specific force (12); the shank's sagittal-rate variance
+                             _MU + np.array([6, 12, 18]), _MU + np.array([7, 13, 19]),  # mean a_x, a_y: thigh, shank, foot
+                             _MX + _GYRO, _MN + _GYRO,  # every gyro channel's max, then min
+                             [_MN + 29, _MN + 30, _MX + 29, _MX + 30], [_MU + 29, _MU + 30, _MU + 29, _MU + 30],  # knee/ankle
+                             _ang([1, 2, 3], SEQ_LEN - 1)])  # net rotation of thigh, shank, foot
+_NU = PHYS_INDEX.size  # 54
+_S1 = np.zeros((2 * _NU, 8), np.float32)  # [u*u, u] -> |m|^2 (4), shank rate variance, r^2 of the tilts (3)
+for _s in range(4):
+    _S1[_U["acc"][3 * _s: 3 * _s + 3], _s] = 1
+_S1[_NU + _U["var"], 4] = 1
+_S1[_U["ax"], [5, 6, 7]] = _S1[_U["ay"], [5, 6, 7]] = 1
+_S2 = np.zeros((8 + _NU, 7), np.float32)  # [s, u] -> |m| (4), r + a_y (3): the denominators
+_S2[np.arange(4), np.arange(4)] = 1
+_S2[[5, 6, 7], [4, 5, 6]] = 1
+_S2[8 + _U["ay"], [4, 5, 6]] = 1
+_DEN_FLOOR = np.array([1e-9] * 4 + [1e-30] * 3, np.float32)  # cos: |m| (a dead sensor); tilt: r + a_y
+_NUM = np.concatenate([_U["acc"][1::3], _U["ax"]])  # numerators: mean a_y per segment (cos), a_x (tilt)
+# tilts (thigh, shank, foot) -> knee (thigh - shank), ankle (foot - shank), for min then max
+_TILT_DIFF = np.array([[1, 0, 1, 0], [-1, -1, -1, -1], [0, 1, 0, 1]], np.float32)
+_S3 = np.zeros((_NU + 8 + 7 + 7, 40), np.float32)  # [u, s, t, atan t] -> PHYS_COLUMNS
+_S3[_NU + np.arange(4), np.arange(4)] = 1  # |mean specific force|
+_S3[_NU + 8 + np.arange(4), np.arange(4, 8)] = 1  # its cosine to +y
+_S3[_U["gyro"], np.arange(8, 32)] = 1  # gyro max (12), min (12)
+_S3[_NU + 4, 32] = 1  # shank sagittal-rate sd
+_S3[_U["ka"], np.arange(33, 37)] = 1  # knee/ankle: integrated min/max - their mean + 2 atan(t) differences
+_S3[_U["ka_mean"], np.arange(33, 37)] = -1
+_S3[_NU + 8 + 7 + 4: _NU + 8 + 7 + 7, 33:37] = 2 * _TILT_DIFF
+_S3[_U["net"], np.arange(37, 40)] = 1  # net rotations
 
 
 def quantities(x: np.ndarray, duration=None) -> Quantities:
     """x (B, 101, 24) in the model's channel order and frames (after calibration); ``duration`` (B,)
-    s or None (then NOMINAL_CYCLE_S, as at fit time). Built for batch-1 cost (numpy's per-call
-    overhead dominates at these sizes): one product and one cumulative sum build the signal matrix,
-    then one mean vector, one Gram matrix (every sd and correlation) and one max/min per column;
-    ~45 numpy calls in all. The score's features are unscaled: the Mahalanobis distance (and the
-    shrinkage towards the diagonal) does not depend on their units."""
+    s or None (then NOMINAL_CYCLE_S, as at fit time and in the fused graph). The numpy reference of
+    the fused graph's outputs (pdckd.export.fault_graph; equal within the tolerance its tests state):
+    used where the graph has none (older exports, a given ``duration``), by the fit and by the
+    calibration's swap check. The score's features are unscaled: the Mahalanobis distance (and the
+    shrinkage towards the diagonal) does not depend on their units. float32 throughout, as the graph."""
     x = np.asarray(x, np.float32)
     B, T, C = x.shape
     if T != SEQ_LEN or C != 24:
         raise InvalidInputError(f"fault detector: cycles of shape (B, {SEQ_LEN}, 24) expected, got {x.shape}")
-    dt = NOMINAL_CYCLE_S / (T - 1) if duration is None else \
+    dt = np.float32(NOMINAL_CYCLE_S / (T - 1)) if duration is None else \
         (np.broadcast_to(np.asarray(duration, np.float64), (B,)) / (T - 1)).astype(np.float32)[:, None, None]
-    y = x @ _W  # (B, T, 13)
-    th = (_CUM @ y[..., :7]) * dt  # (B, T, 7) rad since the cycle's start (a cumulative sum as one product)
-    Z = np.concatenate([x, th, np.arctan2(y[..., 7:10], y[..., 10:])], axis=2)  # (B, T, 34)
-    mu = np.full(T, 1.0 / T, np.float32) @ Z  # (B, 34)
-    cov = np.matmul(Z.transpose(0, 2, 1), Z) * np.float32(1.0 / T) - mu[:, :, None] * mu[:, None, :]  # (B, 34, 34)
-    var = np.maximum(np.diagonal(cov, axis1=1, axis2=2), 1e-12)  # (B, 34)
-    V = np.concatenate([mu, np.sqrt(var), Z.max(axis=1), Z.min(axis=1)], axis=1)  # (B, 136)
-    den = var[:, _PAIRS_I] * var[:, _PAIRS_J]
-    corr = cov[:, _PAIRS_I, _PAIRS_J] / np.sqrt(np.maximum(den, 1e-10))  # (B, 6); ~0 where a signal is constant
-    thf = th.reshape(B, T * 7)[:, _THF]  # (B, 33): 30 joint-angle excursions, 3 net segment rotations
-    feats = np.concatenate([V[:, _LIN], thf, corr], axis=1).astype(np.float64)  # (B, 79)
-    m = V[:, _ACC].reshape(B, 4, 3)  # (B, S, 3) m/s^2: cycle-mean specific force
-    mn = np.sqrt((m * m).sum(axis=-1))  # (B, S)
-    pv = V[:, _PHYS_V]  # (B, 29): gyro max (12), min (12), shank rate sd, knee/ankle min, max (integrated)
-    # absolute knee/ankle: cycle-mean accelerometer tilt + the integrated rate about its own mean
-    pv[:, 25:] += np.arctan2(m[..., 0], m[..., 1]) @ _TILT_DIFF - mu[:, _KA_MEAN]
-    phys = np.concatenate([mn, m[..., 1] / np.maximum(mn, 1e-9), pv, thf[:, -3:]], axis=1).astype(np.float64)  # (B, 40)
-    return Quantities(phys=phys, feats=feats)
+    Z = np.concatenate([x, np.cumsum(x, axis=1) * dt], axis=2) @ _WZ  # (B, T, 31); angles in rad since the start
+    mu = Z.mean(axis=1)  # (B, 31)
+    Zc = Z - mu[:, None, :]
+    cov = (Zc.transpose(0, 2, 1) @ Zc) * np.float32(1.0 / T)  # (B, 31, 31): centred, no cancellation
+    big = np.concatenate([mu, Z.max(axis=1), Z.min(axis=1), cov.reshape(B, -1), Z.transpose(0, 2, 1).reshape(B, -1)],
+                         axis=1)
+    return Quantities(phys=physics_from_big(big), feats=feats_from_big(big))
+
+
+def feats_from_big(big: np.ndarray) -> np.ndarray:
+    """(B, BIG) -> (B, 79) the score's features (FEAT_INDEX, then sd and correlations; the fused graph
+    builds the same expression). The correlations are ~0 where a signal is constant (dead sensor)."""
+    sd = np.sqrt(np.maximum(big[:, _g(_SD, _SD)], np.float32(1e-12)))
+    I, J = _PAIRS
+    corr = big[:, _g(I, J)] / np.sqrt(np.maximum(big[:, _g(I, I)] * big[:, _g(J, J)], np.float32(1e-10)))
+    return np.concatenate([big[:, FEAT_INDEX], sd, corr], axis=1)
+
+
+def physics_from_big(big: np.ndarray) -> np.ndarray:
+    """(B, BIG) -> (B, 40) the physics columns (PHYS_COLUMNS): |mean specific force| and its cosine to
+    +y per segment, the gyro max/min, the shank's sagittal-rate sd, the absolute knee/ankle min/max
+    (the cycle-mean accelerometer tilt difference + the integrated angle about its own mean), the net
+    rotations; in the three stages above (the fused graph runs the same products). The tilt is
+    ``2 atan(a_x / (r + a_y))`` (r = |(a_x, a_y)|: ONNX has atan, no atan2; equal to atan2 except on
+    its branch cut a_x = 0 < -a_y exactly, where it gives 0, and 0 at a_x = a_y = 0 as numpy does).
+    The floors keep a dead sensor (all zeros) finite: |m| >= 1e-6, never a 0/0."""
+    u = big[:, PHYS_INDEX]
+    s = np.sqrt(np.maximum(np.concatenate([u * u, u], axis=1) @ _S1, np.float32(1e-12)))
+    t = u[:, _NUM] / np.maximum(np.concatenate([s, u], axis=1) @ _S2, _DEN_FLOOR)
+    return np.concatenate([u, s, t, np.arctan(t)], axis=1) @ _S3
 
 
 def physics_reasons(q: Quantities, limits: tuple[np.ndarray, np.ndarray] | None = None) -> list[list[str]]:
     """The physics checks that fire for each cycle of ``q`` (module docstring); ``limits`` from
     physics_limits (default: PHYSICS)."""
     lo, hi = physics_limits() if limits is None else limits
+    lo, hi = np.float32(lo), np.float32(hi)  # as FaultDetector.check compares (float32 quantities and limits)
     fired = ((q.phys < lo) | (q.phys > hi)) @ _GROUP  # (B, 5) columns out of range, per check
     if not fired.any():
         return [[] for _ in range(fired.shape[0])]
@@ -263,12 +335,21 @@ class FaultDetector:
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "limits", physics_limits(self.physics))  # (lo, hi) per physics column
-        object.__setattr__(self, "_shift", self.mean @ self.whiten)
+        lo, hi = physics_limits(self.physics)
+        object.__setattr__(self, "limits", (lo, hi))  # (lo, hi) per physics column
+        # the runtime's copies in float32, the dtype of the quantities (numpy's and the graph's): a
+        # mixed-dtype product or comparison casts on every call, which at one cycle per call cost as
+        # much as the arithmetic. Scores in float32: ~1e-6 relative of a distance ~5-20 (the threshold
+        # is fitted on scores computed the same way)
+        object.__setattr__(self, "_w32", np.ascontiguousarray(self.whiten, np.float32))
+        object.__setattr__(self, "_shift", (self.mean @ self.whiten).astype(np.float32))
+        # one comparison covers the physics columns and the torque envelope: [phys (40), torque (T * J)]
+        object.__setattr__(self, "_lo", np.concatenate([lo, self.env_lo.ravel()]).astype(np.float32))
+        object.__setattr__(self, "_hi", np.concatenate([hi, self.env_hi.ravel()]).astype(np.float32))
 
     # ---- file -------------------------------------------------------------------------------------
     def to_dict(self, **info) -> dict:
-        return {"format": FORMAT, "version": VERSION, "physics": self.physics,
+        return {"format": FORMAT, "version": VERSION, "features_version": FEATURES_VERSION, "physics": self.physics,
                 "score": {"definition": "Mahalanobis distance of quantities().feats to the training cycles (shrunk "
                                         "covariance); suspect above threshold",
                           "mean": self.mean.tolist(), "whiten": self.whiten.tolist(), "threshold": self.threshold},
@@ -279,12 +360,17 @@ class FaultDetector:
     def from_dict(cls, d: dict, where: str) -> "FaultDetector":
         try:
             if d.get("format") != FORMAT or d.get("version") != VERSION:
-                raise ValueError(f"format {d.get('format')!r} version {d.get('version')!r}, expected {FORMAT!r} {VERSION}")
+                old = " (a detector of an older pdckd, fitted on other features: refit it with `python -m " \
+                      "pdckd.export.detector DIR` or re-export)" if d.get("format") == FORMAT else ""
+                raise ValueError(f"format {d.get('format')!r} version {d.get('version')!r}, expected {FORMAT!r} "
+                                 f"{VERSION}{old}")
             s, e = d["score"], d["torque_envelope"]
             det = cls(mean=np.asarray(s["mean"], np.float64), whiten=np.asarray(s["whiten"], np.float64),
                       threshold=float(s["threshold"]), env_lo=np.asarray(e["lo"], np.float32),
                       env_hi=np.asarray(e["hi"], np.float32), physics={**PHYSICS, **d.get("physics", {})}, raw=d)
             D = det.mean.shape[0]
+            if D != N_FEATS:
+                raise ValueError(f"{D} features; quantities() computes {N_FEATS}")
             if det.whiten.shape != (D, D) or det.env_lo.shape != det.env_hi.shape \
                     or not all(np.isfinite(a).all() for a in (det.mean, det.whiten, det.env_lo, det.env_hi)):
                 raise ValueError("inconsistent or non-finite arrays")
@@ -295,8 +381,10 @@ class FaultDetector:
     # ---- checks -----------------------------------------------------------------------------------
     def scores(self, feats: np.ndarray) -> np.ndarray:
         """(B, D) -> (B,) Mahalanobis distance."""
-        z = feats @ self.whiten - self._shift  # = (feats - mean) @ whiten
-        return np.sqrt((z * z).sum(axis=1))
+        z = np.asarray(feats, np.float32) @ self._w32
+        z -= self._shift  # = (feats - mean) @ whiten
+        z *= z
+        return np.sqrt(z.sum(axis=1))
 
     def envelope_joints(self, torque: np.ndarray, joints) -> list[list[str]]:
         """torque (B, T, J) N*m/kg -> per cycle the joints outside their per-phase envelope."""
@@ -305,23 +393,48 @@ class FaultDetector:
             return [[] for _ in range(bad.shape[0])]
         return [[f"torque_envelope:{joints[j]}" for j in np.flatnonzero(bad[b])] for b in range(bad.shape[0])]
 
-    def check(self, x: np.ndarray, torque: np.ndarray | None = None, joints=("hip", "knee", "ankle"),
-              duration=None) -> list[CycleStatus]:
+    def check(self, x: np.ndarray | None, torque: np.ndarray | None = None, joints=("hip", "knee", "ankle"),
+              duration=None, fused: np.ndarray | None = None) -> list[CycleStatus]:
         """Status of each cycle: x (B, T, 24) model-frame input, torque (B, T, J) N*m/kg the model's
-        output for it (None: input checks only)."""
-        if x.shape[0] == 0:
+        output for it (None: input checks only). ``fused``: the graph's FUSED_OUTPUT for the same
+        call (B, N_FEATS + 40 + T * J), when the export fused the arithmetic into the model
+        (``x`` and ``duration`` are then not read: the graph computed quantities(x) at the nominal
+        duration, and its torque part is the ``torque`` of that call). Without it, quantities(x).
+
+        Cost at one cycle per call (the common case, every cycle ok): one product and one einsum
+        for the score, one two-sided comparison over [physics, torque] and the statuses; the
+        reasons are worked out only for a cycle that fails."""
+        if fused is not None:
+            B = fused.shape[0]
+            feats = fused[:, :N_FEATS]
+            vals = fused[:, N_FEATS:] if torque is not None else fused[:, N_FEATS:N_FEATS + len(PHYS_COLUMNS)]
+        else:
+            B = x.shape[0]
+            if B == 0:
+                return []
+            q = quantities(x, duration)
+            feats = q.feats
+            vals = q.phys if torque is None else np.concatenate([q.phys, torque.reshape(B, -1)], axis=1)
+        if B == 0:
             return []
-        q = quantities(x, duration)
-        reasons = physics_reasons(q, self.limits)
-        sc = self.scores(q.feats)
-        env = self.envelope_joints(torque, joints) if torque is not None else [[] for _ in reasons]
+        n = vals.shape[1]
+        if n != len(PHYS_COLUMNS) and n != self._lo.size:
+            raise InvalidInputError(f"fault detector: torque of {n - len(PHYS_COLUMNS)} values per cycle, the "
+                                    f"envelope has {self.env_lo.size} ({self.env_lo.shape})")
+        bad = (vals < self._lo[:n]) | (vals > self._hi[:n])  # (B, n)
+        sc = self.scores(feats)
         over = sc > self.threshold
-        if not over.any() and not any(reasons) and not any(env):  # the common case: every cycle ok
-            return [CycleStatus("ok", (), s, self.threshold) for s in sc.tolist()]
+        thr = self.threshold
+        if not over.any() and not bad.any():  # the common case: every cycle ok
+            return [CycleStatus("ok", (), s, thr) for s in sc.tolist()]
+        P = len(PHYS_COLUMNS)
+        fired = bad[:, :P] @ _GROUP  # (B, 5) columns out of range, per check
+        env = bad[:, P:].reshape(B, -1, self.env_lo.shape[1]).any(axis=1) if n > P else np.zeros((B, 0), bool)
         out = []
-        for b, r in enumerate(reasons):
-            r = r + (["score"] if sc[b] > self.threshold else []) + env[b]
-            out.append(CycleStatus("suspect" if r else "ok", tuple(r), float(sc[b]), self.threshold))
+        for b in range(B):
+            r = [PHYSICS_CHECKS[k] for k in np.flatnonzero(fired[b])] + (["score"] if over[b] else []) \
+                + [f"torque_envelope:{joints[j]}" for j in np.flatnonzero(env[b])]
+            out.append(CycleStatus("suspect" if r else "ok", tuple(r), float(sc[b]), thr))
         return out
 
 

@@ -203,11 +203,13 @@ class MultiStreamEstimator:
             staged = [st for i, st in enumerate(staged_all) if i not in in_lanes]
         # all cycles of the tick in one call; split back by wearer in order
         counts = [len(st.pending) for _, _, st in staged]
-        y_all = None
+        y_all = f_all = None
         if sum(counts):
             xb = np.concatenate([st.cycle_inputs() for _, _, st in staged if st.pending])  # (K, T, C)
             mb = self.max_batch
-            y_all = np.concatenate([self.estimator.predict_checked(xb[i:i + mb]) for i in range(0, xb.shape[0], mb)])
+            outs = [self.estimator.predict_fused(xb[i:i + mb]) for i in range(0, xb.shape[0], mb)]
+            y_all = np.concatenate([o[0] for o in outs])
+            f_all = None if outs[0][1] is None else np.concatenate([o[1] for o in outs])  # fault quantities, same calls
         offs = [0, *accumulate(counts)]  # plain ints: np.r_/cumsum cost more than a small tick's model call
         # all per-sample grid steps of the tick in one call
         y_steps = [None] * len(staged)
@@ -222,7 +224,8 @@ class MultiStreamEstimator:
         res: dict = {}
         for i, (w, s, st) in enumerate(staged):
             y = None if y_all is None or not counts[i] else y_all[offs[i]: offs[i + 1]]
-            res[w] = s._complete(st, y, y_steps[i])
+            fq = None if f_all is None or not counts[i] else f_all[offs[i]: offs[i + 1]]
+            res[w] = s._complete(st, y, y_steps[i], fused=fq)
         if in_lanes:
             it = iter(lane_out)
             for idx, ss, ls in done:

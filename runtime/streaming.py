@@ -247,9 +247,9 @@ class StreamingEstimator:
         in the caller); bad *values* (NaN, saturation, time faults) are reported as events instead.
         """
         st = self._ingest(timestamps, samples)
-        y = self.estimator.predict_checked(st.cycle_inputs()) if st.pending else None
+        y, fq = self.estimator.predict_fused(st.cycle_inputs()) if st.pending else (None, None)
         y_steps = run_tapes(self._stepper.model, [self._stepper.tape])[0] if self._stepper is not None else None
-        return self._complete(st, y, y_steps)
+        return self._complete(st, y, y_steps, fused=fq)
 
     def _new_staged(self) -> "_Staged":
         return _Staged([], [], [], [] if self._stepper is not None else None)
@@ -289,11 +289,13 @@ class StreamingEstimator:
                     self._process_block(t[blk], x[blk], events, hs_out, pending, per)
         return st
 
-    def _complete(self, st: "_Staged", y: np.ndarray | None, y_steps: np.ndarray | None) -> PushResult:
+    def _complete(self, st: "_Staged", y: np.ndarray | None, y_steps: np.ndarray | None,
+                  fused: np.ndarray | None = None) -> PushResult:
         """Cycles from the model's output ``y`` (K, T, J) for ``st.pending`` and per-sample torques
-        from the tape's outputs ``y_steps``; callbacks; the PushResult."""
+        from the tape's outputs ``y_steps``; callbacks; the PushResult. ``fused``: the fault
+        quantities the same model call returned (TorqueEstimator.predict_fused), or None."""
         prev_status = self._last_status
-        cycles = self._make_cycles(st.pending, y)
+        cycles = self._make_cycles(st.pending, y, fused)
         for c in cycles:
             if self.on_cycle:
                 self.on_cycle(c)
@@ -484,13 +486,14 @@ class StreamingEstimator:
         if self._stepper is not None:
             self._stepper.duration = dur
 
-    def _make_cycles(self, pending, y: np.ndarray | None) -> list[Cycle]:
-        """Cycles from the model output y (K, T, J) for the K pending (start, end, imu) in order."""
+    def _make_cycles(self, pending, y: np.ndarray | None, fused: np.ndarray | None = None) -> list[Cycle]:
+        """Cycles from the model output y (K, T, J) for the K pending (start, end, imu) in order
+        (``fused``: the fault quantities of the same call, or None)."""
         if not pending:
             return []
         xs = np.stack([p[2] for p in pending])  # (K, T, C)
         ood = self.estimator.manifest.input_stats.scores(xs)  # (K,)
-        y, status = apply_policy(y, self.estimator.cycle_status(xs, y), self.policy)
+        y, status = apply_policy(y, self.estimator.cycle_status(xs, y, fused), self.policy)
         out = []
         for k, (a, b, xr) in enumerate(pending):
             nm = None if self.body_mass is None else (y[k] * np.float32(self.body_mass)).astype(np.float32)

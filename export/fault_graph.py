@@ -1,0 +1,209 @@
+"""The fault detector's per-cycle quantities as extra outputs of the model's own ONNX graph (issue 26).
+
+    imu (B, 101, 24) --[the model's nodes, untouched]--> torque (B, 101, 3)
+        \\--[~45 nodes appended here]--> fault_feats (B, 79), fault_phys (B, 40)
+
+Why: at one cycle per call the detector's numpy feature code (pdckd.runtime.faults.quantities,
+~45 numpy calls) cost ~190 µs against the hidden-64 model's ~300 µs, and a second onnxruntime
+session pays tens of µs of fixed overhead per call. Appended to the model's graph the same
+arithmetic runs inside the *same* ``session.run`` (onnxruntime's per-node overhead is well under a
+numpy call's), and the runtime keeps only the fitted part in numpy (Mahalanobis score, the
+physics limits, the torque envelope: a handful of calls).
+
+Contract (tested in tests/export/test_fault_graph.py):
+
+* the appended nodes read only the graph input ``imu``; no existing node, initializer or output is
+  changed, so ``torque`` is computed by the same kernels on the same values: bitwise equal to the
+  graph without them (checked at export by :func:`check_fused`);
+* ``fault_feats`` / ``fault_phys`` equal ``quantities(x).feats`` / ``.phys`` (nominal cycle
+  duration, as the runtime uses them) in float32 arithmetic: within rtol 1e-4 / atol 1e-4 of their
+  units (summation order differs between numpy and onnxruntime; fp32's relative precision is 6e-8
+  per operation, the Gram-matrix variances lose some digits by cancellation: 1e-4 leaves margin);
+* the graph carries no fitted number: refitting ``fault_detector.json`` (pdckd.export.detector)
+  never needs a new graph. The version of the feature definition (``FEATURES_VERSION``) is stamped
+  in the manifest's detector entry; the runtime uses the fused outputs only when it matches its own.
+
+atan2 is not an ONNX operator: it is built from atan as
+``u = 2 atan(y / (r + |x|))``, ``atan2 = u`` for x >= 0, ``±pi - u`` (sign of y) for x < 0, with
+r = sqrt(x^2 + y^2) and the denominator floored at 1e-30 (x = y = 0, a dead sensor, gives 0 as numpy
+does, never NaN). Every branch divides by r + |x| >= |x|: no cancellation.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from pdckd.runtime import faults as F
+
+log = logging.getLogger(__name__)
+
+OUTPUT = F.FUSED_OUTPUT
+FEATURES_VERSION = F.FEATURES_VERSION
+PREFIX = "fault/"  #: every appended node, initializer and intermediate value is named fault/...
+
+
+class _G:
+    """A tiny graph builder: appends nodes and initializers to ``graph`` under PREFIX names."""
+
+    def __init__(self, graph: onnx.GraphProto, opset: int):
+        self.g, self.n, self.opset = graph, 0, opset
+        taken = {v for node in graph.node for v in (*node.input, *node.output)} | {i.name for i in graph.initializer}
+        if any(name.startswith(PREFIX) for name in taken):
+            raise ValueError(f"graph already has {PREFIX}* names: the detector's quantities are fused in already")
+
+    def const(self, value, dtype=np.float32) -> str:
+        name = f"{PREFIX}c{len(self.g.initializer)}"
+        self.g.initializer.append(numpy_helper.from_array(np.asarray(value, dtype), name))
+        return name
+
+    def ints(self, value) -> str:
+        return self.const(value, np.int64)
+
+    def op(self, op_type: str, *inputs: str, out: str | None = None, **attrs) -> str:
+        self.n += 1
+        out = out or f"{PREFIX}{op_type.lower()}{self.n}"
+        self.g.node.append(helper.make_node(op_type, list(inputs), [out], name=f"{PREFIX}{op_type}{self.n}", **attrs))
+        return out
+
+    def reduce(self, op_type: str, data: str, axis: int) -> str:
+        """Reduce* over one axis, keepdims 0: axes an attribute up to opset 17, an input from 18."""
+        if self.opset >= 18:
+            return self.op(op_type, data, self.ints([axis]), keepdims=0)
+        return self.op(op_type, data, axes=[axis], keepdims=0)
+
+    def take(self, data: str, idx) -> str:
+        """data (B, N)[:, idx]"""
+        return self.op("Gather", data, self.ints(idx), axis=1)
+
+
+def append_fault_outputs(model: onnx.ModelProto, input_name: str = "imu", torque_name: str = "torque") -> onnx.ModelProto:
+    """A copy of ``model`` (a cycle graph: input ``input_name`` (B, 101, 24) float32 in the model's
+    channel order and frames, output ``torque_name`` (B, 101, J)) with the output FUSED_OUTPUT
+    (B, 79 + 40 + 101 * J) float32 appended: [quantities(x).feats, quantities(x).phys, torque
+    flattened] at the nominal cycle duration, from the same index tables as the numpy reference
+    (pdckd.runtime.faults). Opset 13 or later (the export's 17..20)."""
+    opset = next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), None)
+    if opset is None or opset < 13:
+        raise ValueError(f"append_fault_outputs: the graph's opset {opset} is below 13")
+    if {i.name for i in model.graph.input} != {input_name} or torque_name not in {o.name for o in model.graph.output}:
+        raise ValueError(f"append_fault_outputs: expected a graph with the one input {input_name!r} and the output "
+                         f"{torque_name!r}")
+    m = onnx.ModelProto()
+    m.CopyFrom(model)
+    g = _G(m.graph, opset)
+    T, K = F.SEQ_LEN, F._K
+    dt = np.float32(F.NOMINAL_CYCLE_S / (T - 1))
+    # Z = [x, cumsum(x) * dt] @ _WZ, built transposed (B, 31, T): one CumSum and one product; the
+    # reductions then run along the contiguous axis and the Gram matrix is Z Z^T (measured: the
+    # reductions ~4x faster than along axis 1; a cumulative sum as a (T, T) product, or a product with
+    # N = 7 columns, 2-4x slower than this)
+    cum = g.op("CumSum", input_name, g.ints(1))  # (B, T, 24)
+    zt = g.op("MatMul", g.const(_scaled_wz(dt).T), g.op("Transpose", g.op("Concat", input_name, cum, axis=2),
+                                                       perm=[0, 2, 1]))  # (B, 31, T)
+    mu3 = g.op("ReduceMean", zt, axes=[2], keepdims=1) if opset < 18 else g.op("ReduceMean", zt, g.ints([2]), keepdims=1)
+    zc = g.op("Sub", zt, mu3)  # centred: the covariance has no cancellation
+    cov = g.op("Mul", g.op("MatMul", zc, g.op("Transpose", zc, perm=[0, 2, 1])), g.const(1.0 / T))  # (B, 31, 31)
+    z = g.op("Reshape", zt, g.ints([0, K * T]))  # (B, 31 * T): Z^T row-major
+    big = g.op("Concat", g.op("Reshape", mu3, g.ints([0, K])), g.reduce("ReduceMax", zt, 2),
+               g.reduce("ReduceMin", zt, 2), g.op("Reshape", cov, g.ints([0, K * K])), z,
+               axis=1)  # (B, BIG), quantities()' big
+    # feats_from_big
+    I, J = F._PAIRS
+    sd = g.op("Sqrt", g.op("Max", g.take(big, F._g(F._SD, F._SD)), g.const(1e-12)))
+    den = g.op("Sqrt", g.op("Max", g.op("Mul", g.take(big, F._g(I, I)), g.take(big, F._g(J, J))), g.const(1e-10)))
+    feats = g.op("Concat", g.take(big, F.FEAT_INDEX), sd, g.op("Div", g.take(big, F._g(I, J)), den), axis=1)  # (B, 79)
+    # physics_from_big, stage for stage
+    u = g.take(big, F.PHYS_INDEX)  # (B, 54)
+    sq = g.op("Sqrt", g.op("Max", g.op("MatMul", g.op("Concat", g.op("Mul", u, u), u, axis=1), g.const(F._S1)),
+                           g.const(1e-12)))  # (B, 8)
+    den = g.op("Max", g.op("MatMul", g.op("Concat", sq, u, axis=1), g.const(F._S2)), g.const(F._DEN_FLOOR))
+    t = g.op("Div", g.take(u, F._NUM), den)  # (B, 7)
+    phys = g.op("MatMul", g.op("Concat", u, sq, t, g.op("Atan", t), axis=1), g.const(F._S3))  # (B, 40)
+    flat_torque = g.op("Flatten", torque_name, axis=1)  # (B, T * J)
+    g.op("Concat", feats, phys, flat_torque, axis=1, out=OUTPUT)
+    J = _torque_joints(model, torque_name)
+    m.graph.output.append(helper.make_tensor_value_info(OUTPUT, TensorProto.FLOAT,
+                                                        ["batch", F.N_FEATS + len(F.PHYS_COLUMNS) + T * J]))
+    log.info("fused the fault detector's quantities into the graph: %d nodes", g.n)
+    return m
+
+
+def _scaled_wz(dt: np.float32) -> np.ndarray:
+    """_WZ with the angle rows scaled by dt: [x, cumsum(x)] @ it = [x, cumsum(x) * dt] @ _WZ."""
+    w = F._WZ.copy()
+    w[24:] *= dt
+    return w
+
+
+def _torque_joints(model: onnx.ModelProto, torque_name: str) -> int:
+    out = next(o for o in model.graph.output if o.name == torque_name)
+    dims = out.type.tensor_type.shape.dim
+    if len(dims) != 3 or not dims[2].HasField("dim_value"):
+        raise ValueError(f"append_fault_outputs: output {torque_name!r} must be (batch, T, J) with a fixed J")
+    return int(dims[2].dim_value)
+
+
+#: fused vs numpy quantities, per element: |fused - numpy| <= ATOL + RTOL * |numpy|. Both are float32
+#: computations of the same expressions in a different summation order (onnxruntime's GEMM and
+#: reductions vs numpy's): over 101 samples the rounding reaches ~1e-6 of the summed magnitudes, so
+#: values that cancel to ~0 (a cycle-mean rate, a net rotation) differ by ~1e-6 absolute and large
+#: second moments (~1e3 (m/s^2)^2) by ~1e-6 relative. 1e-4 of either is 100x that, and far below any
+#: difference a threshold could notice (the score threshold sits ~10 whitened units from a clean
+#: cycle's score; the physics limits are tens of percent wide).
+RTOL, ATOL = 1e-4, 1e-4
+
+
+def output_entry(seq_sig: dict) -> dict:
+    """The manifest's ``fault_output`` record of a fused cycle graph (the runtime reads it)."""
+    T, J = seq_sig["outputs"][0]["shape"][1:]
+    n = F.N_FEATS + len(F.PHYS_COLUMNS) + T * J
+    return {"name": OUTPUT, "features_version": FEATURES_VERSION, "shape": ["batch", n],
+            "layout": f"[quantities().feats ({F.N_FEATS}), quantities().phys ({len(F.PHYS_COLUMNS)}), "
+                      f"torque flattened ({T} x {J})], nominal cycle duration {F.NOMINAL_CYCLE_S} s"}
+
+
+def check_fused(fused, plain, x: np.ndarray, batch: int = 256) -> dict:
+    """The fused graph's contract on cycles x (N, T, 24): ``fused`` / ``plain`` onnxruntime sessions of
+    the graph with and without the appended nodes. Torque bitwise equal; FUSED_OUTPUT equal to
+    [quantities(x).feats, .phys, torque] within RTOL/ATOL, and finite. Returns the record the
+    export's parity report keeps (``passed``, ``failures``: what failed, in words)."""
+    name = plain.get_inputs()[0].name
+    yf, qf, yp = [], [], []
+    for i in range(0, len(x), batch):
+        xb = np.ascontiguousarray(x[i:i + batch], np.float32)
+        a, b = fused.run(["torque", OUTPUT], {name: xb})
+        yf.append(a), qf.append(b), yp.append(plain.run(["torque"], {name: xb})[0])
+    yf, qf, yp = np.concatenate(yf), np.concatenate(qf), np.concatenate(yp)
+    q = F.quantities(x)
+    ref = np.concatenate([q.feats, q.phys, yp.reshape(len(x), -1)], axis=1)
+    err = np.abs(qf.astype(np.float64) - ref)
+    excess = err / (ATOL + RTOL * np.abs(ref.astype(np.float64)))  # <= 1 passes
+    failures = []
+    bitwise = bool(np.array_equal(yf, yp))
+    if not bitwise:
+        failures.append(f"torque differs from the unfused graph's (max |diff| {float(np.abs(yf - yp).max()):.3g} N*m/kg)")
+    if not np.isfinite(qf).all():
+        failures.append(f"{int((~np.isfinite(qf)).sum())} non-finite quantities")
+    elif excess.max() > 1:
+        k = np.unravel_index(int(excess.argmax()), excess.shape)
+        failures.append(f"quantity column {k[1]} of cycle {k[0]}: {float(qf[k]):.6g} vs numpy {float(ref[k]):.6g} "
+                        f"(tolerance {ATOL:g} + {RTOL:g} x |numpy|)")
+    return {"cycles": int(len(x)), "torque_bitwise_equal": bitwise, "rtol": RTOL, "atol": ATOL,
+            "max_abs": float(err.max()), "max_over_tolerance": float(excess.max()), "passed": not failures,
+            "failures": failures}
+
+
+def strip_fault_outputs(model: onnx.ModelProto) -> onnx.ModelProto:
+    """The graph without the appended nodes: the model alone (the bench times it beside the fused one)."""
+    m = onnx.ModelProto()
+    m.CopyFrom(model)
+    keep = [n for n in m.graph.node if not n.name.startswith(PREFIX)]
+    inits = [i for i in m.graph.initializer if not i.name.startswith(PREFIX)]
+    outs = [o for o in m.graph.output if o.name != OUTPUT]
+    del m.graph.node[:], m.graph.initializer[:], m.graph.output[:]
+    m.graph.node.extend(keep), m.graph.initializer.extend(inits), m.graph.output.extend(outs)
+    return m
