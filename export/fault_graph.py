@@ -63,21 +63,34 @@ class _G:
     def ints(self, value) -> str:
         return self.const(value, np.int64)
 
+    def index(self, value) -> str:
+        """Gather indices as int32 (half the bytes of int64; every index < 2^31)."""
+        return self.const(value, np.int32)
+
+    def selection(self, value) -> str:
+        """A float32 matrix of small integers (the 0/+-1/2 selection matrices) stored as int8 and cast
+        back: a quarter of the bytes, exact (every entry is an integer in int8's range), and free at
+        run time (onnxruntime folds a Cast of an initializer when it builds the session)."""
+        v = np.asarray(value, np.float32)
+        if not (np.abs(v) <= 127).all() or not np.array_equal(v, np.round(v)):
+            raise ValueError("selection(): entries must be integers in -127..127")
+        return self.op("Cast", self.const(v.astype(np.int8), np.int8), to=TensorProto.FLOAT)
+
     def op(self, op_type: str, *inputs: str, out: str | None = None, **attrs) -> str:
         self.n += 1
         out = out or f"{PREFIX}{op_type.lower()}{self.n}"
         self.g.node.append(helper.make_node(op_type, list(inputs), [out], name=f"{PREFIX}{op_type}{self.n}", **attrs))
         return out
 
-    def reduce(self, op_type: str, data: str, axis: int) -> str:
-        """Reduce* over one axis, keepdims 0: axes an attribute up to opset 17, an input from 18."""
+    def reduce(self, op_type: str, data: str, axis: int, keepdims: int = 0) -> str:
+        """Reduce* over one axis: axes an attribute up to opset 17, an input from 18."""
         if self.opset >= 18:
-            return self.op(op_type, data, self.ints([axis]), keepdims=0)
-        return self.op(op_type, data, axes=[axis], keepdims=0)
+            return self.op(op_type, data, self.ints([axis]), keepdims=keepdims)
+        return self.op(op_type, data, axes=[axis], keepdims=keepdims)
 
     def take(self, data: str, idx) -> str:
         """data (B, N)[:, idx]"""
-        return self.op("Gather", data, self.ints(idx), axis=1)
+        return self.op("Gather", data, self.index(idx), axis=1)
 
 
 def append_fault_outputs(model: onnx.ModelProto, input_name: str = "imu", torque_name: str = "torque") -> onnx.ModelProto:
@@ -97,46 +110,34 @@ def append_fault_outputs(model: onnx.ModelProto, input_name: str = "imu", torque
     g = _G(m.graph, opset)
     T, K = F.SEQ_LEN, F._K
     dt = np.float32(F.NOMINAL_CYCLE_S / (T - 1))
-    # Z = [x, cumsum(x) * dt] @ _WZ, built transposed (B, 31, T): one CumSum and one product; the
-    # reductions then run along the contiguous axis and the Gram matrix is Z Z^T (measured: the
-    # reductions ~4x faster than along axis 1; a cumulative sum as a (T, T) product, or a product with
-    # N = 7 columns, 2-4x slower than this)
-    cum = g.op("CumSum", input_name, g.ints(1))  # (B, T, 24)
-    zt = g.op("MatMul", g.const(_scaled_wz(dt).T), g.op("Transpose", g.op("Concat", input_name, cum, axis=2),
-                                                       perm=[0, 2, 1]))  # (B, 31, T)
-    mu3 = g.op("ReduceMean", zt, axes=[2], keepdims=1) if opset < 18 else g.op("ReduceMean", zt, g.ints([2]), keepdims=1)
+    # Z^T (B, 31, T) = [x^T; (W * dt)^T cumsum(x^T)]: built transposed, so the reductions run along the
+    # contiguous axis and the covariance is Zc Zc^T (measured: reductions along axis 1 ~4x slower;
+    # a cumulative sum as a (T, T) product, or a product with N = 7 columns, 2-4x slower than this)
+    xt = g.op("Transpose", input_name, perm=[0, 2, 1])  # (B, 24, T)
+    th = g.op("MatMul", g.const((F._W * dt).T), g.op("CumSum", xt, g.ints(2)))  # (B, 7, T) rad since the start
+    zt = g.op("Concat", xt, th, axis=1)  # (B, 31, T)
+    mu3 = g.reduce("ReduceMean", zt, 2, keepdims=1)  # (B, 31, 1)
     zc = g.op("Sub", zt, mu3)  # centred: the covariance has no cancellation
     cov = g.op("Mul", g.op("MatMul", zc, g.op("Transpose", zc, perm=[0, 2, 1])), g.const(1.0 / T))  # (B, 31, 31)
-    z = g.op("Reshape", zt, g.ints([0, K * T]))  # (B, 31 * T): Z^T row-major
-    big = g.op("Concat", g.op("Reshape", mu3, g.ints([0, K])), g.reduce("ReduceMax", zt, 2),
-               g.reduce("ReduceMin", zt, 2), g.op("Reshape", cov, g.ints([0, K * K])), z,
-               axis=1)  # (B, BIG), quantities()' big
-    # feats_from_big
-    I, J = F._PAIRS
-    sd = g.op("Sqrt", g.op("Max", g.take(big, F._g(F._SD, F._SD)), g.const(1e-12)))
-    den = g.op("Sqrt", g.op("Max", g.op("Mul", g.take(big, F._g(I, I)), g.take(big, F._g(J, J))), g.const(1e-10)))
-    feats = g.op("Concat", g.take(big, F.FEAT_INDEX), sd, g.op("Div", g.take(big, F._g(I, J)), den), axis=1)  # (B, 79)
-    # physics_from_big, stage for stage
-    u = g.take(big, F.PHYS_INDEX)  # (B, 54)
-    sq = g.op("Sqrt", g.op("Max", g.op("MatMul", g.op("Concat", g.op("Mul", u, u), u, axis=1), g.const(F._S1)),
-                           g.const(1e-12)))  # (B, 8)
-    den = g.op("Max", g.op("MatMul", g.op("Concat", sq, u, axis=1), g.const(F._S2)), g.const(F._DEN_FLOOR))
-    t = g.op("Div", g.take(u, F._NUM), den)  # (B, 7)
-    phys = g.op("MatMul", g.op("Concat", u, sq, t, g.op("Atan", t), axis=1), g.const(F._S3))  # (B, 40)
+    # big, as (B, 31, 3 + 31 + T) rows [mean, max, min, covariance row, Z^T row] flattened in one Reshape
+    big = g.op("Reshape", g.op("Concat", mu3, g.reduce("ReduceMax", zt, 2, keepdims=1),
+                               g.reduce("ReduceMin", zt, 2, keepdims=1), cov, zt, axis=2),
+               g.ints([0, F.BIG]))  # (B, BIG), quantities()' big
+    # from_big, stage for stage
+    u = g.take(big, F.U_INDEX)  # (B, 126)
+    sv = g.op("Sqrt", g.op("Max", g.op("MatMul", g.op("Concat", g.op("Mul", u, u), u, axis=1), g.selection(F._SB)),
+                           g.const(F._FB)))  # (B, 27)
+    den = g.op("Max", g.op("MatMul", g.op("Concat", g.op("Mul", g.take(sv, F._P), g.take(sv, F._Q)), u, axis=1),
+                           g.selection(F._SC)), g.const(F._FC))
+    t = g.op("Div", g.take(u, F._NUM), den)  # (B, 13)
+    fp = g.op("MatMul", g.op("Concat", u, sv, t, g.op("Atan", t), axis=1), g.selection(F._SD))  # (B, 79 + 40)
     flat_torque = g.op("Flatten", torque_name, axis=1)  # (B, T * J)
-    g.op("Concat", feats, phys, flat_torque, axis=1, out=OUTPUT)
+    g.op("Concat", fp, flat_torque, axis=1, out=OUTPUT)
     J = _torque_joints(model, torque_name)
     m.graph.output.append(helper.make_tensor_value_info(OUTPUT, TensorProto.FLOAT,
                                                         ["batch", F.N_FEATS + len(F.PHYS_COLUMNS) + T * J]))
     log.info("fused the fault detector's quantities into the graph: %d nodes", g.n)
     return m
-
-
-def _scaled_wz(dt: np.float32) -> np.ndarray:
-    """_WZ with the angle rows scaled by dt: [x, cumsum(x)] @ it = [x, cumsum(x) * dt] @ _WZ."""
-    w = F._WZ.copy()
-    w[24:] *= dt
-    return w
 
 
 def _torque_joints(model: onnx.ModelProto, torque_name: str) -> int:

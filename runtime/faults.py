@@ -62,6 +62,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -199,69 +200,95 @@ _W[[11, 5], 4] = [1, -1]  # hip = thigh - pelvis (flexion +)
 _W[[11, 17], 5] = [1, -1]  # knee = thigh - shank (flexion +)
 _W[[23, 17], 6] = [1, -1]  # ankle = foot - shank (dorsiflexion +)
 _K, _TH = 31, 24  # columns of Z; first angle column
-#: [x, cumsum(x) * dt] (B, T, 48) @ _WZ = Z (B, T, 31): the channels as they are, then the angles
-_WZ = np.zeros((48, _K), np.float32)
-_WZ[np.arange(24), np.arange(24)] = 1
-_WZ[24:, _TH:] = _W
-#: offsets of the parts of ``big``: mean (31), max (31), min (31), covariance (31 * 31, row-major), Z^T (31 * T, row-major)
-_MU, _MX, _MN, _G, _A = 0, _K, 2 * _K, 3 * _K, 3 * _K + _K * _K
-BIG = _A + SEQ_LEN * _K
+#: ``big`` is (B, 31, 3 + 31 + T) flattened: row i = [mean, max, min of Z's column i, covariance row i,
+#: Z's column i along the cycle]; entries as offset + i * _ROW
+_ROW = 3 + _K + SEQ_LEN
+_MU, _MX, _MN, _G, _A = 0, 1, 2, 3, 3 + _K
+BIG = _K * _ROW
 _GZ = np.array([5, 11, 17, 23])  # {segment}_gyro_z
 _ACC = np.array([s * 6 + a for s in range(4) for a in range(3)])  # (12,) {segment}_acc_{x,y,z}
 _GYRO = _ACC + 3
 
 
-def _g(i, j):
-    return _G + np.asarray(i) * _K + np.asarray(j)
+def _g(i, j):  # covariance of Z's columns i and j
+    return np.asarray(i) * _ROW + _G + np.asarray(j)
+
+
+def _c(off, cols):  # the mean / max / min (off = _MU / _MX / _MN) of Z's columns
+    return np.asarray(cols) * _ROW + off
 
 
 def _ang(k, t):  # angle k (0..6: pelvis, thigh, shank, foot, hip, knee, ankle) at sample t
-    return _A + (_TH + np.asarray(k)) * SEQ_LEN + np.asarray(t)
+    return (_TH + np.asarray(k)) * _ROW + _A + np.asarray(t)
 
 
 _PAIRS = (np.array([6, 12, 18, 11, 17, 11]), np.array([_TH + 1, _TH + 2, _TH + 3, 17, 23, 23]))  # a_x . angle (3), gyro chain (3)
-_SD = np.concatenate([_ACC, _GZ])  # the 16 columns whose sd is a feature
 #: the score's 79 features: FEAT_INDEX (57, a gather from big) = acc and sagittal-rate means (16),
 #: sagittal-rate max and min (8), hip/knee/ankle at ANGLE_POINTS (30), the 3 leg segments' net
 #: rotation over the cycle; then the sd of acc and sagittal rates (16) and the 6 correlations
-FEAT_INDEX = np.concatenate([_MU + _ACC, _MU + _GZ, _MX + _GZ, _MN + _GZ,
+FEAT_INDEX = np.concatenate([_c(_MU, _ACC), _c(_MU, _GZ), _c(_MX, _GZ), _c(_MN, _GZ),
                              _ang(np.tile([4, 5, 6], len(ANGLE_POINTS)), np.repeat(ANGLE_POINTS, 3)),
                              _ang([1, 2, 3], SEQ_LEN - 1)])
-N_FEATS = FEAT_INDEX.size + _SD.size + _PAIRS[0].size  # 79
-# physics_from_big in three stages, each a product with a fixed matrix (the fused graph runs the same):
-# u = big[:, PHYS_INDEX]; s = sqrt(max([u*u, u] @ _S1, 1e-12)); t = num / max([s, u] @ _S2, floor);
-# phys = [u, s, t, atan(t)] @ _S3. Where a column is one term the product is exact (the other terms are
-# exact zeros); the knee/ankle sums and the squares' sums round as any float32 sum does.
-_U = {"acc": np.arange(0, 12), "var": 12, "ax": np.arange(13, 16), "ay": np.arange(16, 19),
-      "gyro": np.arange(19, 43), "ka": np.arange(43, 47), "ka_mean": np.arange(47, 51), "net": np.arange(51, 54)}
-PHYS_INDEX = np.concatenate([_MU + _ACC, [_g(17, 17)],  # mean specific force (12); the shank's sagittal-rate variance
-                             _MU + np.array([6, 12, 18]), _MU + np.array([7, 13, 19]),  # mean a_x, a_y: thigh, shank, foot
-                             _MX + _GYRO, _MN + _GYRO,  # every gyro channel's max, then min
-                             [_MN + 29, _MN + 30, _MX + 29, _MX + 30], [_MU + 29, _MU + 30, _MU + 29, _MU + 30],  # knee/ankle
-                             _ang([1, 2, 3], SEQ_LEN - 1)])  # net rotation of thigh, shank, foot
-_NU = PHYS_INDEX.size  # 54
-_S1 = np.zeros((2 * _NU, 8), np.float32)  # [u*u, u] -> |m|^2 (4), shank rate variance, r^2 of the tilts (3)
+N_FEATS = FEAT_INDEX.size + 16 + _PAIRS[0].size  # 79
+# From big to [feats (79), phys (40)] in four stages, each one product with a fixed matrix and one
+# elementwise step (the fused graph runs the same, node for node):
+#   u = big[:, U_INDEX]                                   the raw values (126)
+#   s = sqrt(max([u*u, u] @ _SB, _FB))                    sd (19), |mean acc| (4), r of the tilts (3), 1
+#   t = u[:, _NUM] / max([s[_P] * s[_Q], u] @ _SC, _FC)   correlations (6), cos to +y (4), tan(tilt/2) (3)
+#   [feats, phys] = [u, s, t, atan(t)] @ _SD
+# The tilt is 2 atan(a_x / (r + a_y)) (ONNX has atan, no atan2): atan2(a_x, a_y) except on its branch
+# cut (a_x = 0 < -a_y exactly: 0 instead of pi), and 0 at a_x = a_y = 0 as numpy's. The floors keep a
+# dead sensor (all zeros) finite, never 0/0. A column with one term is exact (the other terms add
+# exact zeros); the knee/ankle and sum-of-squares columns round as any float32 sum does.
+_SDC = np.concatenate([_ACC, _GZ, [_TH + 1, _TH + 2, _TH + 3]])  # columns whose sd is computed (19): features + pairs
+_U = {}
+
+
+def _part(name: str, idx) -> np.ndarray:
+    start = sum(v.size for v in _U.values())
+    _U[name] = np.arange(start, start + len(idx))
+    return np.asarray(idx)
+
+
+U_INDEX = np.concatenate([_part("lin", FEAT_INDEX), _part("var", _g(_SDC, _SDC)), _part("cov", _g(*_PAIRS)),
+                          _part("acc", _c(_MU, _ACC)), _part("gyro", np.concatenate([_c(_MX, _GYRO), _c(_MN, _GYRO)])),
+                          _part("ka", np.concatenate([_c(_MN, [29, 30]), _c(_MX, [29, 30])])),  # knee/ankle min, max
+                          _part("ka_mean", _c(_MU, [29, 30, 29, 30]))])
+_NU = U_INDEX.size  # 126
+_NS = _SDC.size + 4 + 3 + 1  # 27: s = [sd (19), |m| (4), r (3), one]
+_SB = np.zeros((2 * _NU, _NS), np.float32)
+_SB[_NU + _U["var"], np.arange(19)] = 1  # variances (from u)
 for _s in range(4):
-    _S1[_U["acc"][3 * _s: 3 * _s + 3], _s] = 1
-_S1[_NU + _U["var"], 4] = 1
-_S1[_U["ax"], [5, 6, 7]] = _S1[_U["ay"], [5, 6, 7]] = 1
-_S2 = np.zeros((8 + _NU, 7), np.float32)  # [s, u] -> |m| (4), r + a_y (3): the denominators
-_S2[np.arange(4), np.arange(4)] = 1
-_S2[[5, 6, 7], [4, 5, 6]] = 1
-_S2[8 + _U["ay"], [4, 5, 6]] = 1
-_DEN_FLOOR = np.array([1e-9] * 4 + [1e-30] * 3, np.float32)  # cos: |m| (a dead sensor); tilt: r + a_y
-_NUM = np.concatenate([_U["acc"][1::3], _U["ax"]])  # numerators: mean a_y per segment (cos), a_x (tilt)
+    _SB[_U["acc"][3 * _s: 3 * _s + 3], 19 + _s] = 1  # |mean specific force|^2 (from u*u)
+for _k in range(3):
+    _SB[_U["acc"][3 * (_k + 1): 3 * (_k + 1) + 2], 23 + _k] = 1  # a_x^2 + a_y^2 of thigh, shank, foot
+_FB = np.array([1e-12] * (_NS - 1) + [1.0], np.float32)  # the last column is 0 -> 1: the "one"
+_SDPOS = {c: k for k, c in enumerate(_SDC.tolist())}
+_P = np.array([_SDPOS[c] for c in _PAIRS[0]] + [19, 20, 21, 22] + [23, 24, 25])  # corr: sd_i sd_j; |m| * 1; r * 1
+_Q = np.array([_SDPOS[c] for c in _PAIRS[1]] + [_NS - 1] * 7)
+_NT = _P.size  # 13
+_SC = np.zeros((_NT + _NU, _NT), np.float32)
+_SC[np.arange(_NT), np.arange(_NT)] = 1
+_SC[_NT + _U["acc"][[4, 7, 10]], [10, 11, 12]] = 1  # tilt denominators: r + a_y
+_FC = np.array([1e-5] * 6 + [1e-9] * 4 + [1e-30] * 3, np.float32)  # corr: sqrt(1e-10); cos: |m|; tilt: r + a_y
+_NUM = np.concatenate([_U["cov"], _U["acc"][1::3], _U["acc"][[3, 6, 9]]])  # cov_ij; mean a_y (4); a_x (3)
 # tilts (thigh, shank, foot) -> knee (thigh - shank), ankle (foot - shank), for min then max
 _TILT_DIFF = np.array([[1, 0, 1, 0], [-1, -1, -1, -1], [0, 1, 0, 1]], np.float32)
-_S3 = np.zeros((_NU + 8 + 7 + 7, 40), np.float32)  # [u, s, t, atan t] -> PHYS_COLUMNS
-_S3[_NU + np.arange(4), np.arange(4)] = 1  # |mean specific force|
-_S3[_NU + 8 + np.arange(4), np.arange(4, 8)] = 1  # its cosine to +y
-_S3[_U["gyro"], np.arange(8, 32)] = 1  # gyro max (12), min (12)
-_S3[_NU + 4, 32] = 1  # shank sagittal-rate sd
-_S3[_U["ka"], np.arange(33, 37)] = 1  # knee/ankle: integrated min/max - their mean + 2 atan(t) differences
-_S3[_U["ka_mean"], np.arange(33, 37)] = -1
-_S3[_NU + 8 + 7 + 4: _NU + 8 + 7 + 7, 33:37] = 2 * _TILT_DIFF
-_S3[_U["net"], np.arange(37, 40)] = 1  # net rotations
+_S0, _T0, _A0 = _NU, _NU + _NS, _NU + _NS + _NT  # offsets of s, t, atan(t) in [u, s, t, atan t]
+_NP = len(PHYS_COLUMNS)
+_SD = np.zeros((_A0 + _NT, N_FEATS + _NP), np.float32)
+_SD[_U["lin"], np.arange(57)] = 1  # the 57 gathered features
+_SD[_S0 + np.arange(16), np.arange(57, 73)] = 1  # sd of acc (12) and sagittal rates (4)
+_SD[_T0 + np.arange(6), np.arange(73, 79)] = 1  # the 6 correlations
+_F = N_FEATS
+_SD[_S0 + 19 + np.arange(4), _F + np.arange(4)] = 1  # |mean specific force|
+_SD[_T0 + 6 + np.arange(4), _F + np.arange(4, 8)] = 1  # its cosine to +y
+_SD[_U["gyro"], _F + np.arange(8, 32)] = 1  # gyro max (12), min (12)
+_SD[_S0 + _SDPOS[17], _F + 32] = 1  # shank sagittal-rate sd
+_SD[_U["ka"], _F + np.arange(33, 37)] = 1  # knee/ankle: integrated min/max - their mean + tilt differences
+_SD[_U["ka_mean"], _F + np.arange(33, 37)] = -1
+_SD[_A0 + 10: _A0 + 13, _F + 33: _F + 37] = 2 * _TILT_DIFF
+_SD[_U["lin"][54:57], _F + np.arange(37, 40)] = 1  # net rotations (the last 3 gathered features)
 
 
 def quantities(x: np.ndarray, duration=None) -> Quantities:
@@ -277,36 +304,27 @@ def quantities(x: np.ndarray, duration=None) -> Quantities:
         raise InvalidInputError(f"fault detector: cycles of shape (B, {SEQ_LEN}, 24) expected, got {x.shape}")
     dt = np.float32(NOMINAL_CYCLE_S / (T - 1)) if duration is None else \
         (np.broadcast_to(np.asarray(duration, np.float64), (B,)) / (T - 1)).astype(np.float32)[:, None, None]
-    Z = np.concatenate([x, np.cumsum(x, axis=1) * dt], axis=2) @ _WZ  # (B, T, 31); angles in rad since the start
+    Z = np.concatenate([x, (np.cumsum(x, axis=1) @ _W) * dt], axis=2)  # (B, T, 31); angles in rad since the start
     mu = Z.mean(axis=1)  # (B, 31)
     Zc = Z - mu[:, None, :]
     cov = (Zc.transpose(0, 2, 1) @ Zc) * np.float32(1.0 / T)  # (B, 31, 31): centred, no cancellation
-    big = np.concatenate([mu, Z.max(axis=1), Z.min(axis=1), cov.reshape(B, -1), Z.transpose(0, 2, 1).reshape(B, -1)],
-                         axis=1)
-    return Quantities(phys=physics_from_big(big), feats=feats_from_big(big))
+    big = np.concatenate([mu[..., None], Z.max(axis=1)[..., None], Z.min(axis=1)[..., None], cov,
+                          Z.transpose(0, 2, 1)], axis=2).reshape(B, BIG)
+    fp = from_big(big)
+    return Quantities(phys=fp[:, N_FEATS:], feats=fp[:, :N_FEATS])
 
 
-def feats_from_big(big: np.ndarray) -> np.ndarray:
-    """(B, BIG) -> (B, 79) the score's features (FEAT_INDEX, then sd and correlations; the fused graph
-    builds the same expression). The correlations are ~0 where a signal is constant (dead sensor)."""
-    sd = np.sqrt(np.maximum(big[:, _g(_SD, _SD)], np.float32(1e-12)))
-    I, J = _PAIRS
-    corr = big[:, _g(I, J)] / np.sqrt(np.maximum(big[:, _g(I, I)] * big[:, _g(J, J)], np.float32(1e-10)))
-    return np.concatenate([big[:, FEAT_INDEX], sd, corr], axis=1)
-
-
-def physics_from_big(big: np.ndarray) -> np.ndarray:
-    """(B, BIG) -> (B, 40) the physics columns (PHYS_COLUMNS): |mean specific force| and its cosine to
-    +y per segment, the gyro max/min, the shank's sagittal-rate sd, the absolute knee/ankle min/max
-    (the cycle-mean accelerometer tilt difference + the integrated angle about its own mean), the net
-    rotations; in the three stages above (the fused graph runs the same products). The tilt is
-    ``2 atan(a_x / (r + a_y))`` (r = |(a_x, a_y)|: ONNX has atan, no atan2; equal to atan2 except on
-    its branch cut a_x = 0 < -a_y exactly, where it gives 0, and 0 at a_x = a_y = 0 as numpy does).
-    The floors keep a dead sensor (all zeros) finite: |m| >= 1e-6, never a 0/0."""
-    u = big[:, PHYS_INDEX]
-    s = np.sqrt(np.maximum(np.concatenate([u * u, u], axis=1) @ _S1, np.float32(1e-12)))
-    t = u[:, _NUM] / np.maximum(np.concatenate([s, u], axis=1) @ _S2, _DEN_FLOOR)
-    return np.concatenate([u, s, t, np.arctan(t)], axis=1) @ _S3
+def from_big(big: np.ndarray) -> np.ndarray:
+    """(B, BIG) -> (B, 79 + 40): [the score's features, the physics columns (PHYS_COLUMNS)] in the
+    four stages above. Features: FEAT_INDEX's 57, the sd of acc and sagittal rates (16), the 6
+    correlations (~0 where a signal is constant). Physics: |mean specific force| and its cosine to +y
+    per segment, the gyro max/min, the shank's sagittal-rate sd, the absolute knee/ankle min/max (the
+    cycle-mean accelerometer tilt difference + the integrated angle about its own mean), the net
+    rotations."""
+    u = big[:, U_INDEX]
+    s = np.sqrt(np.maximum(np.concatenate([u * u, u], axis=1) @ _SB, _FB))
+    t = u[:, _NUM] / np.maximum(np.concatenate([s[:, _P] * s[:, _Q], u], axis=1) @ _SC, _FC)
+    return np.concatenate([u, s, t, np.arctan(t)], axis=1) @ _SD
 
 
 def physics_reasons(q: Quantities, limits: tuple[np.ndarray, np.ndarray] | None = None) -> list[list[str]]:
@@ -421,12 +439,21 @@ class FaultDetector:
         if n != len(PHYS_COLUMNS) and n != self._lo.size:
             raise InvalidInputError(f"fault detector: torque of {n - len(PHYS_COLUMNS)} values per cycle, the "
                                     f"envelope has {self.env_lo.size} ({self.env_lo.shape})")
-        bad = (vals < self._lo[:n]) | (vals > self._hi[:n])  # (B, n)
-        sc = self.scores(feats)
-        over = sc > self.threshold
+        lo, hi = (self._lo, self._hi) if n == self._lo.size else (self._lo[:n], self._hi[:n])
+        bad = (vals < lo) | (vals > hi)  # (B, n)
         thr = self.threshold
-        if not over.any() and not bad.any():  # the common case: every cycle ok
-            return [CycleStatus("ok", (), s, thr) for s in sc.tolist()]
+        if B == 1:  # one cycle per call (a stream's cycle as it completes): 1-D products, Python floats
+            z = feats[0] @ self._w32
+            z -= self._shift
+            s = math.sqrt(float(z @ z))
+            if s <= thr and not bad.any():
+                return [CycleStatus("ok", (), s, thr)]
+            sc = np.array([s])
+        else:
+            sc = self.scores(feats)
+            if not bad.any() and not (sc > thr).any():  # the common case: every cycle ok
+                return [CycleStatus("ok", (), s, thr) for s in sc.tolist()]
+        over = sc > thr
         P = len(PHYS_COLUMNS)
         fired = bad[:, :P] @ _GROUP  # (B, 5) columns out of range, per check
         env = bad[:, P:].reshape(B, -1, self.env_lo.shape[1]).any(axis=1) if n > P else np.zeros((B, 0), bool)
