@@ -122,8 +122,10 @@ def add_to_export(model_dir: str | Path, data: str = "synthetic", *, size: str =
     """Fit the detector for an existing export on ``data``'s train/val splits and add it to its
     manifest (the manifest's other entries unchanged). Returns the manifest's new detector entry."""
     from pdckd.data.source import load_cycles
-    from pdckd.runtime import TorqueEstimator
     from pdckd.runtime.manifest import read_manifest
+    from pdckd.runtime.session import open_session
+
+    from .parity import run_sequence
 
     from .manifest import write_manifest
 
@@ -131,8 +133,10 @@ def add_to_export(model_dir: str | Path, data: str = "synthetic", *, size: str =
     man = read_manifest(d)
     cycles, desc = load_cycles(data, size=size, seed=seed) if data == "synthetic" else load_cycles(data, seed=seed)
     tr, va = cycles.select("train"), cycles.select("val")
-    est = TorqueEstimator(d, variant=man.default_variant)
-    yv = est.predict(np.asarray(va.x, np.float32))
+    # the model's torque from its verified bytes, not through TorqueEstimator: that would load the
+    # detector being replaced, and refuse one of an older features version (the case a refit fixes)
+    mf = man.model(man.default_variant)
+    yv = run_sequence(open_session(mf.data, name=str(mf.path)), np.ascontiguousarray(va.x, np.float32))
     det, info = fit_detector(tr.x, tr.y, va.x, yv, far=far, joints=tuple(man.joints))
     info["fit"]["data"] = {k: v for k, v in desc.items() if k != "report"}
     path = write_detector(d, det, info)

@@ -1,32 +1,36 @@
-"""The fault detector's per-cycle quantities as extra outputs of the model's own ONNX graph (issue 26).
+"""The fault detector's per-cycle quantities as an extra output of the model's own ONNX graph (issue 26).
 
     imu (B, 101, 24) --[the model's nodes, untouched]--> torque (B, 101, 3)
-        \\--[~45 nodes appended here]--> fault_feats (B, 79), fault_phys (B, 40)
+        +--[~30 nodes appended here, named fault/*]--> fault_quantities (B, 79 + 40 + 303)
+                                                         = [feats, phys, torque flattened]
 
-Why: at one cycle per call the detector's numpy feature code (pdckd.runtime.faults.quantities,
-~45 numpy calls) cost ~190 µs against the hidden-64 model's ~300 µs, and a second onnxruntime
-session pays tens of µs of fixed overhead per call. Appended to the model's graph the same
-arithmetic runs inside the *same* ``session.run`` (onnxruntime's per-node overhead is well under a
-numpy call's), and the runtime keeps only the fitted part in numpy (Mahalanobis score, the
-physics limits, the torque envelope: a handful of calls).
+Why: at one cycle per call the detector's numpy quantities (pdckd.runtime.faults.quantities) cost
+~100-200 µs against the hidden-64 model's ~180-300 µs (shared 2-core machine), and a second
+onnxruntime session pays tens of µs of fixed overhead per call (a probe of the detector as its own
+graph was slower than numpy). Appended to the model's graph the same arithmetic runs inside the
+*same* ``session.run``: an onnxruntime node on these small tensors costs ~0.5-1.5 µs against a
+numpy call's ~1-3 µs, and the big steps (the cumulative sum, the covariance, the reductions) run as
+single kernels. The runtime keeps only the fitted part in numpy (FaultDetector.check: the score's
+product, one comparison over [physics, torque] against the limits and the envelope). The torque is
+appended to the output so that comparison is one call.
 
-Contract (tested in tests/export/test_fault_graph.py):
+Contract (tested in tests/export/test_fault_graph.py; checked at export by :func:`check_fused`):
 
-* the appended nodes read only the graph input ``imu``; no existing node, initializer or output is
-  changed, so ``torque`` is computed by the same kernels on the same values: bitwise equal to the
-  graph without them (checked at export by :func:`check_fused`);
-* ``fault_feats`` / ``fault_phys`` equal ``quantities(x).feats`` / ``.phys`` (nominal cycle
-  duration, as the runtime uses them) in float32 arithmetic: within rtol 1e-4 / atol 1e-4 of their
-  units (summation order differs between numpy and onnxruntime; fp32's relative precision is 6e-8
-  per operation, the Gram-matrix variances lose some digits by cancellation: 1e-4 leaves margin);
-* the graph carries no fitted number: refitting ``fault_detector.json`` (pdckd.export.detector)
-  never needs a new graph. The version of the feature definition (``FEATURES_VERSION``) is stamped
-  in the manifest's detector entry; the runtime uses the fused outputs only when it matches its own.
+* the appended nodes only read the graph's input and its torque output; no existing node,
+  initializer or output changes, so ``torque`` is computed by the same kernels on the same values:
+  bitwise equal to the graph without them (not merely within the export's 1e-4 N*m/kg budget);
+* FUSED_OUTPUT equals ``[quantities(x).feats, quantities(x).phys, torque]`` (nominal cycle duration,
+  as the runtime uses it) within RTOL / ATOL below: both are float32 computations of the same
+  expressions from the same index tables, in another summation order;
+* the graph carries no fitted number (only selection matrices, the integration step and floors):
+  refitting ``fault_detector.json`` (pdckd.export.detector) never needs a new graph. The manifest's
+  model entry names the output and its features version (``fault_output``); the runtime uses it only
+  when that version is its own, else computes the quantities in numpy.
 
-atan2 is not an ONNX operator: it is built from atan as
-``u = 2 atan(y / (r + |x|))``, ``atan2 = u`` for x >= 0, ``±pi - u`` (sign of y) for x < 0, with
-r = sqrt(x^2 + y^2) and the denominator floored at 1e-30 (x = y = 0, a dead sensor, gives 0 as numpy
-does, never NaN). Every branch divides by r + |x| >= |x|: no cancellation.
+Costs measured while building it (onnxruntime 1.32, batch 1, one thread): a cumulative sum as a
+(T, T) product or a product with N = 7 output columns ran 2-4x slower than CumSum plus a product
+with N = 101; reductions along the contiguous axis ~4x faster than along axis 1, hence Z built
+transposed. Session options (memory arena, memory pattern, optimisation level) changed nothing.
 """
 
 from __future__ import annotations

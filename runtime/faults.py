@@ -31,10 +31,11 @@ Physics checks (fixed thresholds, no learning; each names its reason):
 
 Learned (fitted at export on training cycles, :mod:`pdckd.export.detector`):
 
-* ``score``: Mahalanobis distance of a per-cycle feature vector (gravity direction per segment,
-  sagittal-rate statistics, joint-angle excursions along the cycle, gyro/acc consistency and
-  chain correlations; :func:`features`) to the training cycles (shrunk covariance), thresholded at
-  the quantile of clean *validation* cycles that makes the whole detector's false-alarm rate 1 %.
+* ``score``: Mahalanobis distance of a per-cycle feature vector (features version 2: the mean,
+  sd, max and min of the accelerometers and sagittal rates, joint-angle excursions along the cycle,
+  the segments' net rotations, gyro/acc consistency and chain correlations; :func:`quantities`) to
+  the training cycles (shrunk covariance), thresholded at the quantile of clean *validation* cycles
+  that makes the whole detector's false-alarm rate 1 %.
 * ``torque_envelope``: each joint's predicted torque against the per-phase envelope of the
   training labels (min/max within +-3 phase points), widened by a stated margin (10 % of the
   joint's whole training range + 0.1 N*m/kg).
@@ -49,9 +50,15 @@ Calibration (:func:`calibration_swap`): a rotation cannot undo two swapped IMUs,
 pair of leg IMUs exchanged, cuts cycles and checks them; a swap that turns mostly-suspect cycles
 into mostly-ok ones is reported (``SegmentSwapError``) instead of calibrated away.
 
-Cost: ~45 numpy calls per batch of cycles (measured by ``pdckd-bench faults``: 30 % of the
-model's time at one cycle per call on the 2-core bench machine, 13 % at 32;
-docs/results/2026-12-20_faults.md).
+Cost (issue 26). The quantities (one signal matrix, its reductions, the features and physics
+columns) are the expensive part: in numpy ~100-200 µs per call at one cycle, two thirds of the
+hidden-64 model's time. So the export appends the same arithmetic to the model's own ONNX graph
+(pdckd.export.fault_graph): one session call returns the torque and FUSED_OUTPUT, and
+:meth:`FaultDetector.check` only does the fitted part (one product for the score, one two-sided
+comparison over [physics, torque] against the limits and the envelope), ~12 µs at one cycle. The
+numpy :func:`quantities` stays the reference (equal within the tolerance fault_graph states), the
+fit's path, and the path of exports without the fused output. Measured:
+docs/results/2026-12-21_faults_h64.md.
 
 Input frames: the model's (after calibration): x anterior, y along the segment to its proximal
 joint, z to the right = sagittal axis (docs/contracts.md). Run it on calibrated samples.

@@ -182,3 +182,14 @@ def test_detector_of_features_version_1_is_refused_with_the_refit_hint(copied_ar
     write_manifest(copied_artifacts, man)
     with pytest.raises(ModelLoadError, match="refit it with"):
         TorqueEstimator(copied_artifacts)
+    # the refit the message names works on that export (it does not load the old detector), and the
+    # models stay as they were: their graphs hold no fitted number
+    from pdckd.export.detector import add_to_export
+
+    before = {k: v["sha256"] for k, v in man["models"].items()}
+    entry = add_to_export(copied_artifacts, size="quick")
+    assert entry["version"] == F.VERSION
+    est = TorqueEstimator(copied_artifacts)
+    assert est.detector is not None and est._fused_names is not None
+    after = json.loads((copied_artifacts / "manifest.json").read_text())
+    assert {k: v["sha256"] for k, v in after["models"].items()} == before
