@@ -107,8 +107,9 @@ def cost(est, x: np.ndarray, runs: int = 300, batch: int = 32) -> dict:
     ``model``: the model graph alone (the fused fault nodes stripped: what predict cost before them),
     with the runtime's output checks. ``model_and_detector``: what the runtime does per cycle with the
     detector: ``predict_fused`` (one session call: torque and the fault quantities) and
-    ``cycle_status`` from them. The detector's cost is the difference of the two p50s (and of the two
-    minima, less sensitive to a shared machine's load). ``numpy_detector``: ``cycle_status`` with the
+    ``cycle_status`` from them, the two alternating call by call. The detector's cost is the
+    difference of the two p50s, beside the difference of the minima and the median of the paired
+    (neighbouring-call) differences, which a shared machine's load disturbs less. ``numpy_detector``: ``cycle_status`` with the
     quantities computed in numpy instead (exports without the fused graph; the cost before issue 26's
     fusion), timed on its own."""
     plain = _plain_session(est)
@@ -127,13 +128,17 @@ def cost(est, x: np.ndarray, runs: int = 300, batch: int = 32) -> dict:
             y, fq = est.predict_fused(xb)
             return est.cycle_status(xb, y, fq)
 
-        t = run_interleaved({"model": model, "model_and_detector": both,
-                             "numpy_detector": lambda: est.cycle_status(xb, yb)},
-                            max(20, runs // b), rounds=20, warmup=10)
+        n = max(20, runs // b)
+        # strict alternation (blocks of one call): the k-th calls of the two workloads are neighbours
+        # in time, so their difference cancels the shared machine's load at that moment
+        t = run_interleaved({"model": model, "model_and_detector": both}, n, rounds=n, warmup=10)
+        t.update(run_interleaved({"numpy_detector": lambda: est.cycle_status(xb, yb)}, n, rounds=1, warmup=10))
         s = {k: summarize(v).to_dict() for k, v in t.items()}
         det_p50 = s["model_and_detector"]["p50_us"] - s["model"]["p50_us"]
         det_min = s["model_and_detector"]["min_us"] - s["model"]["min_us"]
+        paired = float(np.median(t["model_and_detector"] - t["model"])) / 1e3  # µs
         res[f"batch_{b}"] = {**s, "cycles_per_call": b, "fused": plain is not None,
+                             "detector_paired_median_us_per_cycle": paired / b,
                              "model_us_per_cycle": s["model"]["p50_us"] / b,
                              "detector_us_per_cycle": det_p50 / b, "detector_min_us_per_cycle": det_min / b,
                              "numpy_detector_us_per_cycle": s["numpy_detector"]["p50_us"] / b,
@@ -165,7 +170,8 @@ def markdown(res: dict) -> str:
                 out.append(f"Cost per cycle at {v['cycles_per_call']} cycle(s) per call (p50): model "
                            f"{v['model_us_per_cycle']:.1f} µs, detector {v['detector_us_per_cycle']:.1f} µs = "
                            f"{100 * v['ratio_p50']:.1f} % of the model's (target ≤ 20 %; minima: "
-                           f"{v['detector_min_us_per_cycle']:.1f} µs = {100 * v['ratio_min']:.1f} %; "
+                           f"{v['detector_min_us_per_cycle']:.1f} µs = {100 * v['ratio_min']:.1f} %; paired median "
+                           f"{v['detector_paired_median_us_per_cycle']:.1f} µs; "
                            f"{'fused into the model graph' if v['fused'] else 'numpy'}; the numpy path "
                            f"{v['numpy_detector_us_per_cycle']:.1f} µs).")
     return "\n".join(out) + "\n"
