@@ -31,12 +31,16 @@ AGREE_RTOL = 1e-9
 
 
 def onnx_param_count(path: Path) -> int:
-    """Numbers stored as initializers in an ONNX graph (weights, biases, quantisation scales)."""
+    """Numbers stored as initializers in an ONNX graph (weights, biases, quantisation scales), the
+    fault detector's fused constants (``fault.*``: selection matrices and indices, no learned number;
+    pdckd.export.fault_graph) left out: the count is the model's."""
     import onnx
     from onnx import numpy_helper
 
+    from pdckd.export.fault_graph import PREFIX
+
     m = onnx.load(str(path), load_external_data=True)
-    return int(sum(numpy_helper.to_array(t).size for t in m.graph.initializer))
+    return int(sum(numpy_helper.to_array(t).size for t in m.graph.initializer if not t.name.startswith(PREFIX)))
 
 
 def file_bytes(path: Path) -> int:

@@ -1,7 +1,7 @@
 """The fault detector's per-cycle quantities as an extra output of the model's own ONNX graph (issue 26).
 
     imu (B, 101, 24) --[the model's nodes, untouched]--> torque (B, 101, 3)
-        +--[~30 nodes appended here, named fault/*]--> fault_quantities (B, 79 + 40 + 303)
+        +--[~30 nodes appended here, named fault.*]--> fault_quantities (B, 79 + 40 + 303)
                                                          = [feats, phys, torque flattened]
 
 Why: at one cycle per call the detector's numpy quantities (pdckd.runtime.faults.quantities) cost
@@ -47,7 +47,8 @@ log = logging.getLogger(__name__)
 
 OUTPUT = F.FUSED_OUTPUT
 FEATURES_VERSION = F.FEATURES_VERSION
-PREFIX = "fault/"  #: every appended node, initializer and intermediate value is named fault/...
+PREFIX = "fault."  #: every appended node, initializer and intermediate value is named fault.* (no "/": the
+#: runtime's protobuf walker reports a tensor as <graph path>/<name>)
 
 
 class _G:

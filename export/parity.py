@@ -134,7 +134,7 @@ def check_fp32(report: ParityReport, name: str, pred: np.ndarray, ref: np.ndarra
 def matrix_bytes(model: onnx.ModelProto) -> int:
     """Bytes of the weight matrices: initializers with two or more axes longer than 1, in the graph
     and every subgraph (a Scan body holds the recurrent matrix). Biases (the GRU op's (1, 6H) too),
-    scales and zero points have at most one. The fault detector's fused constants (``fault/*``,
+    scales and zero points have at most one. The fault detector's fused constants (``fault.*``,
     pdckd.export.fault_graph: 0/1 selection matrices, the same fp32 bytes in both variants) are not
     the model's weights and are left out: the check is whether the model's matrices were quantised."""
     from .fault_graph import PREFIX

@@ -98,8 +98,8 @@ def test_tick_batches_cycles_and_steps_into_one_call_each(est, toy_stream, monke
     data = [_stream(toy_stream, k, 1.1, []) for k in range(8)]
     multi = MultiStreamEstimator(est, 8, per_sample=True, max_batch=8)
     calls = {"cycles": [], "steps": []}
-    real_predict, real_run = est.predict_checked, multi.steps.run
-    monkeypatch.setattr(est, "predict_checked", lambda xb: calls["cycles"].append(xb.shape[0]) or real_predict(xb))
+    real_predict, real_run = est.predict_fused, multi.steps.run  # the one model call (torque + fault quantities)
+    monkeypatch.setattr(est, "predict_fused", lambda xb: calls["cycles"].append(xb.shape[0]) or real_predict(xb))
     monkeypatch.setattr(multi.steps, "run", lambda x, l, h: calls["steps"].append(x.shape[1]) or real_run(x, l, h))
     n_ticks = 0
     for i in range(0, data[0][0].size, 20):
