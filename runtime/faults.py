@@ -296,6 +296,15 @@ _SD[_U["ka"], _F + np.arange(33, 37)] = 1  # knee/ankle: integrated min/max - th
 _SD[_U["ka_mean"], _F + np.arange(33, 37)] = -1
 _SD[_A0 + 10: _A0 + 13, _F + 33: _F + 37] = 2 * _TILT_DIFF
 _SD[_U["lin"][54:57], _F + np.arange(37, 40)] = 1  # net rotations (the last 3 gathered features)
+# numpy applies _SD as a gather (its columns with one entry 1: exactly the graph's product there) and a
+# small product for the rest (the knee/ankle sums): a dense (B, 179) @ (179, 119) product crosses
+# OpenBLAS's threading threshold at B ~ 32, and on a loaded 2-core machine its second thread stalled
+# it to ~15 ms (measured), against ~20 us for the gather
+_ONE = np.flatnonzero(((_SD != 0).sum(axis=0) == 1) & (_SD.max(axis=0) == 1))
+_ONE_SRC = _SD[:, _ONE].argmax(axis=0)
+_MULTI = np.setdiff1d(np.arange(_SD.shape[1]), _ONE)
+_MULTI_ROWS = np.flatnonzero((_SD[:, _MULTI] != 0).any(axis=1))
+_MULTI_M = np.ascontiguousarray(_SD[np.ix_(_MULTI_ROWS, _MULTI)])
 
 
 def quantities(x: np.ndarray, duration=None) -> Quantities:
@@ -331,7 +340,11 @@ def from_big(big: np.ndarray) -> np.ndarray:
     u = big[:, U_INDEX]
     s = np.sqrt(np.maximum(np.concatenate([u * u, u], axis=1) @ _SB, _FB))
     t = u[:, _NUM] / np.maximum(np.concatenate([s[:, _P] * s[:, _Q], u], axis=1) @ _SC, _FC)
-    return np.concatenate([u, s, t, np.arctan(t)], axis=1) @ _SD
+    w = np.concatenate([u, s, t, np.arctan(t)], axis=1)
+    out = np.empty((w.shape[0], _SD.shape[1]), np.float32)  # = w @ _SD (see _ONE)
+    out[:, _ONE] = w[:, _ONE_SRC]
+    out[:, _MULTI] = w[:, _MULTI_ROWS] @ _MULTI_M
+    return out
 
 
 def physics_reasons(q: Quantities, limits: tuple[np.ndarray, np.ndarray] | None = None) -> list[list[str]]:
