@@ -41,7 +41,7 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from pdckd.runtime import faults as F
+from pdckd.runtime import fault_quantities as F
 
 log = logging.getLogger(__name__)
 
