@@ -219,7 +219,9 @@ class TorqueEstimator:
         the graph computes them (an export with the detector fused, pdckd.export.fault_graph):
         returns (torque (B, T, J) float32, fused (B, F) float32 or None) for ``cycle_status``. One
         call, not two: a second onnxruntime call costs tens of µs of fixed overhead, the quantities
-        in numpy ~100 µs, the fused nodes ~35 µs (docs/results/2026-12-21_faults_h64.md)."""
+        in numpy ~100-200 µs, the fused nodes ~45 µs (docs/results/2026-12-21_faults_h64.md).
+        onnxruntime runs the whole graph whichever outputs are fetched, so ``predict_checked`` on a
+        fused graph pays those ~45 µs too; fetching the output as well costs ~1-2 µs more."""
         if self._fused_names is None:
             return self.predict_checked(xb), None
         y, fq = self._session.run(self._fused_names, {self.manifest.input_name: xb})
