@@ -31,10 +31,11 @@ Physics checks (fixed thresholds, no learning; each names its reason):
 
 Learned (fitted at export on training cycles, :mod:`pdckd.export.detector`):
 
-* ``score``: Mahalanobis distance of a per-cycle feature vector (gravity direction per segment,
-  sagittal-rate statistics, joint-angle excursions along the cycle, gyro/acc consistency and
-  chain correlations; :func:`features`) to the training cycles (shrunk covariance), thresholded at
-  the quantile of clean *validation* cycles that makes the whole detector's false-alarm rate 1 %.
+* ``score``: Mahalanobis distance of a per-cycle feature vector (features version 2: the mean,
+  sd, max and min of the accelerometers and sagittal rates, joint-angle excursions along the cycle,
+  the segments' net rotations, gyro/acc consistency and chain correlations; :func:`quantities`) to
+  the training cycles (shrunk covariance), thresholded at the quantile of clean *validation* cycles
+  that makes the whole detector's false-alarm rate 1 %.
 * ``torque_envelope``: each joint's predicted torque against the per-phase envelope of the
   training labels (min/max within +-3 phase points), widened by a stated margin (10 % of the
   joint's whole training range + 0.1 N*m/kg).
@@ -49,9 +50,15 @@ Calibration (:func:`calibration_swap`): a rotation cannot undo two swapped IMUs,
 pair of leg IMUs exchanged, cuts cycles and checks them; a swap that turns mostly-suspect cycles
 into mostly-ok ones is reported (``SegmentSwapError``) instead of calibrated away.
 
-Cost: ~45 numpy calls per batch of cycles (measured by ``pdckd-bench faults``: 30 % of the
-model's time at one cycle per call on the 2-core bench machine, 13 % at 32;
-docs/results/2026-12-20_faults.md).
+Cost (issue 26). The quantities (one signal matrix, its reductions, the features and physics
+columns) are the expensive part: in numpy ~100-200 µs per call at one cycle, two thirds of the
+hidden-64 model's time. So the export appends the same arithmetic to the model's own ONNX graph
+(pdckd.export.fault_graph): one session call returns the torque and FUSED_OUTPUT, and
+:meth:`FaultDetector.check` only does the fitted part (one product for the score, one two-sided
+comparison over [physics, torque] against the limits and the envelope), ~12 µs at one cycle. The
+numpy :func:`quantities` stays the reference (equal within the tolerance fault_graph states), the
+fit's path, and the path of exports without the fused output. Measured:
+docs/results/2026-12-21_faults_h64.md.
 
 Input frames: the model's (after calibration): x anterior, y along the segment to its proximal
 joint, z to the right = sagittal axis (docs/contracts.md). Run it on calibrated samples.
@@ -62,6 +69,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,28 +77,35 @@ import numpy as np
 
 from .calibration import CalibrationError
 from .errors import InvalidInputError, ModelLoadError
+from .fault_quantities import (  # noqa: F401  (re-exported: the detector's quantities, their constants)
+    _GROUP,
+    ANGLE_POINTS,
+    BIG,
+    FEATURES_VERSION,
+    FUSED_OUTPUT,
+    GRAVITY,
+    N_FEATS,
+    NOMINAL_CYCLE_S,
+    PHYS_COLUMNS,
+    PHYSICS,
+    PHYSICS_CHECKS,
+    SEGMENTS,
+    SEQ_LEN,
+    Quantities,
+    physics_limits,
+    physics_reasons,
+    quantities,
+)
 from .manifest import MANIFEST_NAME
 
 log = logging.getLogger(__name__)
 
-GRAVITY = 9.80665
-FORMAT, VERSION = "pdckd-fault-detector", 1
+FORMAT, VERSION = "pdckd-fault-detector", 2  # 2: features version 2 (FEATURES_VERSION)
 DETECTOR_FILE = "fault_detector.json"
-SEGMENTS = ("pelvis", "thigh", "shank", "foot")
 #: pdckd's channel order (pdckd.schema.CHANNELS, repeated: the runtime imports only the base layer)
 CHANNELS = tuple(f"{s}_{k}_{a}" for s in SEGMENTS for k in ("acc", "gyro") for a in "xyz")
-
-NOMINAL_CYCLE_S = 1.1  #: duration assumed when integrating rates of a cycle whose duration is not given
-SEQ_LEN = 101  #: samples per cycle (pdckd.schema.SEQ_LEN)
-ANGLE_POINTS = np.arange(10, 101, 10)  #: phase samples (of 101) at which joint-angle excursions enter the score
-
-#: the physics thresholds (module docstring says why each value)
-PHYSICS = {"acc_mean_g": (0.5, 2.0), "gyro_max_rad_s": 25.0, "gravity_cos_min": 0.5, "shank_rate_sd_min": 0.5,
-           "knee_deg": (-45.0, 150.0), "knee_flexion_min_deg": 30.0, "ankle_deg": (-80.0, 60.0),
-           "periodic_max_deg": 30.0}
 #: torque envelope margin: fraction of the joint's whole training range, plus an absolute floor
 ENVELOPE_MARGIN = {"fraction_of_range": 0.10, "absolute_n_m_kg": 0.1, "phase_window": 3}
-PHYSICS_CHECKS = ("units", "gravity", "no_gait", "chain", "periodic")  #: reasons, in physics_reasons' order
 STATUS_LABELS = ("ok", "suspect", "unchecked")
 POLICIES = ("flag", "withhold")
 
@@ -139,115 +154,6 @@ def check_policy(policy: str) -> str:
     return policy
 
 
-# ---- features -------------------------------------------------------------------------------------
-#: the columns of Quantities.phys, in order (units: m/s^2, cos, rad/s, rad), and the check each belongs to
-_GYRO_NAMES = [f"{sg}_gyro_{a}" for sg in SEGMENTS for a in "xyz"]
-PHYS_COLUMNS = (*(f"acc_mean_{sg}" for sg in SEGMENTS), *(f"gravity_cos_{sg}" for sg in SEGMENTS),
-                *(f"max_{c}" for c in _GYRO_NAMES), *(f"min_{c}" for c in _GYRO_NAMES), "shank_rate_sd",
-                "knee_min", "ankle_min", "knee_max", "ankle_max", "net_thigh", "net_shank", "net_foot")
-_PHYS_CHECK = ("units",) * 4 + ("gravity",) * 4 + ("units",) * 24 + ("no_gait",) + ("chain",) * 4 + ("periodic",) * 3
-
-
-def physics_limits(limits: dict = PHYSICS) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi) per column of Quantities.phys (PHYS_COLUMNS), in its units, from the PHYSICS table."""
-    inf, r = np.inf, np.radians
-    a_lo, a_hi = (v * GRAVITY for v in limits["acc_mean_g"])
-    k, an, g, p = limits["knee_deg"], limits["ankle_deg"], limits["gyro_max_rad_s"], r(limits["periodic_max_deg"])
-    lo = [a_lo] * 4 + [limits["gravity_cos_min"]] * 4 + [-g] * 24 + [limits["shank_rate_sd_min"], r(k[0]), r(an[0]),
-                                                                     r(limits["knee_flexion_min_deg"]), -inf] + [-p] * 3
-    hi = [a_hi] * 4 + [inf] * 4 + [g] * 24 + [inf, inf, inf, r(k[1]), r(an[1])] + [p] * 3
-    return np.array(lo), np.array(hi)
-
-
-#: (40, 5) which check each physics column belongs to (PHYSICS_CHECKS order)
-_GROUP = np.array([[c == g for g in ("units", "gravity", "no_gait", "chain", "periodic")] for c in _PHYS_CHECK], np.float64)
-assert len(PHYS_COLUMNS) == len(_PHYS_CHECK) == 40
-
-
-@dataclass
-class Quantities:
-    """Physics quantities of a batch of cycles and the learned score's features."""
-
-    phys: np.ndarray  # (B, 40) float64, columns PHYS_COLUMNS (m/s^2, cos, rad/s, rad)
-    feats: np.ndarray  # (B, D) float64, the learned score's features
-
-    def column(self, name: str) -> np.ndarray:
-        return self.phys[:, PHYS_COLUMNS.index(name)]
-
-
-# quantities() works on one signal matrix Z (B, T, 34): the 24 channels, 7 integrated sagittal angles
-# (pelvis, thigh, shank, foot, hip, knee, ankle), 3 accelerometer tilts (thigh, shank, foot); both
-# extra groups come from one product x @ _W (24, 13): the 7 rates, then a_x and a_y of the leg sensors
-_W = np.zeros((24, 13), np.float32)
-for _s in range(4):
-    _W[_s * 6 + 5, _s] = 1  # {segment}_gyro_z -> its sagittal rate
-_W[[11, 5], 4] = [1, -1]  # hip = thigh - pelvis (flexion +)
-_W[[11, 17], 5] = [1, -1]  # knee = thigh - shank (flexion +)
-_W[[23, 17], 6] = [1, -1]  # ankle = foot - shank (dorsiflexion +)
-_W[[6, 12, 18], [7, 8, 9]] = 1  # a_x of thigh, shank, foot
-_W[[7, 13, 19], [10, 11, 12]] = 1  # a_y
-_K, _TH, _TILT = 34, 24, 31  # columns of Z; first angle column; first tilt column
-_GZ = np.array([5, 11, 17, 23])  # {segment}_gyro_z
-_ACC = np.array([s * 6 + a for s in range(4) for a in range(3)])  # (12,) {segment}_acc_{x,y,z}
-_GYRO = _ACC + 3
-_PAIRS_I = np.array([_TILT, _TILT + 1, _TILT + 2, 11, 17, 11])  # gyro/acc consistency (3), chain (3)
-_PAIRS_J = np.array([_TH + 1, _TH + 2, _TH + 3, 17, 23, 23])
-# V = [mean, sd, max, min] of Z's columns (B, 4 * 34): the score's summary features picked from it
-_LIN = np.concatenate([_ACC, _GZ, _K + _GZ, 2 * _K + _GZ, 3 * _K + _GZ, _K + _ACC])
-# the integrated angles picked from th (B, T * 7): hip/knee/ankle at ANGLE_POINTS, segments at the end
-# physics columns taken from V: every gyro channel's max and min, the shank's sagittal sd, knee/ankle min and max
-_PHYS_V = np.concatenate([2 * _K + _GYRO, 3 * _K + _GYRO, [_K + 17],
-                          [3 * _K + _TH + 5, 3 * _K + _TH + 6, 2 * _K + _TH + 5, 2 * _K + _TH + 6]])
-_KA_MEAN = np.array([_TH + 5, _TH + 6, _TH + 5, _TH + 6])  # mean knee, ankle (integrated), for min then max
-# segment tilts (pelvis, thigh, shank, foot) -> knee (thigh - shank), ankle (foot - shank), for min then max
-_TILT_DIFF = np.array([[0, 0, 0, 0], [1, 0, 1, 0], [-1, -1, -1, -1], [0, 1, 0, 1]], np.float32)
-_CUM = np.tril(np.ones((SEQ_LEN, SEQ_LEN), np.float32))  # (T, T): _CUM @ v = cumsum(v) along time
-_THF = np.concatenate([(ANGLE_POINTS[:, None] * 7 + np.arange(4, 7)).ravel(), (SEQ_LEN - 1) * 7 + np.arange(1, 4)])
-
-
-def quantities(x: np.ndarray, duration=None) -> Quantities:
-    """x (B, 101, 24) in the model's channel order and frames (after calibration); ``duration`` (B,)
-    s or None (then NOMINAL_CYCLE_S, as at fit time). Built for batch-1 cost (numpy's per-call
-    overhead dominates at these sizes): one product and one cumulative sum build the signal matrix,
-    then one mean vector, one Gram matrix (every sd and correlation) and one max/min per column;
-    ~45 numpy calls in all. The score's features are unscaled: the Mahalanobis distance (and the
-    shrinkage towards the diagonal) does not depend on their units."""
-    x = np.asarray(x, np.float32)
-    B, T, C = x.shape
-    if T != SEQ_LEN or C != 24:
-        raise InvalidInputError(f"fault detector: cycles of shape (B, {SEQ_LEN}, 24) expected, got {x.shape}")
-    dt = NOMINAL_CYCLE_S / (T - 1) if duration is None else \
-        (np.broadcast_to(np.asarray(duration, np.float64), (B,)) / (T - 1)).astype(np.float32)[:, None, None]
-    y = x @ _W  # (B, T, 13)
-    th = (_CUM @ y[..., :7]) * dt  # (B, T, 7) rad since the cycle's start (a cumulative sum as one product)
-    Z = np.concatenate([x, th, np.arctan2(y[..., 7:10], y[..., 10:])], axis=2)  # (B, T, 34)
-    mu = np.full(T, 1.0 / T, np.float32) @ Z  # (B, 34)
-    cov = np.matmul(Z.transpose(0, 2, 1), Z) * np.float32(1.0 / T) - mu[:, :, None] * mu[:, None, :]  # (B, 34, 34)
-    var = np.maximum(np.diagonal(cov, axis1=1, axis2=2), 1e-12)  # (B, 34)
-    V = np.concatenate([mu, np.sqrt(var), Z.max(axis=1), Z.min(axis=1)], axis=1)  # (B, 136)
-    den = var[:, _PAIRS_I] * var[:, _PAIRS_J]
-    corr = cov[:, _PAIRS_I, _PAIRS_J] / np.sqrt(np.maximum(den, 1e-10))  # (B, 6); ~0 where a signal is constant
-    thf = th.reshape(B, T * 7)[:, _THF]  # (B, 33): 30 joint-angle excursions, 3 net segment rotations
-    feats = np.concatenate([V[:, _LIN], thf, corr], axis=1).astype(np.float64)  # (B, 79)
-    m = V[:, _ACC].reshape(B, 4, 3)  # (B, S, 3) m/s^2: cycle-mean specific force
-    mn = np.sqrt((m * m).sum(axis=-1))  # (B, S)
-    pv = V[:, _PHYS_V]  # (B, 29): gyro max (12), min (12), shank rate sd, knee/ankle min, max (integrated)
-    # absolute knee/ankle: cycle-mean accelerometer tilt + the integrated rate about its own mean
-    pv[:, 25:] += np.arctan2(m[..., 0], m[..., 1]) @ _TILT_DIFF - mu[:, _KA_MEAN]
-    phys = np.concatenate([mn, m[..., 1] / np.maximum(mn, 1e-9), pv, thf[:, -3:]], axis=1).astype(np.float64)  # (B, 40)
-    return Quantities(phys=phys, feats=feats)
-
-
-def physics_reasons(q: Quantities, limits: tuple[np.ndarray, np.ndarray] | None = None) -> list[list[str]]:
-    """The physics checks that fire for each cycle of ``q`` (module docstring); ``limits`` from
-    physics_limits (default: PHYSICS)."""
-    lo, hi = physics_limits() if limits is None else limits
-    fired = ((q.phys < lo) | (q.phys > hi)) @ _GROUP  # (B, 5) columns out of range, per check
-    if not fired.any():
-        return [[] for _ in range(fired.shape[0])]
-    return [[PHYSICS_CHECKS[k] for k in np.flatnonzero(row)] for row in fired]
-
-
 # ---- the fitted detector ------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class FaultDetector:
@@ -263,12 +169,21 @@ class FaultDetector:
     raw: dict = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "limits", physics_limits(self.physics))  # (lo, hi) per physics column
-        object.__setattr__(self, "_shift", self.mean @ self.whiten)
+        lo, hi = physics_limits(self.physics)
+        object.__setattr__(self, "limits", (lo, hi))  # (lo, hi) per physics column
+        # the runtime's copies in float32, the dtype of the quantities (numpy's and the graph's): a
+        # mixed-dtype product or comparison casts on every call, which at one cycle per call cost as
+        # much as the arithmetic. Scores in float32: ~1e-6 relative of a distance ~5-20 (the threshold
+        # is fitted on scores computed the same way)
+        object.__setattr__(self, "_w32", np.ascontiguousarray(self.whiten, np.float32))
+        object.__setattr__(self, "_shift", (self.mean @ self.whiten).astype(np.float32))
+        # one comparison covers the physics columns and the torque envelope: [phys (40), torque (T * J)]
+        object.__setattr__(self, "_lo", np.concatenate([lo, self.env_lo.ravel()]).astype(np.float32))
+        object.__setattr__(self, "_hi", np.concatenate([hi, self.env_hi.ravel()]).astype(np.float32))
 
     # ---- file -------------------------------------------------------------------------------------
     def to_dict(self, **info) -> dict:
-        return {"format": FORMAT, "version": VERSION, "physics": self.physics,
+        return {"format": FORMAT, "version": VERSION, "features_version": FEATURES_VERSION, "physics": self.physics,
                 "score": {"definition": "Mahalanobis distance of quantities().feats to the training cycles (shrunk "
                                         "covariance); suspect above threshold",
                           "mean": self.mean.tolist(), "whiten": self.whiten.tolist(), "threshold": self.threshold},
@@ -279,12 +194,17 @@ class FaultDetector:
     def from_dict(cls, d: dict, where: str) -> "FaultDetector":
         try:
             if d.get("format") != FORMAT or d.get("version") != VERSION:
-                raise ValueError(f"format {d.get('format')!r} version {d.get('version')!r}, expected {FORMAT!r} {VERSION}")
+                old = " (a detector of an older pdckd, fitted on other features: refit it with `python -m " \
+                      "pdckd.export.detector DIR` or re-export)" if d.get("format") == FORMAT else ""
+                raise ValueError(f"format {d.get('format')!r} version {d.get('version')!r}, expected {FORMAT!r} "
+                                 f"{VERSION}{old}")
             s, e = d["score"], d["torque_envelope"]
             det = cls(mean=np.asarray(s["mean"], np.float64), whiten=np.asarray(s["whiten"], np.float64),
                       threshold=float(s["threshold"]), env_lo=np.asarray(e["lo"], np.float32),
                       env_hi=np.asarray(e["hi"], np.float32), physics={**PHYSICS, **d.get("physics", {})}, raw=d)
             D = det.mean.shape[0]
+            if D != N_FEATS:
+                raise ValueError(f"{D} features; quantities() computes {N_FEATS}")
             if det.whiten.shape != (D, D) or det.env_lo.shape != det.env_hi.shape \
                     or not all(np.isfinite(a).all() for a in (det.mean, det.whiten, det.env_lo, det.env_hi)):
                 raise ValueError("inconsistent or non-finite arrays")
@@ -295,8 +215,10 @@ class FaultDetector:
     # ---- checks -----------------------------------------------------------------------------------
     def scores(self, feats: np.ndarray) -> np.ndarray:
         """(B, D) -> (B,) Mahalanobis distance."""
-        z = feats @ self.whiten - self._shift  # = (feats - mean) @ whiten
-        return np.sqrt((z * z).sum(axis=1))
+        z = np.asarray(feats, np.float32) @ self._w32
+        z -= self._shift  # = (feats - mean) @ whiten
+        z *= z
+        return np.sqrt(z.sum(axis=1))
 
     def envelope_joints(self, torque: np.ndarray, joints) -> list[list[str]]:
         """torque (B, T, J) N*m/kg -> per cycle the joints outside their per-phase envelope."""
@@ -305,23 +227,57 @@ class FaultDetector:
             return [[] for _ in range(bad.shape[0])]
         return [[f"torque_envelope:{joints[j]}" for j in np.flatnonzero(bad[b])] for b in range(bad.shape[0])]
 
-    def check(self, x: np.ndarray, torque: np.ndarray | None = None, joints=("hip", "knee", "ankle"),
-              duration=None) -> list[CycleStatus]:
+    def check(self, x: np.ndarray | None, torque: np.ndarray | None = None, joints=("hip", "knee", "ankle"),
+              duration=None, fused: np.ndarray | None = None) -> list[CycleStatus]:
         """Status of each cycle: x (B, T, 24) model-frame input, torque (B, T, J) N*m/kg the model's
-        output for it (None: input checks only)."""
-        if x.shape[0] == 0:
+        output for it (None: input checks only). ``fused``: the graph's FUSED_OUTPUT for the same
+        call (B, N_FEATS + 40 + T * J), when the export fused the arithmetic into the model
+        (``x`` and ``duration`` are then not read: the graph computed quantities(x) at the nominal
+        duration, and its torque part is the ``torque`` of that call). Without it, quantities(x).
+
+        Cost at one cycle per call (the common case, every cycle ok): one product and one einsum
+        for the score, one two-sided comparison over [physics, torque] and the statuses; the
+        reasons are worked out only for a cycle that fails."""
+        if fused is not None:
+            B = fused.shape[0]
+            feats = fused[:, :N_FEATS]
+            vals = fused[:, N_FEATS:] if torque is not None else fused[:, N_FEATS:N_FEATS + len(PHYS_COLUMNS)]
+        else:
+            B = x.shape[0]
+            if B == 0:
+                return []
+            q = quantities(x, duration)
+            feats = q.feats
+            vals = q.phys if torque is None else np.concatenate([q.phys, torque.reshape(B, -1)], axis=1)
+        if B == 0:
             return []
-        q = quantities(x, duration)
-        reasons = physics_reasons(q, self.limits)
-        sc = self.scores(q.feats)
-        env = self.envelope_joints(torque, joints) if torque is not None else [[] for _ in reasons]
-        over = sc > self.threshold
-        if not over.any() and not any(reasons) and not any(env):  # the common case: every cycle ok
-            return [CycleStatus("ok", (), s, self.threshold) for s in sc.tolist()]
+        n = vals.shape[1]
+        if n != len(PHYS_COLUMNS) and n != self._lo.size:
+            raise InvalidInputError(f"fault detector: torque of {n - len(PHYS_COLUMNS)} values per cycle, the "
+                                    f"envelope has {self.env_lo.size} ({self.env_lo.shape})")
+        lo, hi = (self._lo, self._hi) if n == self._lo.size else (self._lo[:n], self._hi[:n])
+        bad = (vals < lo) | (vals > hi)  # (B, n)
+        thr = self.threshold
+        if B == 1:  # one cycle per call (a stream's cycle as it completes): 1-D products, Python floats
+            z = feats[0] @ self._w32
+            z -= self._shift
+            s = math.sqrt(float(z @ z))
+            if s <= thr and not bad.any():
+                return [CycleStatus("ok", (), s, thr)]
+            sc = np.array([s])
+        else:
+            sc = self.scores(feats)
+            if not bad.any() and not (sc > thr).any():  # the common case: every cycle ok
+                return [CycleStatus("ok", (), s, thr) for s in sc.tolist()]
+        over = sc > thr
+        P = len(PHYS_COLUMNS)
+        fired = bad[:, :P] @ _GROUP  # (B, 5) columns out of range, per check
+        env = bad[:, P:].reshape(B, -1, self.env_lo.shape[1]).any(axis=1) if n > P else np.zeros((B, 0), bool)
         out = []
-        for b, r in enumerate(reasons):
-            r = r + (["score"] if sc[b] > self.threshold else []) + env[b]
-            out.append(CycleStatus("suspect" if r else "ok", tuple(r), float(sc[b]), self.threshold))
+        for b in range(B):
+            r = [PHYSICS_CHECKS[k] for k in np.flatnonzero(fired[b])] + (["score"] if over[b] else []) \
+                + [f"torque_envelope:{joints[j]}" for j in np.flatnonzero(env[b])]
+            out.append(CycleStatus("suspect" if r else "ok", tuple(r), float(sc[b]), thr))
         return out
 
 
