@@ -37,6 +37,7 @@ from typing import Callable
 import numpy as np
 
 from . import lanes
+from .bank import StateBank
 from .errors import InvalidInputError
 from .estimator import TorqueEstimator
 from .steps import StepsModel, run_tapes
@@ -88,52 +89,72 @@ class MultiStreamEstimator:
                                                                                          variant=variant)
         self.steps = StepsModel(self.estimator.manifest.directory, threads=threads) if per_sample else None
         self.config, self._mass, self.on_cycle, self.on_event = config, body_mass, on_cycle, on_event
-        self.streams: dict[Hashable, StreamingEstimator] = {}
+        self._streams: dict[Hashable, StreamingEstimator] = {}
+        self._rows: dict[Hashable, int] = {}  # wearer -> its StateBank row
+        self._bank: StateBank | None = None  # made with the first wearer (its ring's capacity)
+        self.streams = _Streams(self)
         for w in (range(wearers) if isinstance(wearers, int) else wearers):
             self.add(w)
 
     @property
     def wearers(self) -> list[Hashable]:
-        return list(self.streams)
+        return list(self._streams)
 
     def add(self, wearer: Hashable) -> StreamingEstimator:
-        """Start following a new wearer; returns its (internal) stream state, e.g. for ``counts``."""
-        if wearer in self.streams:
+        """Start following a new wearer; returns its (internal) stream state. Its fields are only
+        current when fetched through ``streams[wearer]`` (see ``streams``): keep the id, not the object."""
+        if wearer in self._streams:
             raise InvalidInputError(f"wearer {wearer!r} already present; expected a new id")
         m = self._mass
         mass = m.get(wearer) if isinstance(m, Mapping) else m
-        self.streams[wearer] = StreamingEstimator(
+        s = StreamingEstimator(
             self.estimator, config=self.config, body_mass=mass, per_sample=self.steps or False,
             on_cycle=None if self.on_cycle is None else (lambda c, w=wearer: self.on_cycle(w, c)),
             on_event=None if self.on_event is None else (lambda e, w=wearer: self.on_event(w, e)))
-        return self.streams[wearer]
+        if self._bank is None:
+            st = None if self.steps is None else (self.steps.layers, self.steps.hidden, len(self.steps.joints))
+            self._bank = StateBank(s._ring.capacity, len(self.estimator.channels), st)
+        self._rows[wearer] = self._bank.attach(s)
+        self._streams[wearer] = s
+        return s
 
     def remove(self, wearer: Hashable) -> None:
         self._stream(wearer)
-        del self.streams[wearer]
+        self._bank.detach(self._rows.pop(wearer))
+        del self._streams[wearer]
 
     def reset(self, wearer: Hashable) -> None:
         """Forget one wearer's stream (a new recording starts)."""
         self._stream(wearer).reset()
 
     def _stream(self, wearer: Hashable) -> StreamingEstimator:
+        """The wearer's StreamingEstimator with its state released from the bank (current)."""
+        s = self._lookup(wearer)
+        self._bank.release(self._rows[wearer])
+        return s
+
+    def _lookup(self, wearer: Hashable) -> StreamingEstimator:
         try:
-            return self.streams[wearer]
+            return self._streams[wearer]
         except (KeyError, TypeError):
             raise InvalidInputError(f"unknown wearer {wearer!r}; expected one of {self.wearers[:8]}"
-                                    f"{' ...' if len(self.streams) > 8 else ''} (add it first)") from None
+                                    f"{' ...' if len(self._streams) > 8 else ''} (add it first)") from None
 
-    def _segment(self, streams: list, staged: list) -> list:
+    def _segment(self, streams: list) -> tuple[list, list]:
         """Checks and segmentation of every wearer's packet: wearers whose packets share a length
-        (and dtype) and pass the block check together take the array path (runtime.lanes, bitwise
-        the scalar results), the rest (faults in progress, bad values, transitions, long or odd
-        packets, small groups) each wearer's own ``_ingest``. Returns the array path's groups:
-        [(indices into ``streams``, LaneSteps)]."""
+        and dtype (float32 / float64), whose state the bank holds or can hold, and whose blocks
+        pass the block check take the array path together (runtime.lanes on their bank rows,
+        bitwise the scalar results), the rest (faults in progress, bad values, transitions, long or
+        odd packets, small groups) are released and run their own ``_ingest``. Returns the array
+        path's groups [(indices into ``streams``, LaneSteps)] and the scalar wearers
+        [(index, stream, _Staged)]."""
+        bank, block = self._bank, self.config.block
+        banked = bank.banked
         groups: dict[tuple, list[int]] = {}
         scalar = []
-        for i, (w, s, t, x) in enumerate(streams):
+        for i, (w, s, t, x, row) in enumerate(streams):
             n = t.shape[0]
-            if s._fault is None and 0 < n <= self.config.block and (s._stepper is None or s._stepper.trace is None):
+            if 0 < n <= block and x.dtype in _FLOATS and (banked[row] or bank.absorbable(s)):
                 groups.setdefault((n, x.dtype), []).append(i)
             else:
                 scalar.append(i)
@@ -142,25 +163,30 @@ class MultiStreamEstimator:
             if len(idx) < self.min_lanes:
                 scalar.extend(idx)
                 continue
-            ss = [streams[i][1] for i in idx]
+            s0 = streams[idx[0]][1]
+            rows = np.array([streams[i][4] for i in idx])  # (G,) bank rows
+            bank.absorb(rows[~banked[rows]].tolist())  # wearers back from the scalar path (or new)
             T = np.stack([streams[i][2] for i in idx])  # (G, n) s
             X = np.stack([streams[i][3] for i in idx])  # (G, n, C)
-            ok = lanes.all_good(ss, T, X, ss[0]._limits, self.config.max_gap_s)
+            ok = lanes.all_good(bank, rows, T, X, s0._limits, self.config.max_gap_s)
             if not ok.all():
-                scalar.extend(i for i, o in zip(idx, ok) if not o)
+                scalar.extend(i for i, o in zip(idx, ok.tolist()) if not o)
                 keep = np.flatnonzero(ok)
                 if keep.size == 0:
                     continue
-                idx = [idx[k] for k in keep]
-                ss, T, X = [streams[i][1] for i in idx], T[keep], X[keep]
-            back, ls = lanes.run_lanes(ss, [staged[i][2] for i in idx], T, X)
-            scalar.extend(idx[b] for b in back)
+                idx = [idx[k] for k in keep.tolist()]
+                rows, T, X = rows[keep], T[keep], X[keep]
+            back, ls = lanes.run_lanes(bank, rows, T, X, cfg=self.config.detector, channel=s0._g,
+                                       seq_len=self.estimator.seq_len, max_cycle_s=self.config.max_cycle_s)
+            scalar.extend(idx[b] for b in back.tolist())
             if ls is not None:
-                done.append(([idx[p] for p in ls.pos.tolist()], ss, ls))
+                done.append(([idx[p] for p in ls.pos.tolist()], ls))
+        out = []
         for i in scalar:
-            w, s, t, x = streams[i]
-            s._ingest(t, x, validated=True, staged=staged[i][2])
-        return done
+            w, s, t, x, row = streams[i]
+            bank.release(row)
+            out.append((i, s, s._ingest(t, x, validated=True)))
+        return done, out
 
     def push(self, packets: Mapping[Hashable, tuple]) -> dict[Hashable, PushResult]:
         """One tick: ``packets`` maps wearer -> (timestamps (n,), samples (n, C)), as
@@ -182,25 +208,21 @@ class MultiStreamEstimator:
                 raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
         c = len(self.estimator.channels)
         streams = []
+        rows = self._rows
         for w, pkt in packets.items():
-            s = self._stream(w)
+            s = self._lookup(w)
             try:
                 t, x = pkt
                 if not (type(t) is np.ndarray and type(x) is np.ndarray and t.dtype == np.float64  # noqa: E721
                         and x.dtype in _FLOATS and t.ndim == 1 and x.ndim == 2 and x.shape[1] == c
                         and x.shape[0] == t.shape[0]):  # the gateway's packets skip the generic checks
-                    t, x = s._validate(t, x)
+                    t, x = s._validate(t, x)  # reads no state
             except InvalidInputError as e:
                 raise InvalidInputError(f"wearer {w!r}: {e}") from None
             except (TypeError, ValueError):
                 raise InvalidInputError(f"wearer {w!r}: packet must be a pair (timestamps, samples)") from None
-            streams.append((w, s, t, x))
-        staged = [(w, s, s._new_staged()) for w, s, _, _ in streams]
-        done = self._segment(streams, staged)
-        in_lanes = {i for idx, _, _ in done for i in idx}
-        if in_lanes:  # the array path's wearers are finished below, from their LaneSteps
-            staged_all = staged
-            staged = [st for i, st in enumerate(staged_all) if i not in in_lanes]
+            streams.append((w, s, t, x, rows[w]))
+        done, staged = self._segment(streams)
         # all cycles of the tick in one call; split back by wearer in order
         counts = [len(st.pending) for _, _, st in staged]
         y_all = None
@@ -211,23 +233,44 @@ class MultiStreamEstimator:
         offs = [0, *accumulate(counts)]  # plain ints: np.r_/cumsum cost more than a small tick's model call
         # all per-sample grid steps of the tick in one call
         y_steps = [None] * len(staged)
-        blocks = [ls for _, _, ls in done if ls.x is not None]
+        blocks = [ls for _, ls in done if ls.x is not None]
         lane_out = []
         if self.steps is not None:
             if blocks:
                 y_steps, lane_out = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged],
                                               [(ls.x, ls.lens, ls.h) for ls in blocks])
-            else:
+            elif staged:
                 y_steps = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged])
-        res: dict = {}
-        for i, (w, s, st) in enumerate(staged):
-            y = None if y_all is None or not counts[i] else y_all[offs[i]: offs[i + 1]]
-            res[w] = s._complete(st, y, y_steps[i])
-        if in_lanes:
-            it = iter(lane_out)
-            for idx, ss, ls in done:
-                y, h_out = next(it) if ls.x is not None else (None, None)
-                for i, r in zip(idx, lanes.finish(ls, ss, y, h_out)):
-                    res[staged_all[i][0]] = r
-            res = {w: res[w] for w, _, _ in staged_all}  # the packets' order
-        return res
+        out: list = [None] * len(streams)
+        for k, (i, s, st) in enumerate(staged):
+            y = None if y_all is None or not counts[k] else y_all[offs[k]: offs[k + 1]]
+            out[i] = s._complete(st, y, y_steps[k])
+        it = iter(lane_out)
+        for idx, ls in done:
+            y, h_out = next(it) if ls.x is not None else (None, None)
+            for i, r in zip(idx, lanes.finish(self._bank, ls, y, h_out)):
+                out[i] = r
+        return {w: r for (w, *_), r in zip(streams, out)}  # the packets' order
+
+
+class _Streams(Mapping):
+    """``MultiStreamEstimator.streams``: wearer -> StreamingEstimator, read-only mapping. Getting a
+    wearer's stream releases its state from the bank (runtime.bank), so what the caller reads
+    (``counts``, ``calibration``, ...) is current and what it changes (``calibrate``, ``reset``)
+    is what the next tick uses: the bank re-reads a released stream when it next takes the array
+    path. Iterating yields the ids without releasing anything."""
+
+    def __init__(self, multi: MultiStreamEstimator):
+        self._m = multi
+
+    def __getitem__(self, wearer: Hashable) -> StreamingEstimator:
+        m = self._m
+        s = m._streams[wearer]  # KeyError for an unknown wearer, as a dict
+        m._bank.release(m._rows[wearer])
+        return s
+
+    def __iter__(self):
+        return iter(self._m._streams)
+
+    def __len__(self) -> int:
+        return len(self._m._streams)

@@ -156,7 +156,7 @@ def test_array_path_equals_single_streams_exactly(est, tiny_artifacts, toy_strea
     from pdckd.runtime import lanes
 
     real = lanes.run_lanes
-    lanes.run_lanes = lambda *a: used.append(len(a[0])) or real(*a)
+    lanes.run_lanes = lambda *a, **k: used.append(len(a[1])) or real(*a, **k)  # a[1]: the bank rows
     try:
         while pos[0] < min(d[0].size for d in data) - 12:
             packets = {}
