@@ -243,15 +243,26 @@ def _one_step(one, tp: StepTape, zero: bool) -> np.ndarray:
     ss = tp._one
     if ss is None:
         ss = tp._one = one.stream()
+        raw = getattr(one._session, "_sess", None)  # the pybind session behind onnxruntime's InferenceSession
+        binds = [getattr(b, "_iobinding", None) for b in ss._bind]
+        ok = raw is not None and hasattr(raw, "run_with_iobinding") and None not in binds and \
+            not (hasattr(raw, "is_webgpu_graph_capture_enabled") and raw.is_webgpu_graph_capture_enabled())
+        ss._raw, ss._raw_bind = (raw, binds) if ok else (None, None)
     cur = ss._h[ss._cur]  # (L, 1, H): the buffer the next run reads
     if zero:
         cur.fill(0.0)
     elif not tp._h_bound:
         cur[:, 0] = tp.h
     ss._x[0] = tp._x[0]
-    one._session.run_with_iobinding(ss._bind[ss._cur])
+    if ss._raw is None:
+        one._session.run_with_iobinding(ss._bind[ss._cur])
+    else:  # onnxruntime's own session object: the Python wrapper's per-call checks cost ~1 µs of ~15
+        ss._raw.run_with_iobinding(ss._raw_bind[ss._cur], None)
     ss._cur = 1 - ss._cur
-    if not np.isfinite(ss._y).all():  # a non-finite state shows in the torque (see StepsModel.run)
+    # a non-finite state shows in the torque (see StepsModel.run); J floats summed in float64 cannot
+    # overflow, and s - s is 0 exactly when the sum (so every term) is finite: two C calls, not numpy's four
+    s = sum(ss._y.ravel().tolist())
+    if s - s != 0.0:
         raise ModelOutputError(f"{one.model_file.path}: step model produced non-finite output for finite input")
     tp.h = ss._h[ss._cur][:, 0]  # (L, H) view of the output state
     tp._h_bound = True

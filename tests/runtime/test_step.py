@@ -60,3 +60,26 @@ def test_step_model_needs_a_state_entry(copied_artifacts):
     (d / "manifest.json").write_text(json.dumps(m))
     with pytest.raises(ModelLoadError, match="needs 'state'"):
         StepModel(d)
+
+
+def test_one_sample_tapes_equal_step_and_refuse_non_finite_output(step, tiny_artifacts):
+    """run_tapes on one-step tapes (the one-step graph through onnxruntime's session object and IO
+    binding, a cheaper finiteness check): bitwise StepModel.step's outputs and states, one sample
+    at a time over a whole cycle (same kernels, same inputs: rtol = atol = 0); a non-finite output
+    still raises ModelOutputError."""
+    from pdckd.runtime import ModelOutputError
+    from pdckd.runtime.steps import StepsModel, run_tapes
+
+    steps = StepsModel(tiny_artifacts)
+    x = _cycle(4)
+    tape = steps.tape()
+    out = np.stack([run_tapes(steps, [tape])[0][0].copy() for xi in x if tape.add(xi) is not None])
+    np.testing.assert_array_equal(out, step.run(x))
+    h = step.initial_state()
+    for xi in x:
+        _, h = step.step(xi, h)
+    np.testing.assert_array_equal(tape.h, h[:, 0])
+    tape.h = np.full_like(tape.h, np.nan)  # a corrupted state: the output is NaN (the check covers both)
+    tape.add(x[0])
+    with pytest.raises(ModelOutputError, match="non-finite"):
+        run_tapes(steps, [tape])
