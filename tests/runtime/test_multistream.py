@@ -196,3 +196,91 @@ def test_saturation_limits_come_from_the_manifest(tiny_artifacts, toy_stream):
         m = MultiStreamEstimator(e_, 2, min_lanes=1)
         r = m.push({0: (t[:600], x[:600]), 1: (t[:600], x[:600])})
         assert [ev.kind for ev in r[0].events] == kinds["narrow" if e_ is narrow else "wide"]
+
+
+def _state(s: StreamingEstimator) -> dict:
+    """Every piece of a stream's state the bank may hold, as plain values and arrays."""
+    d, r = s._det, s._ring
+    t, x = r.last(len(r))
+    out = {"counts": dict(s.counts), "last_t": s._last_t, "ring_t": t, "ring_x": x, "fault": s._fault,
+           "det": (d._state, d._pk, d._pk_t, d._cross_t, d._zc_t, d._min, d._min_t, d._prev, d._before, d._after,
+                   d._thr, tuple(d._peaks)),
+           "prev_hs": s._prev_hs, "status": s._last_status}
+    sp = s._stepper
+    if sp is not None:
+        out["stepper"] = (sp._t0, sp._k, sp._y, sp.duration, None if sp._prev is None else sp._prev[0])
+        out["stepper_x"] = None if sp._prev is None else sp._prev[1]
+        out["held"], out["h"] = sp.held, sp.tape.h
+    return out
+
+
+def _assert_state(a: StreamingEstimator, b: StreamingEstimator):
+    sa, sb = _state(a), _state(b)
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        u, v = sa[k], sb[k]
+        if isinstance(u, np.ndarray) or isinstance(v, np.ndarray):
+            assert np.array_equal(u, v) and u.dtype == v.dtype, k  # bitwise: rtol = atol = 0
+        else:
+            assert u == v, k
+
+
+def test_bank_ownership_join_leave_reset_gap_calibrate(est, toy_stream):
+    """The StateBank contract (runtime.bank): one owner of each wearer's state at a time. Wearers
+    go in and out of the array path mid-stream (heel strikes, a gap, silent ticks), a wearer is
+    reset, one leaves, two join (the bank grows past its 16 first rows and reuses the freed one), one is
+    calibrated between ticks; every tick each present wearer's results equal its own
+    StreamingEstimator's bitwise, and one wearer per tick is fetched through ``streams[w]`` and its
+    whole state (counts, clock, ring buffer contents, detector, stepper, recurrent state) compared
+    with the single stream's, bit for bit."""
+    from pdckd.runtime import Calibration
+    from pdckd.runtime.calibration import SEGMENTS
+
+    n = 18
+    data = {k: _stream(toy_stream, k, 0.95 + 0.03 * k, []) for k in range(n)}
+    multi = MultiStreamEstimator(est, n, per_sample=True, min_lanes=4)
+    singles = {k: StreamingEstimator(est, per_sample=True) for k in range(n)}
+    pos = {k: 0 for k in data}
+    banked_ticks, cycles = 0, 0
+    for tick in range(66):  # the streams last 7 s: 70 ticks
+        if tick == 20:  # a new recording for wearer 3
+            multi.reset(3)
+            singles[3].reset()
+        if tick == 30:  # wearer 5 leaves; the object keeps what it held
+            ref = _state(multi.streams[5])
+            s5 = multi.streams[5]
+            multi.remove(5)
+            assert np.array_equal(_state(s5)["ring_x"], ref["ring_x"])
+            del data[5], singles[5], pos[5]
+        if tick in (35, 36):  # two join: one takes the freed row, one grows the bank
+            k = 100 + tick
+            data[k], pos[k] = _stream(toy_stream, k % 17, 1.2, []), 0
+            multi.add(k)
+            singles[k] = StreamingEstimator(est, per_sample=True)
+        if tick == 50:  # calibrated between ticks
+            cal = Calibration({s: _rotation(7 + i) for i, s in enumerate(SEGMENTS)})
+            multi.streams[8].calibrate(calibration=cal)
+            singles[8].calibrate(calibration=cal)
+        packets = {}
+        for k, (t, x) in data.items():
+            if k == 7 and 55 <= tick < 58:  # a lost stretch: 0.15 s without samples, then a gap event
+                pos[k] += 10
+                continue
+            if (tick + k) % 13 == 0:  # silent this tick, no gap (the next packet carries on)
+                continue
+            packets[k] = (t[pos[k]: pos[k] + 10], x[pos[k]: pos[k] + 10])
+            pos[k] += 10
+        res = multi.push(packets)
+        banked_ticks += bool(multi._bank.banked.any())
+        for k, p in packets.items():
+            ref = singles[k].push(*p)
+            _assert_same(res[k], ref)
+            cycles += len(ref.cycles)
+            if k == 7 and tick == 58:
+                assert [e.kind for e in ref.events] == ["gap"]
+        w = list(data)[tick % len(data)]
+        _assert_state(multi.streams[w], singles[w])
+    assert multi._bank.rows == 32 and sorted(multi.wearers) == sorted(data)
+    for w in data:
+        _assert_state(multi.streams[w], singles[w])
+    assert banked_ticks > 60 and cycles >= 10  # the array path ran, and real strides were compared
