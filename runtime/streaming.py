@@ -477,10 +477,7 @@ class StreamingEstimator:
             return
         tw, xw = w
         grid = np.linspace(prev, hs, self.estimator.seq_len)
-        xr = np.empty((grid.size, xw.shape[1]), np.float32)  # (T, C)
-        for c in range(xw.shape[1]):
-            xr[:, c] = np.interp(grid, tw, xw[:, c])
-        pending.append((prev, hs, xr))
+        pending.append((prev, hs, resample(grid, tw, xw)))
         if self._stepper is not None:
             self._stepper.duration = dur
 
@@ -500,6 +497,24 @@ class StreamingEstimator:
         self.counts["cycles_suspect"] += sum(s.suspect for s in status)
         self._last_status = status[-1]
         return out
+
+
+def resample(grid: np.ndarray, tw: np.ndarray, xw: np.ndarray) -> np.ndarray:
+    """``np.interp(grid, tw, xw[:, c])`` for every channel c at once, bitwise: grid (T,) float64
+    inside [tw[0], tw[-1]], tw (m,) strictly increasing float64 s, xw (m, C) finite -> (T, C)
+    float32. The same float64 operations as numpy's C loop (the bracket j with tw[j] <= g <
+    tw[j+1]; tw[j]'s own value on an exact hit and at the last sample; otherwise
+    slope * (g - tw[j]) + xw[j] with slope = (xw[j+1] - xw[j]) / (tw[j+1] - tw[j])), on (T, C)
+    arrays: ~10 numpy calls instead of one np.interp per channel (24 of them were ~60 % of a heel
+    strike's resampling). Tested against np.interp bit for bit."""
+    m = tw.shape[0]
+    j = np.clip(np.searchsorted(tw, grid, side="right") - 1, 0, m - 1)  # (T,)
+    jn = np.minimum(j + 1, m - 1)
+    fp = xw.astype(np.float64)  # (m, C), as np.interp converts its fp
+    tj = tw[j]
+    with np.errstate(divide="ignore", invalid="ignore"):  # exact hits (j == jn): 0 / 0, replaced below
+        y = (fp[jn] - fp[j]) / (tw[jn] - tj)[:, None] * (grid - tj)[:, None] + fp[j]
+    return np.where(((j == m - 1) | (tj == grid))[:, None], fp[j], y).astype(np.float32)  # (T, C)
 
 
 @dataclass

@@ -241,3 +241,25 @@ def test_plausibility_limits_are_configurable(est, toy_stream):
     assert {e.kind for e in events} == {"implausible_cycle"} and "0.5-1.0 s" in events[0].detail
     with pytest.raises(ValueError, match="invalid StreamConfig"):
         StreamConfig(min_cycle_s=2.0, max_cycle_s=1.0)
+
+
+def test_resample_equals_np_interp_per_channel_bitwise():
+    """streaming.resample (all channels at once) against np.interp channel by channel, compared as
+    bits (rtol = atol = 0: the cycles fed to the model must not change): random and uniform time
+    bases, float32 and float64 samples over six decades, grids spanning the whole window (both
+    ends exact hits) and grids through the samples' own timestamps."""
+    from pdckd.runtime.streaming import resample
+
+    rng = np.random.default_rng(0)
+    for trial in range(400):
+        m = int(rng.integers(2, 400))
+        tw = 10.0 + np.arange(m) / 200.0 if trial % 3 == 0 else np.cumsum(rng.uniform(0.001, 0.01, m)) + rng.uniform(0, 1e3)
+        xw = rng.normal(0, 10 ** rng.uniform(-3, 3), (m, 24)).astype(np.float32 if trial % 2 else np.float64)
+        span = tw[-1] - tw[0]
+        a, b = (tw[0], tw[-1]) if trial % 5 == 0 else (tw[0] + rng.uniform(0, 0.3) * span, tw[-1] - rng.uniform(0, 0.3) * span)
+        grid = np.linspace(a, b, 101)
+        if trial % 7 == 0 and m > 160:
+            grid = np.sort(np.concatenate([grid[:50], tw[m // 3: m // 3 + 51]]))
+        ref = np.stack([np.interp(grid, tw, xw[:, c]) for c in range(24)], axis=1).astype(np.float32)
+        got = resample(grid, tw, xw)
+        assert got.dtype == np.float32 and np.array_equal(got.view(np.uint32), ref.view(np.uint32)), trial
