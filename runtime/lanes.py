@@ -40,6 +40,7 @@ from .bank import (D_AFT_OK, D_AFT_S, D_AFT_T, D_BEF_OK, D_BEF_S, D_BEF_T, D_CRO
                    S_K, S_PREV_DT, S_PREV_OK, S_PREV_T, S_T0, S_YREF, StateBank)
 from .phase_stepper import HELD
 from .segmentation import PEAK, SEEK, TROUGH, DetectorConfig
+from .streaming import PushResult, SampleEstimates
 
 NO_SAMPLE = -3  # per-sample record slot without an estimate
 
@@ -102,8 +103,6 @@ def finish(bank: StateBank, ls: LaneSteps, y: np.ndarray | None, h_out: np.ndarr
     no cycle, event or heel strike, so only its per-sample estimates remain, all carrying the last
     emitted cycle's status (withheld under the "withhold" policy, as StreamingEstimator._complete
     does). ``SampleEstimates.status`` arrays are shared read-only arrays."""
-    from .streaming import PushResult, SampleEstimates
-
     G = ls.pos.size
     if ls.per_ref is None:  # cycles only
         return [PushResult([], [], [], None) for _ in range(G)]
@@ -154,6 +153,14 @@ def run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, *
     the tick's model call, then ``finish`` makes their results. Every kept wearer's row is then as
     if its own ``_ingest`` and ``_complete`` had run.
     """
+    # one errstate for the whole block (each costs two seterr calls): the interpolations divide by
+    # differences that are zero in lanes whose result np.where then discards
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return _run_lanes(bank, rows, T, X, cfg, channel, seq_len, max_cycle_s)
+
+
+def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, cfg: DetectorConfig, channel: int,
+               seq_len: int, max_cycle_s: float) -> "tuple[np.ndarray, LaneSteps | None]":
     G, n = T.shape
     L1 = float(seq_len - 1)
     hc = bank.has_cal[rows]
@@ -202,8 +209,7 @@ def run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, *
     pv_t = np.where(first, prev_t, T[r, j2c - 1])
     pv_s = np.where(first, prev_s, S[r, j2c - 1])
     tc, sc = T[r, j2c], S[r, j2c]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        zc = pv_t + (tc - pv_t) * (pv_s - lv) / (pv_s - sc)  # as update(): linear between the samples
+    zc = pv_t + (tc - pv_t) * (pv_s - lv) / (pv_s - sc)  # as update(): linear between the samples (0/0: unused)
     zc_t = np.where(crossed, np.where(pv_ok & (pv_s > lv), zc, tc), zc_t)
     cross_t, mn, mn_t = np.where(crossed, tc, cross_t), np.where(crossed, sc, mn), np.where(crossed, tc, mn_t)
     bef_ok, bef_t, bef_s = np.where(crossed, pv_ok, bef_ok), np.where(crossed, pv_t, bef_t), np.where(crossed, pv_s, bef_s)
@@ -293,14 +299,13 @@ def run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, *
         r = np.arange(act.size)[:, None]
         xi, px = Xa[r, si], Xe[r, si]  # (m, K, C) the sample, the one before
         ti, pt, ok = ta[r, si], Te[r, si], pok[r, si]  # (m, K)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            w = ((tg - pt) / (ti - pt)).astype(X.dtype)  # float64 as in advance(); a float times a float32
-            xg = px + w[:, :, None] * (xi - px)  # array is float32 (numpy's weak-scalar rule), as there
+        w = ((tg - pt) / (ti - pt)).astype(X.dtype)  # float64 as in advance(); a float times a float32
+        xg = px + w[:, :, None] * (xi - px)  # array is float32 (numpy's weak-scalar rule), as there
         held = ok & (tg <= pt)
         xg = np.where(held[:, :, None], px, xg)  # grid point at/before the previous sample
         xg = np.where(ok[:, :, None], xg, xi)  # no previous sample: the sample itself
         # per sample: steps taken up to and including it; its reference is the last of them
-        upto = np.cumsum(np.eye(n + 1, n, dtype=np.int64)[np.where(valid, si, n)].sum(axis=1), axis=1)  # (m, n)
+        upto = (np.where(valid, si, n)[:, :, None] <= cols).sum(axis=1)  # (m, n) (si is non-decreasing along K)
         ya = yref[act].astype(np.int64)
         # references: this push's step index (0..cnt-1), HELD (-1: the output held from earlier), or none
         refs = np.where(upto > 0, upto - 1, np.where(ya == NO_REF, NO_SAMPLE, HELD)[:, None])

@@ -166,8 +166,9 @@ class MultiStreamEstimator:
             s0 = streams[idx[0]][1]
             rows = np.array([streams[i][4] for i in idx])  # (G,) bank rows
             bank.absorb(rows[~banked[rows]].tolist())  # wearers back from the scalar path (or new)
-            T = np.stack([streams[i][2] for i in idx])  # (G, n) s
-            X = np.stack([streams[i][3] for i in idx])  # (G, n, C)
+            n, c = streams[idx[0]][3].shape
+            T = np.concatenate([streams[i][2] for i in idx]).reshape(len(idx), n)  # (G, n) s; cheaper than np.stack
+            X = np.concatenate([streams[i][3] for i in idx]).reshape(len(idx), n, c)  # (G, n, C)
             ok = lanes.all_good(bank, rows, T, X, s0._limits, self.config.max_gap_s)
             if not ok.all():
                 scalar.extend(i for i, o in zip(idx, ok.tolist()) if not o)
