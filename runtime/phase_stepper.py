@@ -59,8 +59,33 @@ class PhaseStepper:
         self._t0, self._k, self._y = t0, 0, None
         self.tape.reset()
         self._prev = None
-        for i in range(t_buf.shape[0]):
-            self.advance(float(t_buf[i]), x_buf[i])
+        m = t_buf.shape[0]
+        if self.trace is not None or m < 2 or float(t_buf[-1]) - t0 > self.max_cycle_s:
+            for i in range(m):  # a trace records step by step; a clock that runs out resets mid-replay
+                self.advance(float(t_buf[i]), x_buf[i])
+            return
+        self._replay(t0, t_buf, x_buf)
+
+    def _replay(self, t0: float, t_buf: np.ndarray, x_buf: np.ndarray) -> None:
+        """``advance`` over every buffered sample, as array operations (bitwise: the same float
+        operations in the same types as the loop; the array path of runtime.lanes does the same,
+        tested against it). Precondition: fresh clock (``start``), t_buf (m,) strictly increasing
+        with ``t_buf[-1] - t0 <= max_cycle_s`` (no reset mid-replay), x_buf (m, C)."""
+        L1 = self.seq_len - 1
+        tl = float(t_buf[-1])
+        nk = int(np.floor((tl - t0) * L1 / self.duration)) + 2  # grid indices that may be <= tl, with margin
+        tg = t0 + np.arange(max(nk, 1), dtype=np.float64) * self.duration / L1  # (K,) as _grid_time
+        tg = tg[tg <= tl]
+        if tg.size:
+            si = np.searchsorted(t_buf, tg, side="left")  # (K,) the sample that takes each step: first t >= tg
+            pi = np.maximum(si - 1, 0)
+            xi, px = x_buf[si], x_buf[pi]  # (K, C)
+            with np.errstate(divide="ignore", invalid="ignore"):  # si = 0: no previous sample, replaced below
+                w = ((tg - t_buf[pi]) / (t_buf[si] - t_buf[pi])).astype(x_buf.dtype)  # float64 as advance(), then the array's type
+            xg = np.where((si == 0)[:, None], xi, px + w[:, None] * (xi - px))  # the first sample holds no previous
+            self._y = self.tape.add_many(xg)
+            self._k = tg.size
+        self._prev = (tl, x_buf[-1])
 
     def _grid_time(self, k: int) -> float:
         return self._t0 + k * self.duration / (self.seq_len - 1)

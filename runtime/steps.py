@@ -126,6 +126,17 @@ class StepTape:
         self.n += 1
         return self.n - 1
 
+    def add_many(self, xs: np.ndarray) -> int:
+        """``add`` for each row of xs (K, C), K >= 1; returns the last one's index."""
+        if not self._rows:
+            self._rows.append([0, False])
+        k = xs.shape[0]
+        while self.n + k > self._x.shape[0]:
+            self._x = np.concatenate([self._x, np.empty_like(self._x)])
+        self._x[self.n: self.n + k] = xs  # cast to float32, as add does
+        self.n += k
+        return self.n - 1
+
     def rows(self) -> list[tuple[int, int, bool]]:
         """(start, end, from_zero) of every row, empty rows included."""
         starts = [r[0] for r in self._rows] + [self.n]

@@ -263,3 +263,27 @@ def test_resample_equals_np_interp_per_channel_bitwise():
         ref = np.stack([np.interp(grid, tw, xw[:, c]) for c in range(24)], axis=1).astype(np.float32)
         got = resample(grid, tw, xw)
         assert got.dtype == np.float32 and np.array_equal(got.view(np.uint32), ref.view(np.uint32)), trial
+
+
+def test_stepper_replay_equals_advance_loop_bitwise(tiny_artifacts):
+    """PhaseStepper.start replays the buffered samples as array operations: the same grid steps
+    (count, inputs recorded on the tape compared exactly, rtol = atol = 0), references, grid
+    index and previous sample as ``advance`` sample by sample, over random and uniform time bases,
+    heel strikes on and between samples, and expected durations 0.8-1.5 s."""
+    from pdckd.runtime.phase_stepper import PhaseStepper
+    from pdckd.runtime.steps import StepsModel
+
+    model = StepsModel(tiny_artifacts)
+    rng = np.random.default_rng(1)
+    for trial in range(300):
+        n = int(rng.integers(2, 60))
+        t = 100 + (np.cumsum(rng.uniform(0.003, 0.007, n)) if trial % 2 else np.arange(n) / 200)
+        x = rng.normal(0, 5, (n, 24)).astype(np.float32)
+        t0 = float(t[0]) if trial % 5 == 0 else float(t[0] + rng.uniform(0, 0.9) * (t[1] - t[0]))
+        a, b = PhaseStepper(model, 101, 2.0, 1.1), PhaseStepper(model, 101, 2.0, 1.1)
+        a.duration = b.duration = rng.uniform(0.8, 1.5)
+        a.start(t0, t, x)
+        b.trace = []  # a trace takes the sample-by-sample loop
+        b.start(t0, t, x)
+        assert (a._k, a._y, a.tape.n, a.tape._rows, a._prev[0]) == (b._k, b._y, b.tape.n, b.tape._rows, b._prev[0])
+        assert np.array_equal(a.tape._x[:a.tape.n], b.tape._x[:b.tape.n]) and np.array_equal(a._prev[1], b._prev[1])
