@@ -205,6 +205,17 @@ _CUM = np.tril(np.ones((SEQ_LEN, SEQ_LEN), np.float32))  # (T, T): _CUM @ v = cu
 _THF = np.concatenate([(ANGLE_POINTS[:, None] * 7 + np.arange(4, 7)).ravel(), (SEQ_LEN - 1) * 7 + np.arange(1, 4)])
 
 
+def rowwise_matmul(a: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``a @ m`` for a (B, K), m (K, L), each row on its own: numpy computes a one-row product with
+    BLAS gemv and a many-row one with gemm, whose summation orders differ, so a cycle's quantities
+    and score would depend on the batch it was checked in. Row by row they do not, and a batch of
+    a tick's cycles (MultiStreamEstimator) gets bitwise each cycle's own result. The other products
+    here are per cycle already ((B, T, .) stacks: one BLAS call per cycle, whatever B)."""
+    if a.shape[0] == 1:
+        return a @ m
+    return np.concatenate([a[b: b + 1] @ m for b in range(a.shape[0])])
+
+
 def quantities(x: np.ndarray, duration=None) -> Quantities:
     """x (B, 101, 24) in the model's channel order and frames (after calibration); ``duration`` (B,)
     s or None (then NOMINAL_CYCLE_S, as at fit time). Built for batch-1 cost (numpy's per-call
@@ -233,7 +244,7 @@ def quantities(x: np.ndarray, duration=None) -> Quantities:
     mn = np.sqrt((m * m).sum(axis=-1))  # (B, S)
     pv = V[:, _PHYS_V]  # (B, 29): gyro max (12), min (12), shank rate sd, knee/ankle min, max (integrated)
     # absolute knee/ankle: cycle-mean accelerometer tilt + the integrated rate about its own mean
-    pv[:, 25:] += np.arctan2(m[..., 0], m[..., 1]) @ _TILT_DIFF - mu[:, _KA_MEAN]
+    pv[:, 25:] += rowwise_matmul(np.arctan2(m[..., 0], m[..., 1]), _TILT_DIFF) - mu[:, _KA_MEAN]
     phys = np.concatenate([mn, m[..., 1] / np.maximum(mn, 1e-9), pv, thf[:, -3:]], axis=1).astype(np.float64)  # (B, 40)
     return Quantities(phys=phys, feats=feats)
 
@@ -295,7 +306,7 @@ class FaultDetector:
     # ---- checks -----------------------------------------------------------------------------------
     def scores(self, feats: np.ndarray) -> np.ndarray:
         """(B, D) -> (B,) Mahalanobis distance."""
-        z = feats @ self.whiten - self._shift  # = (feats - mean) @ whiten
+        z = rowwise_matmul(feats, self.whiten) - self._shift  # = (feats - mean) @ whiten
         return np.sqrt((z * z).sum(axis=1))
 
     def envelope_joints(self, torque: np.ndarray, joints) -> list[list[str]]:

@@ -226,11 +226,13 @@ class MultiStreamEstimator:
         done, staged = self._segment(streams)
         # all cycles of the tick in one call; split back by wearer in order
         counts = [len(st.pending) for _, _, st in staged]
-        y_all = None
+        y_all = ood = status = None
         if sum(counts):
             xb = np.concatenate([st.cycle_inputs() for _, _, st in staged if st.pending])  # (K, T, C)
             mb = self.max_batch
             y_all = np.concatenate([self.estimator.predict_checked(xb[i:i + mb]) for i in range(0, xb.shape[0], mb)])
+            # the tick's cycles checked in one batch (each row's result is its own: bitwise per wearer)
+            ood, status = staged[0][1].check_cycles(xb, y_all)
         offs = [0, *accumulate(counts)]  # plain ints: np.r_/cumsum cost more than a small tick's model call
         # all per-sample grid steps of the tick in one call
         y_steps = [None] * len(staged)
@@ -244,8 +246,11 @@ class MultiStreamEstimator:
                 y_steps = run_tapes(self.steps, [s._stepper.tape for _, s, _ in staged])
         out: list = [None] * len(streams)
         for k, (i, s, st) in enumerate(staged):
-            y = None if y_all is None or not counts[k] else y_all[offs[k]: offs[k + 1]]
-            out[i] = s._complete(st, y, y_steps[k])
+            if y_all is None or not counts[k]:
+                out[i] = s._complete(st, None, y_steps[k])
+            else:
+                a, b = offs[k], offs[k + 1]
+                out[i] = s._complete(st, y_all[a:b], y_steps[k], (ood[a:b], status[a:b]))
         it = iter(lane_out)
         for idx, ls in done:
             y, h_out = next(it) if ls.x is not None else (None, None)

@@ -289,11 +289,14 @@ class StreamingEstimator:
                     self._process_block(t[blk], x[blk], events, hs_out, pending, per)
         return st
 
-    def _complete(self, st: "_Staged", y: np.ndarray | None, y_steps: np.ndarray | None) -> PushResult:
+    def _complete(self, st: "_Staged", y: np.ndarray | None, y_steps: np.ndarray | None,
+                  checks: tuple | None = None) -> PushResult:
         """Cycles from the model's output ``y`` (K, T, J) for ``st.pending`` and per-sample torques
-        from the tape's outputs ``y_steps``; callbacks; the PushResult."""
+        from the tape's outputs ``y_steps``; callbacks; the PushResult. ``checks``: the cycles'
+        (ood scores (K,), statuses [K]) computed already (MultiStreamEstimator checks a tick's
+        cycles in one batch: each row's result is its own, faults.rowwise_matmul)."""
         prev_status = self._last_status
-        cycles = self._make_cycles(st.pending, y)
+        cycles = self._make_cycles(st.pending, y, checks)
         for c in cycles:
             if self.on_cycle:
                 self.on_cycle(c)
@@ -481,13 +484,18 @@ class StreamingEstimator:
         if self._stepper is not None:
             self._stepper.duration = dur
 
-    def _make_cycles(self, pending, y: np.ndarray | None) -> list[Cycle]:
-        """Cycles from the model output y (K, T, J) for the K pending (start, end, imu) in order."""
+    def check_cycles(self, xs: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, list[CycleStatus]]:
+        """Out-of-distribution scores (K,) and fault statuses of cycles xs (K, T, C) float32 with the
+        model's torques y (K, T, J); row by row the same whatever K (MultiStreamEstimator batches)."""
+        return self.estimator.manifest.input_stats.scores(xs), self.estimator.cycle_status(xs, y)
+
+    def _make_cycles(self, pending, y: np.ndarray | None, checks: tuple | None = None) -> list[Cycle]:
+        """Cycles from the model output y (K, T, J) for the K pending (start, end, imu) in order;
+        ``checks`` (ood (K,), statuses) as ``check_cycles`` gives them, else computed here."""
         if not pending:
             return []
-        xs = np.stack([p[2] for p in pending])  # (K, T, C)
-        ood = self.estimator.manifest.input_stats.scores(xs)  # (K,)
-        y, status = apply_policy(y, self.estimator.cycle_status(xs, y), self.policy)
+        ood, status = self.check_cycles(np.stack([p[2] for p in pending]), y) if checks is None else checks
+        y, status = apply_policy(y, status, self.policy)
         out = []
         for k, (a, b, xr) in enumerate(pending):
             nm = None if self.body_mass is None else (y[k] * np.float32(self.body_mass)).astype(np.float32)

@@ -246,3 +246,23 @@ def test_bench_faults_table(shipped, clean_cycles, tmp_path):
     md = markdown(res)
     assert md.count("\n") >= len(FAULTS) + 3 and "| swap_shank_foot |" in md
     json.dumps(res)  # JSON-serialisable as written
+
+
+def test_a_cycles_check_does_not_depend_on_its_batch(shipped, clean_cycles):
+    """MultiStreamEstimator checks a tick's cycles of all wearers in one batch: every cycle's
+    quantities, score and status must be bitwise those of checking it alone (rtol = atol = 0),
+    including suspect cycles (a saturated-looking one among clean ones) and batches of 2..K."""
+    from pdckd.runtime.faults import quantities
+
+    det = shipped.detector
+    x = clean_cycles.copy()
+    x[3, 40:60, 5] += 30.0  # one cycle that looks faulty
+    y = shipped.predict(x)
+    alone = [det.check(x[k:k + 1], y[k:k + 1], shipped.joints)[0] for k in range(x.shape[0])]
+    assert any(s.suspect for s in alone)
+    for size in (2, 5, x.shape[0]):
+        for a in range(0, x.shape[0], size):
+            got = det.check(x[a:a + size], y[a:a + size], shipped.joints)
+            assert got == alone[a:a + size]  # CycleStatus equality: label, reasons, score (float ==), threshold
+            q, q1 = quantities(x[a:a + size]), quantities(x[a:a + 1])
+            assert np.array_equal(q.feats[:1], q1.feats) and np.array_equal(q.phys[:1], q1.phys)
