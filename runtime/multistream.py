@@ -5,8 +5,11 @@
 A gateway serves several wearers (both legs, patients of a clinic). With one StreamingEstimator
 per wearer every completed cycle and every per-sample step is its own onnxruntime call, and on a
 2-core CPU most of a small call is per-call overhead (bench: ``multi_wearer`` section,
-docs/results/2026-12-15_gateway.md). Here each wearer keeps its own segmentation state (a
-StreamingEstimator that is never called directly), and one ``push`` per tick
+docs/results/2026-12-15_gateway.md). Here each wearer has a StreamingEstimator that is never
+called directly and a row of a StateBank (runtime.bank): while the wearer takes the array path its
+per-sample streaming state lives in the bank's arrays (ring buffer, clock, detector and stepper
+state), otherwise in the StreamingEstimator (one owner at a time; ``streams[w]`` hands back the
+current object). One ``push`` per tick
 
 1. checks every wearer's packet (a malformed one raises before any wearer's state changes),
 2. segments every wearer's samples (cycles completed, per-sample grid steps recorded): wearers
@@ -15,7 +18,8 @@ StreamingEstimator that is never called directly), and one ``push`` per tick
    interpolation), the rest, and any wearer whose block holds a heel strike, a fault or the end of
    its phase clock, through its own scalar loop,
 3. predicts all cycles completed in this tick, of all wearers, in ONE call of the whole-cycle
-   model, and runs all per-sample grid steps of all wearers in ONE call of the steps model,
+   model (and checks them, out-of-distribution score and fault status, in one batch), and runs
+   all per-sample grid steps of all wearers in ONE call of the steps model,
 4. hands each wearer its results, and fires callbacks (``on_cycle(wearer, cycle)``,
    ``on_event(wearer, event)``).
 
