@@ -1,6 +1,7 @@
 """pdckd.bench.gate / noise / targets on synthetic bench documents: pass, fail, and bad baselines."""
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -155,7 +156,8 @@ def test_make_baseline_refuses_unmeasured_metrics_and_bad_threshold():
 def test_committed_baseline_is_valid_and_gates_every_metric():
     b = gate.load_baseline(gate.default_baseline_path())
     assert set(b["metrics"]) == {gate.metric_name(n, d) for n, d in gate.GATE_METRICS}
-    assert b["model"]["hidden"] == 128 and b["threshold"] > 1.0 and b["threshold_basis"]
+    shipped = json.loads((Path(__file__).resolve().parents[2] / "models" / "manifest.json").read_text())
+    assert b["model"]["hidden"] == shipped["hidden"] and b["threshold"] > 1.0 and b["threshold_basis"]
     assert b["noise"]["repeats"] >= 5  # the threshold was derived from measured run-to-run noise
     assert b["source"]["settings"]["threads"] == gate.GATE_THREADS and b["source"]["mode"] == "quick"
     for k, m in b["metrics"].items():  # each metric's threshold covers its own measured worst deviation
