@@ -268,7 +268,10 @@ class _Streams(Mapping):
     wearer's stream releases its state from the bank (runtime.bank), so what the caller reads
     (``counts``, ``calibration``, ...) is current and what it changes (``calibrate``, ``reset``)
     is what the next tick uses: the bank re-reads a released stream when it next takes the array
-    path. Iterating yields the ids without releasing anything."""
+    path. The object is current until the next ``push`` (which may bank the wearer again): fetch
+    it anew after one rather than keeping it. Iterating yields the ids without releasing anything.
+    Memory: the bank's rows (each a ring buffer, ~140 kB at 24 channels) double when full, so up
+    to 2x the wearers' ring memory is allocated."""
 
     def __init__(self, multi: MultiStreamEstimator):
         self._m = multi
