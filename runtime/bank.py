@@ -47,8 +47,9 @@ log = logging.getLogger(__name__)
 
 NO_REF = -2  # stepper reference "no estimate" (None in PhaseStepper); HELD is -1
 
-# rows of ``det`` (D_*, float64): the detector's state; booleans as 0/1, absent tuples as ok = 0
-(D_ST, D_PK, D_PK_T, D_CROSS_T, D_ZC_T, D_MN, D_MN_T, D_THR, D_LAST_PK_T, D_PREV_OK, D_PREV_T, D_PREV_S,
+# rows of ``det`` (D_*, float64): the detector's state; booleans as 0/1, absent tuples as ok = 0; every
+# (time, value) pair in that order on adjacent rows (runtime.lanes reads and updates them as (2, G) pairs)
+(D_ST, D_PK_T, D_PK, D_CROSS_T, D_ZC_T, D_MN_T, D_MN, D_THR, D_LAST_PK_T, D_PREV_OK, D_PREV_T, D_PREV_S,
  D_BEF_OK, D_BEF_T, D_BEF_S, D_AFT_OK, D_AFT_T, D_AFT_S) = range(18)
 N_DET = 18
 # rows of ``stp`` (float64): phase clock running, its start t0, next grid index k, reference to the
@@ -176,7 +177,7 @@ class StateBank:
         ss = [self.owner[r] for r in rows]
         dets = [s._det for s in ss]
         self.det[:, rows] = np.array(
-            [(d._state, d._pk, d._pk_t, d._cross_t, d._zc_t, d._min, d._min_t, d._thr,
+            [(d._state, d._pk_t, d._pk, d._cross_t, d._zc_t, d._min_t, d._min, d._thr,
               d._last_peak_t if d._peaks else math.inf, d._prev is not None, _t(d._prev, 0), _t(d._prev, 1),
               d._before is not None, _t(d._before, 0), _t(d._before, 1),
               d._after is not None, _t(d._after, 0), _t(d._after, 1)) for d in dets], np.float64).T  # (N_DET, G)
@@ -216,7 +217,8 @@ class StateBank:
         s._last_t = None if lt != lt else lt
         s._ring._head, s._ring._len = int(self.head[row]), int(self.size[row])
         d, v = s._det, self.det[:, row].tolist()
-        d._state, d._pk, d._pk_t, d._cross_t, d._zc_t, d._min, d._min_t = int(v[D_ST]), *v[D_PK:D_MN_T + 1]
+        d._state, d._pk_t, d._pk, d._cross_t, d._zc_t = int(v[D_ST]), v[D_PK_T], v[D_PK], v[D_CROSS_T], v[D_ZC_T]
+        d._min_t, d._min = v[D_MN_T], v[D_MN]
         d._prev = (v[D_PREV_T], v[D_PREV_S]) if v[D_PREV_OK] else None
         d._before = (v[D_BEF_T], v[D_BEF_S]) if v[D_BEF_OK] else None
         d._after = (v[D_AFT_T], v[D_AFT_S]) if v[D_AFT_OK] else None

@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bank import (D_AFT_OK, D_AFT_S, D_AFT_T, D_BEF_OK, D_BEF_S, D_BEF_T, D_CROSS_T, D_LAST_PK_T, D_MN, D_MN_T,
-                   D_PK, D_PK_T, D_PREV_OK, D_PREV_S, D_PREV_T, D_ST, D_THR, D_ZC_T, DTYPES, NO_REF, S_ACT, S_DUR,
-                   S_K, S_PREV_DT, S_PREV_OK, S_PREV_T, S_T0, S_YREF, StateBank)
+                   D_PK, D_PK_T, D_PREV_OK, D_PREV_S, D_PREV_T, D_ST, D_THR, D_ZC_T, DTYPES, NO_REF, S_ACT,
+                   S_DUR, S_K, S_PREV_DT, S_PREV_OK, S_PREV_T, S_T0, S_YREF, StateBank)
 from .phase_stepper import HELD
 from .segmentation import PEAK, SEEK, TROUGH, DetectorConfig
 from .streaming import PushResult, SampleEstimates
@@ -171,13 +171,16 @@ def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, 
     S = cfg.sign * X[:, :, channel].astype(np.float64)  # (G, n) detector input, as update() computes it
     tl = T[:, -1]
 
-    # ---- detector: SEEK -> PEAK -> TROUGH within the block as array ops; a confirmation falls back
+    # ---- detector: SEEK -> PEAK -> TROUGH within the block as array ops; a confirmation falls back.
+    # (time, value) pairs as (2, G) arrays (adjacent rows of the bank), gathered from TS (2, G, n) in
+    # one indexing call and updated in one np.where: the fixed numpy calls per tick are the cost here
     A = bank.det[:, rows]  # (N_DET, G) a copy
-    st, pk, pk_t, cross_t, zc_t, mn, mn_t = (A[k] for k in (D_ST, D_PK, D_PK_T, D_CROSS_T, D_ZC_T, D_MN, D_MN_T))
-    thr, last_pk_t = A[D_THR], A[D_LAST_PK_T]
-    prev_ok, prev_t, prev_s = A[D_PREV_OK] > 0, A[D_PREV_T], A[D_PREV_S]
-    bef_ok, bef_t, bef_s = A[D_BEF_OK] > 0, A[D_BEF_T], A[D_BEF_S]
-    aft_ok, aft_t, aft_s = A[D_AFT_OK] > 0, A[D_AFT_T], A[D_AFT_S]
+    st, cross_t, zc_t, thr, last_pk_t = (A[k] for k in (D_ST, D_CROSS_T, D_ZC_T, D_THR, D_LAST_PK_T))
+    PK, MN = A[D_PK_T:D_PK + 1], A[D_MN_T:D_MN + 1]  # (2, G) (t, s) of the peak, of the running minimum
+    prev_ok, PREV = A[D_PREV_OK] > 0, A[D_PREV_T:D_PREV_S + 1]  # the sample before the block
+    bef_ok, BEF = A[D_BEF_OK] > 0, A[D_BEF_T:D_BEF_S + 1]  # the samples around the minimum
+    aft_ok, AFT = A[D_AFT_OK] > 0, A[D_AFT_T:D_AFT_S + 1]
+    TS = np.stack([T, S])  # (2, G, n)
     cols, r = np.arange(n), np.arange(G)
     seek = st == SEEK
     trans = seek & (tl - last_pk_t > cfg.stale_s)  # a stale history (conservative: t increases in the block)
@@ -185,34 +188,33 @@ def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, 
     over = S > thr[:, None]
     j1 = np.where(over.any(axis=1), over.argmax(axis=1), n)
     go = seek & (j1 < n)
-    j1c = np.minimum(j1, n - 1)
-    pk = np.where(go, S[r, j1c], pk)
-    pk_t = np.where(go, T[r, j1c], pk_t)
+    PK = np.where(go, TS[:, r, np.minimum(j1, n - 1)], PK)
     st = np.where(go, PEAK, st)
     a = np.where(go, j1 + 1, 0)  # first column of the current state's segment
     # PEAK: running maximum; the first sample at or below crossing_level x peak ends the swing
     inp = st == PEAK
     seg = inp[:, None] & (cols >= a[:, None])
     Sp = np.where(seg, S, -np.inf)
-    M = np.maximum.accumulate(np.concatenate([pk[:, None], Sp], axis=1), axis=1)  # (G, n+1): M[:, c] up to column c-1
+    M = np.maximum.accumulate(np.concatenate([PK[1][:, None], Sp], axis=1), axis=1)  # (G, n+1): M[:, c] up to column c-1
     crossm = seg & (S <= cfg.crossing_level * M[:, 1:])
     j2 = np.where(crossm.any(axis=1), crossm.argmax(axis=1), n)
     crossed = j2 < n
     newmax = seg & (cols < j2[:, None]) & (Sp > M[:, :-1])
     jm = np.where(newmax, cols, -1).max(axis=1)
-    pk_t = np.where(jm >= 0, T[r, np.maximum(jm, 0)], pk_t)
-    pk = np.where(inp, M[r, j2], pk)  # the peak up to the crossing (or the block's end)
+    pk_t = np.where(jm >= 0, T[r, np.maximum(jm, 0)], PK[0])
+    pk = np.where(inp, M[r, j2], PK[1])  # the peak up to the crossing (or the block's end)
     j2c = np.minimum(j2, n - 1)
     lv = cfg.crossing_level * pk
     first = j2c == 0  # the sample before the crossing: the detector's stored one, else the block's
-    pv_ok = np.where(first, prev_ok, True)
-    pv_t = np.where(first, prev_t, T[r, j2c - 1])
-    pv_s = np.where(first, prev_s, S[r, j2c - 1])
-    tc, sc = T[r, j2c], S[r, j2c]
+    pv_ok = prev_ok | ~first
+    PV = np.where(first, PREV, TS[:, r, j2c - 1])  # (2, G)
+    TC = TS[:, r, j2c]  # (2, G) the crossing sample
+    (pv_t, pv_s), (tc, sc) = PV, TC
     zc = pv_t + (tc - pv_t) * (pv_s - lv) / (pv_s - sc)  # as update(): linear between the samples (0/0: unused)
     zc_t = np.where(crossed, np.where(pv_ok & (pv_s > lv), zc, tc), zc_t)
-    cross_t, mn, mn_t = np.where(crossed, tc, cross_t), np.where(crossed, sc, mn), np.where(crossed, tc, mn_t)
-    bef_ok, bef_t, bef_s = np.where(crossed, pv_ok, bef_ok), np.where(crossed, pv_t, bef_t), np.where(crossed, pv_s, bef_s)
+    cross_t = np.where(crossed, tc, cross_t)
+    MN = np.where(crossed, TC, MN)
+    bef_ok, BEF = np.where(crossed, pv_ok, bef_ok), np.where(crossed, PV, BEF)
     aft_ok = aft_ok & ~crossed
     st = np.where(crossed, TROUGH, st)
     a = np.where(crossed, j2 + 1, a)
@@ -220,23 +222,21 @@ def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, 
     it = st == TROUGH
     seg = it[:, None] & (cols >= a[:, None])
     Sq = np.where(seg, S, np.inf)
-    Mn = np.minimum.accumulate(np.concatenate([mn[:, None], Sq], axis=1), axis=1)  # (G, n+1)
+    Mn = np.minimum.accumulate(np.concatenate([MN[1][:, None], Sq], axis=1), axis=1)  # (G, n+1)
     conf = seg & ((S >= Mn[:, 1:] + cfg.rise) | (T - cross_t[:, None] > cfg.trough_window_s))
     trans |= conf.any(axis=1)
     newmin = seg & (Sq < Mn[:, :-1])
     jn = np.where(newmin, cols, -1).max(axis=1)
     has = jn >= 0
     jnc = np.maximum(jn, 0)
-    mn, mn_t = np.where(has, S[r, jnc], mn), np.where(has, T[r, jnc], mn_t)
+    MN = np.where(has, TS[:, r, jnc], MN)
     bfirst = jnc == 0
-    bef_ok = np.where(has, np.where(bfirst, prev_ok, True), bef_ok)
-    bef_t = np.where(has, np.where(bfirst, prev_t, T[r, jnc - 1]), bef_t)
-    bef_s = np.where(has, np.where(bfirst, prev_s, S[r, jnc - 1]), bef_s)
+    bef_ok = np.where(has, prev_ok | ~bfirst, bef_ok)
+    BEF = np.where(has, np.where(bfirst, PREV, TS[:, r, jnc - 1]), BEF)
     # the sample after the last minimum; with no new minimum, the segment's first sample if none was held
     ja = np.where(has, jnc + 1, np.where(aft_ok, n, a))
     set_a = it & (ja < n)
-    jac = np.minimum(ja, n - 1)
-    aft_t, aft_s = np.where(set_a, T[r, jac], aft_t), np.where(set_a, S[r, jac], aft_s)
+    AFT = np.where(set_a, TS[:, r, np.minimum(ja, n - 1)], AFT)
     aft_ok = np.where(it & has, set_a, aft_ok | set_a)
 
     stepper = bank.stepper is not None
@@ -250,8 +250,8 @@ def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, 
     if back.size == G:
         return back, None
     # the detector's new state, the kept rows only (the others are untouched)
-    D = np.stack([st, pk, pk_t, cross_t, zc_t, mn, mn_t, thr, last_pk_t, np.ones(G), tl, S[:, -1],
-                  bef_ok, bef_t, bef_s, aft_ok, aft_t, aft_s])  # (N_DET, G) in the D_* order
+    D = np.vstack([st, pk_t, pk, cross_t, zc_t, MN, thr, last_pk_t, np.ones(G), tl, S[:, -1],
+                   bef_ok, BEF, aft_ok, AFT])  # (N_DET, G) in the D_* order (bools as 0/1)
     keep = np.flatnonzero(~trans)
     if back.size:  # the lanes go on with the wearers that stay
         T, X, S, tl, D = T[keep], X[keep], S[keep], tl[keep], D[:, keep]
