@@ -214,11 +214,16 @@ class FaultDetector:
 
     # ---- checks -----------------------------------------------------------------------------------
     def scores(self, feats: np.ndarray) -> np.ndarray:
-        """(B, D) -> (B,) Mahalanobis distance."""
-        z = np.asarray(feats, np.float32) @ self._w32
+        """(B, D) -> (B,) Mahalanobis distance, each cycle by :meth:`score1` (bitwise the same in any batch)."""
+        return np.array([self.score1(f) for f in np.asarray(feats, np.float32)], np.float64).reshape(-1)
+
+    def score1(self, f: np.ndarray) -> float:
+        """(D,) float32 -> one cycle's Mahalanobis distance: 1-D products, so the value does not depend
+        on the batch the cycle was checked in (a (B, D) @ (D, D) product's gemm sums in another order
+        than one row's gemv: MultiStreamEstimator's batched check must equal the wearer's own)."""
+        z = f @ self._w32
         z -= self._shift  # = (feats - mean) @ whiten
-        z *= z
-        return np.sqrt(z.sum(axis=1))
+        return math.sqrt(float(z @ z))
 
     def envelope_joints(self, torque: np.ndarray, joints) -> list[list[str]]:
         """torque (B, T, J) N*m/kg -> per cycle the joints outside their per-phase envelope."""
@@ -259,9 +264,7 @@ class FaultDetector:
         bad = (vals < lo) | (vals > hi)  # (B, n)
         thr = self.threshold
         if B == 1:  # one cycle per call (a stream's cycle as it completes): 1-D products, Python floats
-            z = feats[0] @ self._w32
-            z -= self._shift
-            s = math.sqrt(float(z @ z))
+            s = self.score1(feats[0])
             if s <= thr and not bad.any():
                 return [CycleStatus("ok", (), s, thr)]
             sc = np.array([s])

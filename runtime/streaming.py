@@ -290,12 +290,15 @@ class StreamingEstimator:
         return st
 
     def _complete(self, st: "_Staged", y: np.ndarray | None, y_steps: np.ndarray | None,
-                  fused: np.ndarray | None = None) -> PushResult:
+                  checks: tuple | None = None, fused: np.ndarray | None = None) -> PushResult:
         """Cycles from the model's output ``y`` (K, T, J) for ``st.pending`` and per-sample torques
-        from the tape's outputs ``y_steps``; callbacks; the PushResult. ``fused``: the fault
-        quantities the same model call returned (TorqueEstimator.predict_fused), or None."""
+        from the tape's outputs ``y_steps``; callbacks; the PushResult. ``checks``: the cycles'
+        (ood scores (K,), statuses [K]) computed already (MultiStreamEstimator checks a tick's
+        cycles in one batch: each row's result is its own, faults.FaultDetector.score1); else they
+        are computed here, from ``fused``: the fault quantities the same model call returned
+        (TorqueEstimator.predict_fused), or None."""
         prev_status = self._last_status
-        cycles = self._make_cycles(st.pending, y, fused)
+        cycles = self._make_cycles(st.pending, y, checks, fused)
         for c in cycles:
             if self.on_cycle:
                 self.on_cycle(c)
@@ -479,21 +482,26 @@ class StreamingEstimator:
             return
         tw, xw = w
         grid = np.linspace(prev, hs, self.estimator.seq_len)
-        xr = np.empty((grid.size, xw.shape[1]), np.float32)  # (T, C)
-        for c in range(xw.shape[1]):
-            xr[:, c] = np.interp(grid, tw, xw[:, c])
-        pending.append((prev, hs, xr))
+        pending.append((prev, hs, resample(grid, tw, xw)))
         if self._stepper is not None:
             self._stepper.duration = dur
 
-    def _make_cycles(self, pending, y: np.ndarray | None, fused: np.ndarray | None = None) -> list[Cycle]:
-        """Cycles from the model output y (K, T, J) for the K pending (start, end, imu) in order
-        (``fused``: the fault quantities of the same call, or None)."""
+    def check_cycles(self, xs: np.ndarray, y: np.ndarray, fused: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, list[CycleStatus]]:
+        """Out-of-distribution scores (K,) and fault statuses of cycles xs (K, T, C) float32 with the
+        model's torques y (K, T, J) and the fault quantities ``fused`` of the same model call (or
+        None); row by row the same whatever K (MultiStreamEstimator batches)."""
+        return self.estimator.manifest.input_stats.scores(xs), self.estimator.cycle_status(xs, y, fused)
+
+    def _make_cycles(self, pending, y: np.ndarray | None, checks: tuple | None = None,
+                     fused: np.ndarray | None = None) -> list[Cycle]:
+        """Cycles from the model output y (K, T, J) for the K pending (start, end, imu) in order;
+        ``checks`` (ood (K,), statuses) as ``check_cycles`` gives them, else computed here (with
+        ``fused``, the fault quantities of the same call, or None)."""
         if not pending:
             return []
-        xs = np.stack([p[2] for p in pending])  # (K, T, C)
-        ood = self.estimator.manifest.input_stats.scores(xs)  # (K,)
-        y, status = apply_policy(y, self.estimator.cycle_status(xs, y, fused), self.policy)
+        ood, status = self.check_cycles(np.stack([p[2] for p in pending]), y, fused) if checks is None else checks
+        y, status = apply_policy(y, status, self.policy)
         out = []
         for k, (a, b, xr) in enumerate(pending):
             nm = None if self.body_mass is None else (y[k] * np.float32(self.body_mass)).astype(np.float32)
@@ -503,6 +511,24 @@ class StreamingEstimator:
         self.counts["cycles_suspect"] += sum(s.suspect for s in status)
         self._last_status = status[-1]
         return out
+
+
+def resample(grid: np.ndarray, tw: np.ndarray, xw: np.ndarray) -> np.ndarray:
+    """``np.interp(grid, tw, xw[:, c])`` for every channel c at once, bitwise: grid (T,) float64
+    inside [tw[0], tw[-1]], tw (m,) strictly increasing float64 s, xw (m, C) finite -> (T, C)
+    float32. The same float64 operations as numpy's C loop (the bracket j with tw[j] <= g <
+    tw[j+1]; tw[j]'s own value on an exact hit and at the last sample; otherwise
+    slope * (g - tw[j]) + xw[j] with slope = (xw[j+1] - xw[j]) / (tw[j+1] - tw[j])), on (T, C)
+    arrays: ~10 numpy calls instead of one np.interp per channel (24 of them were ~60 % of a heel
+    strike's resampling). Tested against np.interp bit for bit."""
+    m = tw.shape[0]
+    j = np.clip(np.searchsorted(tw, grid, side="right") - 1, 0, m - 1)  # (T,)
+    jn = np.minimum(j + 1, m - 1)
+    fp = xw.astype(np.float64)  # (m, C), as np.interp converts its fp
+    tj = tw[j]
+    with np.errstate(divide="ignore", invalid="ignore"):  # exact hits (j == jn): 0 / 0, replaced below
+        y = (fp[jn] - fp[j]) / (tw[jn] - tj)[:, None] * (grid - tj)[:, None] + fp[j]
+    return np.where(((j == m - 1) | (tj == grid))[:, None], fp[j], y).astype(np.float32)  # (T, C)
 
 
 @dataclass

@@ -1,6 +1,7 @@
 """pdckd.bench.gate / noise / targets on synthetic bench documents: pass, fail, and bad baselines."""
 
 import json
+from pathlib import Path
 
 import pytest
 
