@@ -198,6 +198,11 @@ def quantities(x: np.ndarray, duration=None) -> Quantities:
     B, T, C = x.shape
     if T != SEQ_LEN or C != 24:
         raise InvalidInputError(f"fault detector: cycles of shape (B, {SEQ_LEN}, 24) expected, got {x.shape}")
+    if B > 1:  # cycle by cycle: numpy's reductions and products over a (B, T, .) stack need not sum in
+        # the order they do for one cycle, and a cycle's check must not depend on its batch
+        d = [None] * B if duration is None else np.broadcast_to(np.asarray(duration, np.float64), (B,))
+        qs = [quantities(x[b:b + 1], None if d[b] is None else d[b:b + 1]) for b in range(B)]
+        return Quantities(phys=np.concatenate([q.phys for q in qs]), feats=np.concatenate([q.feats for q in qs]))
     dt = np.float32(NOMINAL_CYCLE_S / (T - 1)) if duration is None else \
         (np.broadcast_to(np.asarray(duration, np.float64), (B,)) / (T - 1)).astype(np.float32)[:, None, None]
     Z = np.concatenate([x, (np.cumsum(x, axis=1) @ _W) * dt], axis=2)  # (B, T, 31); angles in rad since the start
