@@ -200,8 +200,8 @@ def quantities(x: np.ndarray, duration=None) -> Quantities:
         raise InvalidInputError(f"fault detector: cycles of shape (B, {SEQ_LEN}, 24) expected, got {x.shape}")
     if B > 1:  # cycle by cycle: numpy's reductions and products over a (B, T, .) stack need not sum in
         # the order they do for one cycle, and a cycle's check must not depend on its batch
-        d = [None] * B if duration is None else np.broadcast_to(np.asarray(duration, np.float64), (B,))
-        qs = [quantities(x[b:b + 1], None if d[b] is None else d[b:b + 1]) for b in range(B)]
+        dur = None if duration is None else np.broadcast_to(np.asarray(duration, np.float64), (B,))
+        qs = [quantities(x[b:b + 1], None if dur is None else dur[b:b + 1]) for b in range(B)]
         return Quantities(phys=np.concatenate([q.phys for q in qs]), feats=np.concatenate([q.feats for q in qs]))
     dt = np.float32(NOMINAL_CYCLE_S / (T - 1)) if duration is None else \
         (np.broadcast_to(np.asarray(duration, np.float64), (B,)) / (T - 1)).astype(np.float32)[:, None, None]
@@ -215,17 +215,6 @@ def quantities(x: np.ndarray, duration=None) -> Quantities:
     return Quantities(phys=fp[:, N_FEATS:], feats=fp[:, :N_FEATS])
 
 
-def rowwise_matmul(a: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """``a @ m`` for a (B, K), m (K, L), each row on its own: numpy computes a one-row product with
-    BLAS gemv and a many-row one with gemm, whose summation orders differ, so a cycle's quantities
-    and score would depend on the batch it was checked in. Row by row they do not, and a batch of
-    a tick's cycles (MultiStreamEstimator) gets bitwise each cycle's own result. The other products
-    here are per cycle already ((B, T, .) stacks: one BLAS call per cycle, whatever B)."""
-    if a.shape[0] == 1:
-        return a @ m
-    return np.concatenate([a[b: b + 1] @ m for b in range(a.shape[0])])
-
-
 def from_big(big: np.ndarray) -> np.ndarray:
     """(B, BIG) -> (B, 79 + 40): [the score's features, the physics columns (PHYS_COLUMNS)] in the
     four stages above. Features: FEAT_INDEX's 57, the sd of acc and sagittal rates (16), the 6
@@ -234,12 +223,12 @@ def from_big(big: np.ndarray) -> np.ndarray:
     cycle-mean accelerometer tilt difference + the integrated angle about its own mean), the net
     rotations."""
     u = big[:, U_INDEX]
-    s = np.sqrt(np.maximum(rowwise_matmul(np.concatenate([u * u, u], axis=1), _SB), _FB))
-    t = u[:, _NUM] / np.maximum(rowwise_matmul(np.concatenate([s[:, _P] * s[:, _Q], u], axis=1), _SC), _FC)
+    s = np.sqrt(np.maximum(np.concatenate([u * u, u], axis=1) @ _SB, _FB))
+    t = u[:, _NUM] / np.maximum(np.concatenate([s[:, _P] * s[:, _Q], u], axis=1) @ _SC, _FC)
     w = np.concatenate([u, s, t, np.arctan(t)], axis=1)
     out = np.empty((w.shape[0], _SD.shape[1]), np.float32)  # = w @ _SD (see _ONE)
     out[:, _ONE] = w[:, _ONE_SRC]
-    out[:, _MULTI] = rowwise_matmul(w[:, _MULTI_ROWS], _MULTI_M)
+    out[:, _MULTI] = w[:, _MULTI_ROWS] @ _MULTI_M
     return out
 
 
