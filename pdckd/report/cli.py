@@ -34,12 +34,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from pdckd.core.config import TrainConfig
 from pdckd.io import atomic_write_text
 
 from .document import build_report
 from .errors import ReportError
-from .jobs import Job, Outcome, execute, log_tail
+from .jobs import Job, Outcome, execute, log_tail, teacher_jobs
 from .protocol import (
     GROUPS,
     RunSpec,
@@ -209,7 +208,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
             raise ReportError(f"{sp.name}: its teacher differs from its seed's other runs; cannot share one")
 
     cached = {sp.name for sp in specs if run_done(out, sp, fp)}
-    t_jobs = teacher_jobs(out, teacher_cfg, fp, data_path, device)
+    t_jobs, tnames = teacher_jobs(out, teacher_cfg, fp, data_path, device, estimate_s=1.0, history=True)
     todo = [sp for sp in specs if not (sp.name in cached and extras_done(out, sp))]
     bset = bench_settings(bench, preset, min(2, cores))
     n_cost = 1
@@ -224,14 +223,14 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     outcomes: dict[str, Outcome] = {}
     try:
         if executor == "ray":  # teachers and runs as one graph: a run starts once its seed's teacher is done
-            outcomes.update(_ray_jobs(out, todo, t_jobs, teacher_cfg, data_path, fp, desc, threads, device, address,
+            outcomes.update(_ray_jobs(out, todo, t_jobs, teacher_cfg, tnames, data_path, fp, desc, threads, device, address,
                                       cores, bar))
         else:
             outcomes.update(execute(t_jobs, workers, threads, bar=bar))
         blocked = {}
         for s, c in teacher_cfg.items():
             if not teacher_done(out, c, fp):
-                oc = outcomes.get(teacher_name(c))
+                oc = outcomes.get(tnames[s])
                 blocked[s] = f"not run: the teacher of seed {s} failed ({oc.error if oc else 'not run'})"
         if executor == "ray":
             for n in [n for n, oc in outcomes.items() if oc.record.get("blocked_by")]:
@@ -260,7 +259,7 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
          "machine": {"cores": cores, "workers": workers, "threads_per_worker": threads},
          "executor": {"name": executor, "address": address, "device": device},
          "runs": {sp.name: _collect_run(out, sp, outcomes, cached, blocked) for sp in specs},
-         "teachers": {s: _collect_teacher(out, c, fp, outcomes.get(teacher_name(c))) for s, c in teacher_cfg.items()},
+         "teachers": {s: _collect_teacher(out, c, fp, outcomes.get(tnames[s])) for s, c in teacher_cfg.items()},
          "costs": costs}
     R["params"] = {**_student_params(specs),
                    "teacher": next((t["params"] for t in R["teachers"].values() if t.get("status") == "ok"), None)}
@@ -286,23 +285,6 @@ def generate(out: str | os.PathLike, preset: str, seeds: int, *, workers: int = 
     return {"report": out / "report.md", "json": out / "report.json", "failed": failed, "jobs_run": R["jobs_run_now"]}
 
 
-def teacher_name(cfg: TrainConfig) -> str:
-    """The job name of a config's teacher: the seed it trains with (``teacher_seed``, else ``seed``), so
-    seeds that share a teacher (``--teacher-seed``) share one job."""
-    return f"teacher/seed{cfg.teacher_seed if cfg.teacher_seed is not None else cfg.seed}"
-
-
-def teacher_jobs(out: Path, teacher_cfg: dict[int, TrainConfig], fp: str, data_path: Path, device: str) -> list[Job]:
-    """One job per distinct teacher still to train (not one per seed: a shared teacher trains once)."""
-    jobs: dict[str, Job] = {}
-    for c in teacher_cfg.values():
-        name, td = teacher_name(c), teacher_dir(out, c)
-        if name not in jobs and not teacher_done(out, c, fp):
-            jobs[name] = Job(name, "teacher", td, (c, str(data_path), fp, str(td), device), estimate_s=1.0,
-                             history=("teacher_history.json", c.teacher_epochs), inputs=(data_path,))
-    return list(jobs.values())
-
-
 def _run_job_of(out: Path, sp: RunSpec, data_path: Path, fp: str, desc: dict, device: str, deps: tuple = (),
                 inputs: tuple = ()) -> Job:
     d, td = run_dir(out, sp), teacher_dir(out, sp.cfg)
@@ -311,7 +293,8 @@ def _run_job_of(out: Path, sp: RunSpec, data_path: Path, fp: str, desc: dict, de
                inputs=inputs)
 
 
-def _ray_jobs(out: Path, todo: list[RunSpec], t_jobs: list[Job], teacher_cfg: dict, data_path: Path, fp: str,
+def _ray_jobs(out: Path, todo: list[RunSpec], t_jobs: list[Job], teacher_cfg: dict, tnames: dict[int, str],
+              data_path: Path, fp: str,
               desc: dict, threads: int, device: str, address: str | None, cores: int, bar) -> dict[str, Outcome]:
     """Every teacher and run still to do as one graph of Ray tasks (pdckd.report.ray_exec)."""
     from .ray_exec import execute as ray_execute
@@ -319,7 +302,7 @@ def _ray_jobs(out: Path, todo: list[RunSpec], t_jobs: list[Job], teacher_cfg: di
     pending = {j.name for j in t_jobs}
     r_jobs = []
     for sp in todo:
-        tname = teacher_name(teacher_cfg[sp.seed])
+        tname = tnames[sp.seed]
         cached_teacher = () if tname in pending else (teacher_dir(out, teacher_cfg[sp.seed]) / "teacher.pt",)
         r_jobs.append(_run_job_of(out, sp, data_path, fp, desc, device, deps=(tname,) if tname in pending else (),
                                   inputs=(data_path, *cached_teacher)))
@@ -362,7 +345,7 @@ def _plan_text(preset, seeds, specs, cached, todo, t_jobs, workers, threads, cor
     groups = list(dict.fromkeys(sp.group for sp in specs))
     cfg = specs[0].cfg
     lines = [f"pdckd-report plan: preset {preset}, {seeds} seed(s) × {len(groups)} configurations ({', '.join(groups)}) "
-             f"= {len(specs)} student runs + {len({teacher_name(sp.cfg) for sp in specs})} teacher(s) + 1 cost/latency job"
+             f"= {len(specs)} student runs + {len({teacher_dir(out, sp.cfg) for sp in specs})} teacher(s) + 1 cost/latency job"
              + (f" (every seed's students distil the teacher of seed {cfg.teacher_seed})" if cfg.teacher_seed is not None else ""),
              f"  epochs: student {cfg.student_epochs}, teacher {cfg.teacher_epochs} (the same for every configuration)",
              f"  data: {desc.get('source')} {desc.get('size', desc.get('path', ''))} (fingerprint {fp})",

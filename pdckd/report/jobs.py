@@ -32,7 +32,7 @@ from pdckd.core.config import TrainConfig
 from pdckd.io import atomic_copy, atomic_write_json
 from pdckd.schema import ACTIVITIES
 
-from .protocol import EXTRAS_VERSION, NOISE_SEED, NOISE_SIGMAS, load_data, read_json
+from .protocol import EXTRAS_VERSION, NOISE_SEED, NOISE_SIGMAS, load_data, read_json, teacher_dir, teacher_done
 
 log = logging.getLogger(__name__)
 
@@ -354,6 +354,25 @@ class Job:
             return len(read_json(self.dir / self.history[0]))
         except (OSError, ValueError):  # not written yet, or being replaced right now
             return 0
+
+
+def teacher_jobs(out: Path, teachers: dict[int, TrainConfig], fp: str, data_path: Path, device: str, *,
+                 estimate_s: float, history: bool) -> tuple[list[Job], dict[int, str]]:
+    """The teacher jobs of a study (``pdckd-report``, ``pdckd-bench pareto``): one per teacher directory
+    still to train, not one per seed, so a teacher that several seeds share (``--teacher-seed``) trains
+    once. ``teachers``: {seed: a config of that seed}. Returns (jobs, {seed: the name of the job that
+    trains, or trained, its teacher}); ``history``: the jobs report their epochs (progress)."""
+    jobs, names, by_dir = [], {}, {}
+    for s, c in teachers.items():
+        td = teacher_dir(out, c)
+        if td not in by_dir:
+            by_dir[td] = f"teacher/seed{s}"
+            if not teacher_done(out, c, fp):
+                jobs.append(Job(by_dir[td], "teacher", td, (c, str(data_path), fp, str(td), device),
+                                estimate_s=estimate_s, inputs=(data_path,),
+                                history=("teacher_history.json", c.teacher_epochs) if history else None))
+        names[s] = by_dir[td]
+    return jobs, names
 
 
 @dataclass

@@ -195,8 +195,8 @@ def train_fronts_ray(hiddens: list[int], variants: list[str], seeds: list[int], 
     from pdckd.core.config import make_config
     from pdckd.data.source import load_cycles
 
-    from .jobs import Job
-    from .protocol import stage_data, teacher_dir, teacher_done
+    from .jobs import Job, teacher_jobs
+    from .protocol import stage_data, teacher_dir
     from .ray_exec import execute
 
     out = Path(out).resolve()
@@ -211,16 +211,8 @@ def train_fronts_ray(hiddens: list[int], variants: list[str], seeds: list[int], 
     data, desc = load_cycles(data_spec, size=todo[0][3].data_size)
     data_path, fp = stage_data(data, out, desc)
     teachers = {s: next(c for _, _, s2, c in todo if s2 == s) for s in seeds}
-    jobs, names = [], {}
-    tnames, by_dir = {}, {}  # seed -> the name of the job training its teacher; one job per teacher directory
-    for s, c in teachers.items():
-        td = teacher_dir(out, c)
-        if td not in by_dir:
-            by_dir[td] = f"teacher/seed{s}"
-            if not teacher_done(out, c, fp):
-                jobs.append(Job(by_dir[td], "teacher", td, (c, str(data_path), fp, str(td), device),
-                                estimate_s=2.0, inputs=(data_path,)))
-        tnames[s] = by_dir[td]
+    names = {}
+    jobs, tnames = teacher_jobs(out, teachers, fp, data_path, device, estimate_s=2.0, history=False)
     pending_teachers = {j.name for j in jobs}
     for v, h, s, c in todo:
         d = out / f"seed{s}" / v / f"h{h}"
@@ -304,7 +296,7 @@ def choose_deployable(front: list[dict], tolerance: float = 0.01, latency_budget
 def _simplicity(r: dict) -> tuple:
     """Order of recipes by what they cost to train: labels only (no teacher, no pool) first."""
     v = r.get("variant") or ""
-    return (v != "M0" and v != "M0-labels", "+" in v, v)
+    return (v != "M0", "+" in v, v)
 
 
 def _break_tie(rows: list[dict]) -> tuple[dict, dict | None]:
@@ -322,13 +314,18 @@ def _break_tie(rows: list[dict]) -> tuple[dict, dict | None]:
         if r is base:
             continue
         p = paired(r.get("r2_by_seed") or {}, base.get("r2_by_seed") or {})
-        lower = p["delta"] - p["ci95"] if p["n"] >= 2 and p["ci95"] is not None else None
+        lower = _lower95(p)
         gains[_row_id(r)] = {"delta": p["delta"], "lower95": lower, "resolved": lower is not None and lower > 0}
     better = [r for r in rows if r is not base and gains[_row_id(r)]["resolved"]]
     pick = max(better, key=lambda r: r["r2_mean"]) if better else base
     return pick, {"base": _row_id(base), "gains_over_base": gains,
                   "rule": "the simplest recipe (labels only first) unless another's paired R² gain over it is "
                           "resolved (lower 95 % bound > 0)"}
+
+
+def _lower95(p: dict) -> float | None:
+    """The lower 95 % bound of a paired difference (pdckd.report.stats.paired), None under 2 seeds."""
+    return p["delta"] - p["ci95"] if p["n"] >= 2 and p["ci95"] is not None else None
 
 
 def _row_id(r: dict):
@@ -348,8 +345,8 @@ def _non_inferior(row: dict, best: dict, tolerance: float) -> dict:
         return {"ok": True, "basis": "best", "delta": 0.0, "lower95": 0.0}
     a, b = row.get("r2_by_seed") or {}, best.get("r2_by_seed") or {}
     p = paired(a, b) if a and b else {"n": 0}
-    if p["n"] >= 2 and p["ci95"] is not None:
-        lower = p["delta"] - p["ci95"]
+    lower = _lower95(p)
+    if lower is not None:
         return {"ok": lower >= -tolerance, "basis": f"paired over {p['n']} seeds", "delta": p["delta"], "lower95": lower}
     d = row["r2_mean"] - best["r2_mean"]
     return {"ok": d >= -tolerance, "basis": "point estimate", "delta": d, "lower95": None}

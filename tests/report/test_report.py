@@ -215,14 +215,13 @@ def test_a_failed_teacher_blocks_its_seed_and_the_report_still_renders(tmp_path)
 def test_teacher_seed_shares_one_teacher_across_seeds(tmp_path):
     """--teacher-seed 0: one teacher job (not one per seed), every run of both seeds distils it, and the
     student seeds still differ (they vary the students only)."""
-    from pdckd.report.cli import teacher_jobs, teacher_name
-
     specs = rp.protocol("quick", [0, 1], student_epochs=1, teacher_epochs=1, teacher_seed=0)
     tcfg = {s: next(sp.cfg for sp in specs if sp.seed == s) for s in (0, 1)}
-    assert {teacher_name(c) for c in tcfg.values()} == {"teacher/seed0"}
-    assert [j.name for j in teacher_jobs(tmp_path, tcfg, "fp", tmp_path / "d.npz", "cpu")] == ["teacher/seed0"]
-    assert len(teacher_jobs(tmp_path, {s: rp.protocol("quick", [s])[0].cfg for s in (0, 1)}, "fp",
-                            tmp_path / "d.npz", "cpu")) == 2  # without it: one per seed, as before
+    plan = lambda t: rj.teacher_jobs(tmp_path, t, "fp", tmp_path / "d.npz", "cpu", estimate_s=1.0, history=True)
+    jobs, names = plan(tcfg)
+    assert [j.name for j in jobs] == ["teacher/seed0"] and names == {0: "teacher/seed0", 1: "teacher/seed0"}
+    jobs, names = plan({s: rp.protocol("quick", [s])[0].cfg for s in (0, 1)})
+    assert len(jobs) == 2 and names == {0: "teacher/seed0", 1: "teacher/seed1"}  # without it: one per seed
     assert main([*ARGS, "--teacher-seed", "0", "--out", str(tmp_path)]) == 0
     (tdir,) = (tmp_path / "teachers").iterdir()
     assert json.loads((tdir / "info.json").read_text())["seed"] == 0
