@@ -31,12 +31,13 @@ objects unchanged.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .bank import (D_AFT_OK, D_AFT_S, D_AFT_T, D_BEF_OK, D_BEF_S, D_BEF_T, D_CROSS_T, D_LAST_PK_T, D_MN, D_MN_T,
-                   D_PK, D_PK_T, D_PREV_OK, D_PREV_S, D_PREV_T, D_ST, D_THR, D_ZC_T, DTYPES, NO_REF, S_ACT,
+                   D_PK, D_PK_T, D_PREV_OK, D_PREV_S, D_PREV_T, D_ST, D_THR, D_ZC_T, DTYPES, N_DET, NO_REF, S_ACT,
                    S_DUR, S_K, S_PREV_DT, S_PREV_OK, S_PREV_T, S_T0, S_YREF, StateBank)
 from .phase_stepper import HELD
 from .segmentation import PEAK, SEEK, TROUGH, DetectorConfig
@@ -105,7 +106,7 @@ def finish(bank: StateBank, ls: LaneSteps, y: np.ndarray | None, h_out: np.ndarr
     does). ``SampleEstimates.status`` arrays are shared read-only arrays."""
     G = ls.pos.size
     if ls.per_ref is None:  # cycles only
-        return [PushResult([], [], [], None) for _ in range(G)]
+        return [PushResult._of([], [], [], None) for _ in range(G)]
     rk = ls.rows
     J = bank.held.shape[1]
     K = 0 if y is None else y.shape[0]
@@ -127,15 +128,15 @@ def finish(bank: StateBank, ls: LaneSteps, y: np.ndarray | None, h_out: np.ndarr
     # rows as views by iteration (cheaper than indexing each array per wearer)
     for r, m, ti, yi, pi, wh, hi in zip(rk.tolist(), m_all, ls.T, tq, ls.per_ph, withhold, has):
         if not m:
-            se = SampleEstimates(e_t, e_y, e_p, e_s)
+            se = SampleEstimates._of(e_t, e_y, e_p, e_s)
         else:
             if m != n:
                 ti, yi, pi = ti[hi], yi[hi], pi[hi]
             s = status[r]
             if wh and s.suspect:
                 yi = np.full_like(yi, np.nan)
-            se = SampleEstimates(ti, yi, pi, _labels(s.label, m))
-        out.append(PushResult([], [], [], se))
+            se = SampleEstimates._of(ti, yi, pi, _labels(s.label, m))
+        out.append(PushResult._of([], [], [], se))
     return out
 
 
@@ -177,7 +178,8 @@ def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, 
     prev_ok, PREV = A[D_PREV_OK] > 0, A[D_PREV_T:D_PREV_S + 1]  # the sample before the block
     bef_ok, BEF = A[D_BEF_OK] > 0, A[D_BEF_T:D_BEF_S + 1]  # the samples around the minimum
     aft_ok, AFT = A[D_AFT_OK] > 0, A[D_AFT_T:D_AFT_S + 1]
-    TS = np.stack([T, S])  # (2, G, n)
+    TS = np.empty((2, G, n))  # (2, G, n) [T, S]; filled, cheaper than np.stack
+    TS[0], TS[1] = T, S
     cols, r = np.arange(n), np.arange(G)
     seek = st == SEEK
     trans = seek & (tl - last_pk_t > cfg.stale_s)  # a stale history (conservative: t increases in the block)
@@ -247,8 +249,10 @@ def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, 
     if back.size == G:
         return back, None
     # the detector's new state, the kept rows only (the others are untouched)
-    D = np.vstack([st, pk_t, pk, cross_t, zc_t, MN, thr, last_pk_t, np.ones(G), tl, S[:, -1],
-                   bef_ok, BEF, aft_ok, AFT])  # (N_DET, G) in the D_* order (bools as 0/1)
+    D = np.empty((N_DET, G))  # (N_DET, G) in the D_* order (bools as 0/1); rows filled, ~half of np.vstack's cost
+    D[D_ST], D[D_PK_T], D[D_PK], D[D_CROSS_T], D[D_ZC_T], D[D_MN_T:D_MN + 1] = st, pk_t, pk, cross_t, zc_t, MN
+    D[D_THR], D[D_LAST_PK_T], D[D_PREV_OK], D[D_PREV_T], D[D_PREV_S] = thr, last_pk_t, 1.0, tl, S[:, -1]
+    D[D_BEF_OK], D[D_BEF_T:D_BEF_S + 1], D[D_AFT_OK], D[D_AFT_T:D_AFT_S + 1] = bef_ok, BEF, aft_ok, AFT
     keep = np.flatnonzero(~trans)
     if back.size:  # the lanes go on with the wearers that stay
         T, X, S, tl, D = T[keep], X[keep], S[keep], tl[keep], D[:, keep]
@@ -278,14 +282,15 @@ def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, 
         ra_ = rk[act]  # (m,) bank rows
         ta, ka, t0a, da = T[act], kk[act], t0[act], dur[act]  # (m, n), (m,) ...
         tla = tl[act]
-        nmax = int(np.max(np.floor((tla - t0a) * L1 / da) - ka)) + 3  # grid steps a block can hold, with margin
+        # grid steps a block can hold, with margin: floor(max(x - k)) = max(floor(x) - k) (k integers, x - k exact here)
+        nmax = math.floor(((tla - t0a) * L1 / da - ka).max()) + 3
         K = max(nmax, 1)
         kg = ka[:, None] + np.arange(K)  # (m, K) grid indices
         tg = t0a[:, None] + kg * da[:, None] / L1  # (m, K) as _grid_time
         valid = tg <= tla[:, None]
         cnt = valid.sum(axis=1)  # (m,) steps taken in this block
         # the sample that takes grid step k: the first with t >= tg (the previous one took all <= its t)
-        si = np.count_nonzero(ta[:, None, :] < tg[:, :, None], axis=2)  # (m, K) in 0..n (n: beyond, invalid)
+        si = (ta[:, None, :] < tg[:, :, None]).sum(axis=2)  # (m, K) in 0..n (n: beyond, invalid)
         si = np.minimum(si, n - 1)
         # the sample si and the one before it (si - 1 in the block; the stepper's stored one for si = 0),
         # gathered as flat rows by take (~3x a two-array fancy index); the rare cases fixed up after

@@ -111,6 +111,9 @@ class StreamEvent:
     n_samples: int = 0  # samples dropped (for "recovered": the length of the fault)
 
 
+_new = object.__new__
+
+
 @dataclass(frozen=True)
 class SampleEstimates:
     """Per-sample mode: torque for each pushed sample that has an estimate (see PhaseStepper)."""
@@ -120,6 +123,17 @@ class SampleEstimates:
     phase: np.ndarray  # (m,) fraction of the expected cycle elapsed
     status: np.ndarray | None = None  # (m,) str: label of the last cycle completed before each sample (faults.sample_status)
 
+    @classmethod
+    def _of(cls, t, torque, phase, status) -> "SampleEstimates":
+        """The runtime's own construction, per wearer per tick: the same object as the constructor
+        gives (equal, hashable, frozen), without the frozen __init__'s object.__setattr__ per field
+        (1.8 vs 0.45 µs, measured with timeit: at 512 wearers two such objects per wearer were a
+        quarter of lanes.finish)."""
+        o = _new(cls)
+        d = o.__dict__
+        d["t"], d["torque"], d["phase"], d["status"] = t, torque, phase, status
+        return o
+
 
 @dataclass(frozen=True)
 class PushResult:
@@ -127,6 +141,14 @@ class PushResult:
     events: list[StreamEvent]
     heel_strikes: list[float]  # detected in this push (s), including those that start a cycle
     samples: SampleEstimates | None = None  # only in per-sample mode
+
+    @classmethod
+    def _of(cls, cycles, events, heel_strikes, samples) -> "PushResult":
+        """As SampleEstimates._of."""
+        o = _new(cls)
+        d = o.__dict__
+        d["cycles"], d["events"], d["heel_strikes"], d["samples"] = cycles, events, heel_strikes, samples
+        return o
 
 
 class StreamingEstimator:
@@ -324,10 +346,10 @@ class StreamingEstimator:
                 if self.policy == "withhold" and hold.any():
                     tq = tq.copy()
                     tq[hold] = np.nan
-                samples = SampleEstimates(ts, tq, ph, labels)
+                samples = SampleEstimates._of(ts, tq, ph, labels)
             else:
                 samples = self._empty_samples()
-        return PushResult(cycles, st.events, st.heel_strikes, samples)
+        return PushResult._of(cycles, st.events, st.heel_strikes, samples)
 
     # ---- internals --------------------------------------------------------------------------------
     def _empty_samples(self) -> SampleEstimates:

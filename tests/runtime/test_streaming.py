@@ -332,3 +332,22 @@ def test_ring_window_is_the_covering_samples_in_time_order():
         assert np.array_equal(rb.window(t0, t1)[0], kt[a:b + 1])
         assert rb.window(kt[0] - 1e-6, t1) is None and rb.window(t0, kt[-1] + 1e-6) is None
     assert RingBuffer(4, 3).window(0.0, 1.0) is None
+
+
+def test_fast_result_constructors_build_the_constructors_objects():
+    """PushResult._of / SampleEstimates._of (the runtime's per-wearer construction) skip the frozen
+    __init__ only: equal to the constructor's object field for field, frozen, same repr."""
+    from dataclasses import FrozenInstanceError, fields
+
+    from pdckd.runtime.streaming import PushResult, SampleEstimates
+
+    t, y, ph, st = np.arange(3.0), np.ones((3, 3), np.float32), np.linspace(0, 1, 3), np.array(["ok"] * 3)
+    a, b = SampleEstimates._of(t, y, ph, st), SampleEstimates(t, y, ph, st)
+    assert [f.name for f in fields(a)] == ["t", "torque", "phase", "status"]
+    assert all(getattr(a, f.name) is getattr(b, f.name) for f in fields(b))
+    r, q = PushResult._of([], [1], [2.0], a), PushResult([], [1], [2.0], a)
+    assert r == q and repr(r) == repr(q) and type(r) is PushResult
+    with pytest.raises(FrozenInstanceError):
+        r.cycles = [0]
+    with pytest.raises(FrozenInstanceError):
+        a.t = t
