@@ -22,6 +22,7 @@ inside one run, so they hold on a shared machine better than the absolute figure
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,6 +50,7 @@ class MultiSettings:
     threads: int = 1  # the runtime's default
     big_seconds: float = 4.0  # end-to-end stream length from ``big_n`` wearers on (the N=512 point: CPU, not detail)
     big_n: int = 256
+    streams: str = "load"  # end-to-end streams: "load" (demo_stream, shaped noise) or "walk" (the demo walk's strides)
 
     @classmethod
     def quick(cls) -> "MultiSettings":
@@ -60,11 +62,35 @@ def _stats(ns: np.ndarray, per: float = 1.0) -> dict:
     return {k: s[k] for k in ("n", "min_us", "p50_us", "p99_us", "mean_us")}
 
 
-def _demo_streams(n: int, seconds: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    from pdckd.runtime.demo import demo_stream
+STREAMS = ("load", "walk")
 
-    # different cadences and noise per wearer, so their strides end in different ticks
-    return [demo_stream(seconds, cycle_s=0.95 + 0.4 * ((k * 0.618) % 1.0), seed=k) for k in range(n)]
+
+def _demo_streams(n: int, seconds: float, kind: str = "load") -> list[tuple[np.ndarray, np.ndarray]]:
+    """n wearers' (t (M,) s, x (M, 24) float32) streams of ``seconds``.
+
+    ``load``: pdckd.runtime.demo.demo_stream, different cadences and noise per wearer so that their
+    strides end in different ticks. Not gait: the fault detector flags every cycle of it (chain,
+    periodic, score), so each cycle's reasons are decoded.
+    ``walk``: the shipped physics-based demo walk (demo_walk), its steady strides (third to last
+    heel strike) looped, each wearer starting at another point of the loop (golden-ratio offsets):
+    one cadence for all, every cycle ok (measured: 26-27 of 26-27 per 30 s stream), the phase clock
+    running through every stride. Measured on 2026-12-21 it costs the array path more per sample
+    than ``load`` (more steps-model rows and cycles per tick): docs/results/2026-12-21_gateway_walk.md.
+    """
+    if kind == "load":
+        from pdckd.runtime.demo import demo_stream
+
+        return [demo_stream(seconds, cycle_s=0.95 + 0.4 * ((k * 0.618) % 1.0), seed=k) for k in range(n)]
+    if kind != "walk":
+        raise ValueError(f"streams {kind!r}: one of {STREAMS}")
+    from pdckd.runtime.demo import demo_walk
+
+    _, x, meta = demo_walk()
+    hs = meta["heel_strikes_s"]
+    loop = x[int(round(hs[2] * RATE_HZ)): int(round(hs[-1] * RATE_HZ))]  # (L, C) whole strides: a near-seamless loop
+    m, L = int(round(seconds * RATE_HZ)), loop.shape[0]
+    t = np.arange(m) / RATE_HZ
+    return [(t.copy(), loop[(int(L * ((k * 0.618) % 1.0)) + np.arange(m)) % L]) for k in range(n)]
 
 
 def _fill(tape, xs: np.ndarray) -> None:
@@ -133,7 +159,7 @@ def _end_to_end(model_dir: Path, n: int, cfg: MultiSettings) -> dict:
     from pdckd.runtime import MultiStreamEstimator, StreamingEstimator, TorqueEstimator
     from pdckd.runtime.steps import StepsModel
 
-    data = _demo_streams(n, cfg.big_seconds if n >= cfg.big_n else cfg.seconds)
+    data = _demo_streams(n, cfg.big_seconds if n >= cfg.big_n else cfg.seconds, cfg.streams)
     est = TorqueEstimator(model_dir, threads=cfg.threads, variant="fp32")
     shared_steps = StepsModel(model_dir, threads=cfg.threads)
     m, ts = data[0][0].size, cfg.tick_samples
@@ -171,7 +197,7 @@ def _end_to_end(model_dir: Path, n: int, cfg: MultiSettings) -> dict:
         cpu["batched"].append(c_multi)
         cpu["separate"].append(c_single)
     data_s = n * m / RATE_HZ
-    rec = {"wearers": n, "seconds_per_wearer": m / RATE_HZ, "ticks": m // ts + (m % ts > 0), "passes": cfg.e2e_rounds,
+    rec = {"wearers": n, "streams": cfg.streams, "seconds_per_wearer": m / RATE_HZ, "ticks": m // ts + (m % ts > 0), "passes": cfg.e2e_rounds,
            "cycles": cycles, "per_sample_estimates": samples, "bitwise_equal": bool(exact)}
     for name, pp in passes.items():
         walls = [sum(tt) / 1e9 for tt in pp]
@@ -324,11 +350,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--load", type=int, nargs="*", default=None, help="wearer counts of the service sweep")
     ap.add_argument("--load-seconds", type=float, default=4.0)
+    ap.add_argument("--streams", choices=STREAMS, default="load",
+                    help="end-to-end streams: load (shaped noise, every cycle flagged) or walk (the demo walk's strides)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--png", type=Path)
     a = ap.parse_args(argv)
     say = lambda m: print(f"bench.multi: {m}", file=sys.stderr, flush=True)  # noqa: E731
     cfg = MultiSettings.quick() if a.quick else MultiSettings()
+    cfg = dataclasses.replace(cfg, streams=a.streams)
     doc = {"machine": machine_record(cfg.threads), "per_sample": per_sample(a.model, cfg, say),
            "multi_wearer": multi_wearer(a.model, cfg, say)}
     if a.load:
