@@ -342,8 +342,12 @@ def _run_lanes(bank: StateBank, rows: np.ndarray, T: np.ndarray, X: np.ndarray, 
         if ra.size:
             step_row[act[ra]] = np.arange(ra.size)
             xg[~valid] = 0  # padding past a row's steps
-            xs = xg if ra.size == mr else xg[ra]  # (R, K, C)
-            lanes_x = np.ascontiguousarray(xs.transpose(1, 0, 2), dtype=np.float32)  # (K, R, C) time-major, the model's layout; cast as StepTape.add
+            # only up to the longest row: K carries a margin of up to ~3 steps that no row takes, and
+            # onnxruntime's GRU runs every time step of its input whatever seq_lens says (measured:
+            # 8 vs 5 steps of 28 rows, 5-8 % of the call; each row's outputs are bitwise the same)
+            kr = int(cnt.max())
+            xs = xg[:, :kr] if ra.size == mr else xg[ra, :kr]  # (R, kr, C)
+            lanes_x = np.ascontiguousarray(xs.transpose(1, 0, 2), dtype=np.float32)  # (kr, R, C) time-major, the model's layout; cast as StepTape.add
             lanes_h = bank.h[:, ra_[ra]]  # (L, R, H) the rows' states
             return back, LaneSteps(keep, rk, T, per_ref, per_ph, step_row, cnt_all, lanes_x,
                                    cnt[ra].astype(np.int32), lanes_h)
