@@ -125,10 +125,11 @@ class SampleEstimates:
 
     @classmethod
     def _of(cls, t, torque, phase, status) -> "SampleEstimates":
-        """The runtime's own construction, per wearer per tick: the same object as the constructor
-        gives (equal, hashable, frozen), without the frozen __init__'s object.__setattr__ per field
-        (1.8 vs 0.45 µs, measured with timeit: at 512 wearers two such objects per wearer were a
-        quarter of lanes.finish)."""
+        """The runtime's own construction, per wearer per tick: the object the constructor gives
+        (equal field for field, frozen, same repr), without the frozen __init__'s object.__setattr__
+        per field (timeit: 1.8 vs 0.45 µs; lanes.finish builds two per wearer per tick, and in its
+        line profile at 128 wearers they were 62 % of its time). For fields the caller has already
+        checked: no __post_init__ runs (these classes have none)."""
         o = _new(cls)
         d = o.__dict__
         d["t"], d["torque"], d["phase"], d["status"] = t, torque, phase, status
