@@ -343,9 +343,11 @@ def test_fast_result_constructors_build_the_constructors_objects():
 
     t, y, ph, st = np.arange(3.0), np.ones((3, 3), np.float32), np.linspace(0, 1, 3), np.array(["ok"] * 3)
     a, b = SampleEstimates._of(t, y, ph, st), SampleEstimates(t, y, ph, st)
-    assert [f.name for f in fields(a)] == ["t", "torque", "phase", "status"]
+    # every field set, and only the fields: a field added to the class without _of fails here
+    assert set(vars(a)) == {f.name for f in fields(SampleEstimates)}
     assert all(getattr(a, f.name) is getattr(b, f.name) for f in fields(b))
     r, q = PushResult._of([], [1], [2.0], a), PushResult([], [1], [2.0], a)
+    assert set(vars(r)) == {f.name for f in fields(PushResult)}
     assert r == q and repr(r) == repr(q) and type(r) is PushResult
     with pytest.raises(FrozenInstanceError):
         r.cycles = [0]
