@@ -73,7 +73,7 @@ from .split import split_counts, split_labels
 log = logging.getLogger(__name__)
 
 #: bump when the generator's output changes for a given config (invalidates caches)
-GENERATOR_VERSION = 5
+GENERATOR_VERSION = 6
 LEVEL_GROUND = ("level_walk", "treadmill")  # activities whose floor is level by construction
 
 
@@ -517,6 +517,15 @@ _SIGMA_MOMENT = np.array([0.07, 0.03, 0.03])  # N·m/kg
 # the trunk's angular-momentum balance on the two hips' moments (wholebody.hat_moment_residual), scaled
 # like the residual moments of real bottom-up vs top-down inverse dynamics (~0.1 N·m/kg)
 _SIGMA_HAT_MOMENT = 0.1  # N·m/kg
+# v6: on stairs the balance is held 3x tighter. Their templates take the kinematics from one source
+# (Riener 2002) and the force from others, and nowhere else does the template force's line miss the
+# body's centre of mass as far (v5: 0.8-1.0 N·m/kg rms of trunk residual after the solve, level 0.4), so
+# at 0.1 the template's hip target won and the stair-descent hip extensor reached 1.2 N·m/kg at the low
+# steps (published 0.55 ± 0.25). Probe, 22 subjects x 24 cycles per activity (docs/results/
+# 2026-12-21_physiological_v6.md): 0.1 / 0.05 / 0.03 give stair descent 20.6 / 3.8 / 1.1 % of cycles
+# outside the envelope, stair ascent 3.8 / 0.6 / 0.2 %; on level ground and ramps 0.03 moved cells both
+# ways (level hip extensor 0.2 -> 1.7 %, ramp descent braking 5.1 -> 10.4 %), so they keep 0.1
+_SIGMA_HAT_MOMENT_STAIRS = 0.03  # N·m/kg
 _N_CORR = 4  # corrected: hip, knee, ankle, pelvis tilt
 _TILT_PRIOR_SCALE = 0.05  # trunk pitch corrections stay small: the sacrum must keep tracking the body's force
 _HIP_PRIOR_SCALE = 0.2  # the hip's corrections smallest: they move the whole leg under the trunk
@@ -565,7 +574,7 @@ def consistency_solve(pat: gp.ActivityPattern, subj: Subject, t_mean: float, off
       the right leg's moments against those of the uncorrected motion under the template force, i.e.
       what inverse dynamics of the templates reports (σ = 0.07 N·m/kg at the hip, 0.03 at knee and
       ankle: the lever arms of the published moments); the trunk's angular-momentum balance on the two legs' hip
-      moments (σ = 0.1 N·m/kg, :func:`wholebody.hat_moment_residual`: the ground force's line of
+      moments (σ = 0.1 N·m/kg, 0.03 on stairs, :func:`wholebody.hat_moment_residual`: the ground force's line of
       action must pass near the body's centre of mass, as it does in people); the two legs' hip
       velocities in double support (σ = 6 mm/s: a
       closed chain, no sliding foot); the stride's rise against the terrain (σ = 2 mm); and a prior
@@ -595,6 +604,7 @@ def consistency_solve(pat: gp.ActivityPattern, subj: Subject, t_mean: float, off
     free = np.ones(n_p, dtype=bool)
     free[3 * 2 * CORR_HARMONICS: 4 * 2 * CORR_HARMONICS] = np.tile(k % 2 == 0, 2)
     leg = subj.leg
+    sigma_hat = _SIGMA_HAT_MOMENT_STAIRS if pat.name.startswith("stair") else _SIGMA_HAT_MOMENT
 
     def loads(lk: _Leg, w: _Walk, grf: np.ndarray) -> dyn.JointLoads:  # one leg's inverse dynamics
         a = _angles(lk)
@@ -636,7 +646,7 @@ def consistency_solve(pat: gp.ActivityPattern, subj: Subject, t_mean: float, off
         ld_r, ld_l = loads(w.right, w, grf), loads(w.left, w, f - grf)
         dm = (ld_r.schema_moments(subj.mass) - np.tile(m_ref, (b, 1))) / (_SIGMA_MOMENT * np.sqrt(n))
         hat = wb.hat_moment_residual(leg, (w.tilt.v, w.tilt.d, w.tilt.dd), ld_r, ld_l) / (
-            subj.mass * _SIGMA_HAT_MOMENT * np.sqrt(n))
+            subj.mass * sigma_hat * np.sqrt(n))
         parts = [err, (ds / (_SIGMA_CHAIN_MPS * np.sqrt(n))).reshape(b, n * 2), dm.reshape(b, n * 3),
                  hat.reshape(b, n), p[:, :n_c] / prior_sd]
         rise = _rise_error(w.hip_v.reshape(b, n, 2), terrain, t_mean)
@@ -672,7 +682,7 @@ def consistency_solve(pat: gp.ActivityPattern, subj: Subject, t_mean: float, off
             p, r = p_new, r_new
     coef = p[:n_c].reshape(_N_CORR, 2 * CORR_HARMONICS)
     hat = slice(7 * n, 8 * n)  # the trunk-balance residuals (see forward's parts)
-    hat_rms = lambda res: float(np.sqrt(np.mean(res[hat] ** 2)) * _SIGMA_HAT_MOMENT * np.sqrt(n))
+    hat_rms = lambda res: float(np.sqrt(np.mean(res[hat] ** 2)) * sigma_hat * np.sqrt(n))
     summary = {"grf_rms_bw_before": _grf_rms(r0, n), "grf_rms_bw_after": _grf_rms(r, n),
                "trunk_balance_rms_nmkg_before": hat_rms(r0), "trunk_balance_rms_nmkg_after": hat_rms(r),
                "max_correction_deg": float(np.abs(coef).sum(1).max()), "steps": n_steps,

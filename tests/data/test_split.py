@@ -55,9 +55,9 @@ def test_named_and_synthetic_subjects_share_the_rule():
 
 def test_key_changes_exactly_where_the_split_rule_changed_the_arrays():
     # default and quick sets keep their identity (the shipped teacher's data key, tests/core/test_fingerprint.py);
-    # generator v4 (2026-12-20) gave them new keys, and the teacher was retrained on them
-    assert SIZES["default"].key() == "381dc7289fe73e50"
-    assert SIZES["quick"].key() == "d0a760a98f866346"
+    # generator v4 (2026-12-20) gave them new keys, and the teacher was retrained on them; v5 and v6 again
+    assert SIZES["default"].key() == "d92b1b68540080c3"
+    assert SIZES["quick"].key() == "30e2b7491815a450"
     from dataclasses import asdict
     import hashlib
     import json
