@@ -517,14 +517,14 @@ _SIGMA_MOMENT = np.array([0.07, 0.03, 0.03])  # N·m/kg
 # the trunk's angular-momentum balance on the two hips' moments (wholebody.hat_moment_residual), scaled
 # like the residual moments of real bottom-up vs top-down inverse dynamics (~0.1 N·m/kg)
 _SIGMA_HAT_MOMENT = 0.1  # N·m/kg
-# v6: on stairs the balance is held 3x tighter. Their templates take the kinematics from one source
-# (Riener 2002) and the force from others, and nowhere else does the template force's line miss the
-# body's centre of mass as far (v5: 0.8-1.0 N·m/kg rms of trunk residual after the solve, level 0.4), so
-# at 0.1 the template's hip target won and the stair-descent hip extensor reached 1.2 N·m/kg at the low
-# steps (published 0.55 ± 0.25). Probe, 22 subjects x 24 cycles per activity (docs/results/
-# 2026-12-21_physiological_v6.md): 0.1 / 0.05 / 0.03 give stair descent 20.6 / 3.8 / 1.1 % of cycles
-# outside the envelope, stair ascent 3.8 / 0.6 / 0.2 %; on level ground and ramps 0.03 moved cells both
-# ways (level hip extensor 0.2 -> 1.7 %, ramp descent braking 5.1 -> 10.4 %), so they keep 0.1
+# v6: on stairs the balance is held 3x tighter. The stair templates' force passed ~11 cm in front of the
+# hip with the trunk upright (v5 probe), and at 0.1 the template's hip target won: stair descent kept
+# 0.73-1.06 N·m/kg rms of trunk residual after the solve (level walking 0.42-0.71) and its hip extensor
+# reached 1.2 N·m/kg at the low steps (published 0.55 ± 0.25). Probe, 22 subjects x 24 cycles per
+# activity (docs/results/2026-12-21_physiological_v6.md): 0.1 / 0.05 / 0.03 give stair descent
+# 20.6 / 3.8 / 1.1 % of cycles outside the envelope, stair ascent 3.8 / 0.6 / 0.2 %; on level ground
+# and ramps 0.03 moved cells both ways (level hip extensor 0.2 -> 1.7 %, ramp descent braking
+# 5.1 -> 10.4 %), so they keep 0.1
 _SIGMA_HAT_MOMENT_STAIRS = 0.03  # N·m/kg
 _N_CORR = 4  # corrected: hip, knee, ankle, pelvis tilt
 _TILT_PRIOR_SCALE = 0.05  # trunk pitch corrections stay small: the sacrum must keep tracking the body's force
