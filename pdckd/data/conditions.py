@@ -84,8 +84,16 @@ HIP_ROM_SLOPE = 12.0  # deg of sagittal hip range per m/s (Lelas et al. 2003 Fig
 KNEE_LR_SLOPE = 9.0  # deg of loading-response knee flexion per m/s (Lelas 2003; Fukuchi 2019 meta-analysis)
 KNEE_SWING_SLOPE = 2.0  # deg of swing knee peak per m/s: near constant, slightly up (Lelas 2003)
 FOOT_GAIN_SLOPE = 0.15  # relative growth of heel-strike / toe-off foot angles per m/s (longer steps)
-GRF_V_SLOPES = (0.25, -0.20, 0.10)  # BW per m/s: 1st peak, valley, 2nd peak (Nilsson & Thorstensson 1989;
-# Keller et al. 1996; Fukuchi 2019: peaks rise, mid-stance valley deepens, 2nd peak changes least)
+#: BW per m/s of the *template* force's 1st peak, valley, 2nd peak (Nilsson & Thorstensson 1989; Keller et
+#: al. 1996; Fukuchi 2019: peaks rise, mid-stance valley deepens, 2nd peak changes least). These are targets:
+#: the force is Newton's for the corrected motion, and the motion of a faster, shorter stance adds a
+#: second-peak rise of its own. v8: the 2nd peak's target slope -0.10 (v7: +0.10), so that the *output*
+#: 2nd peak follows the published trend (envelope references 1.05 / 1.08 / 1.10 BW slow / normal / fast).
+#: Measured on the default set, median 2nd peak from 0.6 to 1.7 m/s: treadmill 1.04 -> 1.17 BW, level
+#: 1.06 -> 1.22 (v7: 1.01 -> 1.25 and 1.04 -> 1.31); per envelope bin within 0.76 SD of the reference
+#: (v7: up to 1.75 SD). -0.15 tracks the trend closer but pushes one fast treadmill cycle's braking
+#: peak to -0.452 BW, past the +-0.45 BW bound: docs/results/2026-12-21_physiological_v8.md
+GRF_V_SLOPES = (0.25, -0.20, -0.10)
 GRF_AP_SLOPE = 0.7  # relative growth of braking/propulsive peaks per m/s (Nilsson & Thorstensson 1989)
 SPEED_MODEL_RANGE = (0.4, 2.0)  # m/s where the linear speed relations are used (bounded extrapolation)
 #: relative hip/knee excursion change per degree of stair inclination (Riener et al. 2002 Gait Posture

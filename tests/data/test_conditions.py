@@ -172,6 +172,10 @@ def test_knee_loading_response_grows_and_swing_peak_stays():
 
 
 def test_vertical_grf_peaks_rise_and_valley_deepens_with_speed():
+    """The template force's speed relations. Its 2nd peak is a target that falls with speed (v8,
+    conditions.GRF_V_SLOPES): Newton's force for the faster motion adds a rise of its own, and what
+    the data must show, a 2nd peak that changes least, is checked on the generated force
+    (tests/data/test_envelope.py::test_vertical_force_peaks_follow_the_published_speed_trend)."""
     s = np.linspace(0, 100, 1001)
     f1, val, f2, brake, prop = {}, {}, {}, {}, {}
     for v in (0.6, 1.0, 1.5):
@@ -180,7 +184,7 @@ def test_vertical_grf_peaks_rise_and_valley_deepens_with_speed():
         f1[v], f2[v], val[v] = g[s < 40].max(), g[s > 60].max(), g[(s > 35) & (s < 65)].min()
         brake[v], prop[v] = -ap.min(), ap.max()
     assert f1[1.5] > f1[1.0] > f1[0.6]  # Nilsson & Thorstensson 1989; Keller et al. 1996
-    assert f2[1.5] > f2[1.0] > f2[0.6]
+    assert f2[1.5] < f2[1.0] < f2[0.6]  # a target below the published trend (see the docstring)
     assert val[1.5] < val[1.0] < val[0.6]
     assert brake[1.5] > brake[1.0] > brake[0.6] and prop[1.5] > prop[1.0] > prop[0.6]
 

@@ -2,7 +2,7 @@
 
 Generator v3 failed all of these: level-walk hip |moment| p99 4.78 N·m/kg (max 8.0), fore-aft ground
 force down to -0.87 BW, 19-31 % of level/treadmill cycles with |hip| > 2 N·m/kg. The cells generator
-v7 still misses are listed in KNOWN_OUTSIDE with their measured share, as strict xfails: they fail
+v8 still misses are listed in KNOWN_OUTSIDE with their measured share, as strict xfails: they fail
 the 99 % rule today (the reasons are in docs/results/2026-12-20_physiological_v5.md,
 2026-12-21_physiological_v6.md and 2026-12-21_envelope_probes_v6.md), and a change
 that brings one inside makes its xfail pass, which pytest reports as a failure, so the list is kept true.
@@ -23,14 +23,15 @@ from pdckd.schema import ACTIVITIES, GRAVITY, JOINTS
 #: force zeroed off the plate, dynamics.plate_force) brought treadmill knee_flex inside (3.6 -> 0.8 %) and
 #: level-walk knee_flex from 2.3 to 1.5 %; reading the ramps' force in the ramp's frame (envelope.plate_frame_grf,
 #: the frame of their references) brought ramp-descent grf_brake inside (5.1 -> 0 %)
-#: (docs/results/2026-12-21_physiological_v7.md)
+#: (docs/results/2026-12-21_physiological_v7.md); v8 (the second vertical peak's speed slope,
+#: conditions.GRF_V_SLOPES) brought level hip_flex (1.5 -> 0.8 %) and treadmill grf_v2 (1.3 -> 0 %) inside
+#: and treadmill hip_flex from 11.2 to 7.4 %
+#: (docs/results/2026-12-21_physiological_v8.md)
 KNOWN_OUTSIDE = {
-    ("level_walk", "hip_flex"): 1.5,
     ("level_walk", "knee_flex"): 1.5,
     ("ramp_ascent", "knee_flex"): 34.7,
-    ("treadmill", "grf_v2"): 1.3,
     ("treadmill", "hip_ext"): 1.1,
-    ("treadmill", "hip_flex"): 11.2,
+    ("treadmill", "hip_flex"): 7.4,
 }
 
 
@@ -45,7 +46,7 @@ def shares(default):
     return E.feature_outside(E.envelope_table(default.cycles, default.cycle_grf))
 
 
-CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside (v7)"))
+CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside (v8)"))
          if (a, f) in KNOWN_OUTSIDE else (a, f) for a in ACTIVITIES for f in E.FEATURE_NAMES]
 
 
@@ -63,11 +64,30 @@ def test_level_walk_hip_p99_and_fore_aft_force_are_human(default):
     assert np.abs(fore_aft).max() <= 0.45, np.abs(fore_aft).max()  # v4: 0.44; v3: 0.87
 
 
-@pytest.mark.xfail(strict=True, reason="treadmill strides 9 % short for their speed (v7: 1.055 s vs 1.16 s)")
+@pytest.fixture(scope="module")
+def table(default):
+    return E.envelope_table(default.cycles, default.cycle_grf)
+
+
+@pytest.mark.parametrize("activity", ["level_walk", "treadmill"])
+def test_vertical_force_peaks_follow_the_published_speed_trend(table, activity):
+    """The bulk, not only the tails: in every speed bin the median first and second vertical peak lie
+    within 1 SD of the published mean (the first rises with speed, the second changes least: Nilsson &
+    Thorstensson 1989, Keller et al. 1996). v7 failed it: its second peak rose 0.22 BW per m/s, the fast
+    treadmill median 1.24 BW against 1.10 ± 0.08 (1.75 SD), level normal and fast 1.10 and 1.27 SD; v8
+    (conditions.GRF_V_SLOPES) is within 0.76 SD in every bin."""
+    rows = [r for r in table if r["activity"] == activity and r["feature"] in ("grf_v1", "grf_v2")]
+    assert len(rows) == 6  # slow, normal, fast x two peaks
+    for r in rows:
+        z = (r["p50"] - r["ref_mean"]) / r["ref_sd"]
+        assert abs(z) <= 1.0, f"{r['bin']} {r['feature']}: median {r['p50']:.3f} BW is {z:+.2f} SD from the reference"
+
+
+@pytest.mark.xfail(strict=True, reason="treadmill strides 9 % short for their speed (v8: 1.054 s vs 1.16 s)")
 def test_treadmill_cadence_is_the_published_one(default):
     """Stride time × sqrt(speed) × sqrt(1.75 m / height), the generator's invariant, against Fukuchi et al.
     (2018)'s young adults on a treadmill (conditions.PUBLISHED_STRIDE_CONSTANT_S, SD between their
-    subjects ~0.07 s): within 3 % in the median. Fails on v7 (1.055, -9 %): strict xfail, the known gap
+    subjects ~0.07 s): within 3 % in the median. Fails on v8 (1.054, -9 %; v7 1.055): strict xfail, the known gap
     the fast-walking hip flexor is tied to (docs/results/2026-12-21_physiological_v7.md)."""
     from pdckd.data.conditions import PUBLISHED_STRIDE_CONSTANT_S, REF_HEIGHT_M
 
