@@ -41,9 +41,15 @@ def default():
 
 
 @pytest.fixture(scope="module")
-def shares(default):
+def table(default):
+    """The envelope's rows: activity × condition bin × feature (pdckd.data.envelope.envelope_table)."""
+    return E.envelope_table(default.cycles, default.cycle_grf)
+
+
+@pytest.fixture(scope="module")
+def shares(table):
     """(activity, feature) -> share of cycles outside mean ± 3 SD, pooled over the condition bins."""
-    return E.feature_outside(E.envelope_table(default.cycles, default.cycle_grf))
+    return E.feature_outside(table)
 
 
 CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside (v8)"))
@@ -62,11 +68,6 @@ def test_level_walk_hip_p99_and_fore_aft_force_are_human(default):
     assert np.percentile(hip, 99) <= 2.0, np.percentile(hip, 99)  # v4: 1.79; v3: 4.78
     fore_aft = default.cycle_grf[..., 0] / GRAVITY  # every cycle of every activity, BW
     assert np.abs(fore_aft).max() <= 0.45, np.abs(fore_aft).max()  # v4: 0.44; v3: 0.87
-
-
-@pytest.fixture(scope="module")
-def table(default):
-    return E.envelope_table(default.cycles, default.cycle_grf)
 
 
 @pytest.mark.parametrize("activity", ["level_walk", "treadmill"])
@@ -88,7 +89,7 @@ def test_treadmill_cadence_is_the_published_one(default):
     """Stride time × sqrt(speed) × sqrt(1.75 m / height), the generator's invariant, against Fukuchi et al.
     (2018)'s young adults on a treadmill (conditions.PUBLISHED_STRIDE_CONSTANT_S, SD between their
     subjects ~0.07 s): within 3 % in the median. Fails on v8 (1.054, -9 %; v7 1.055): strict xfail, the known gap
-    the fast-walking hip flexor is tied to (docs/results/2026-12-21_physiological_v7.md)."""
+    the fast-walking hip flexor is tied to (docs/results/2026-12-21_physiological_v7.md, _v8.md)."""
     from pdckd.data.conditions import PUBLISHED_STRIDE_CONSTANT_S, REF_HEIGHT_M
 
     c, sel = default.cycles, default.cycles.activity == ACTIVITIES.index("treadmill")
