@@ -7,6 +7,7 @@ the note says why. Ratios compare p50s measured interleaved in the same run.
 from __future__ import annotations
 
 import math
+import statistics
 
 
 def _p50(doc: dict, backend: str) -> float | None:
@@ -126,8 +127,7 @@ def _not_slower_target(rec: dict) -> dict:
     if not b or not s or len(b) != len(s) or len(b) < 2:
         r = rec.get("speedup_cpu", rec["speedup"])
         return _target(name, goal, r, "x", r >= 1.0, f"CPU time, one pass (wall clock {rec['speedup']:.2f}x)")
-    ratios = sorted(si / bi for bi, si in zip(b, s))
-    med = ratios[len(ratios) // 2] if len(ratios) % 2 else 0.5 * (ratios[len(ratios) // 2 - 1] + ratios[len(ratios) // 2])
+    med = statistics.median(si / bi for bi, si in zip(b, s))
     k, p = sign_test_slower(b, s)
     return _target(name, goal, med, "x", p >= SLOWER_ALPHA,
                    f"CPU time, median of {len(b)} paired interleaved passes; batched slower in {k} of {len(b)} "
