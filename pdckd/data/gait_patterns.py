@@ -309,12 +309,18 @@ _KEYPOINTS: dict[str, dict] = {
         stride_time=1.15, stance=0.63,
         hip=((0, 29.4), (8, 33.9), (15, 31.4), (25, 18.4), (35, 3.3), (45, -5.8), (52, -7.7), (58, -5), (64, 5.1),
              (72, 23.3), (80, 31.9), (88, 28.8), (94, 25.5)),
-        # (v5 kept the knee: more late-stance flexion, which removes the knee flexor excess here as on the
-        # stairs, is with the foot flat on the ramp as much ankle dorsiflexion: 45+ deg on the steepest ramps)
-        knee=((0, 20.4), (6, 33.5), (12, 39.6), (20, 33.5), (30, 16.6), (40, 8.8), (48, 11.7), (54, 17.4),
-              (60, 28.6), (65, 42.5), (72, 62), (78, 62.3), (84, 46.2), (90, 23.4), (96, 12.7)),
-        foot=((0, 15.1), (4, 13.6), (8, 8.6), (12, 9.3), (25, 15.4), (38, 11.6), (44, 6.8), (48, 2.2), (52, -3.8),
-              (56, -11.5), (60, -24.4)),
+        # v9: terminal stance with the knee flexed (~20 deg at 40-48 %, v8 8.8-11.7) and the heel rising
+        # earlier (sole 8 deg off the ramp at 38 %, 15 at 44 %; v8 flat to 44 %), together. v8's nearly
+        # straight knee over a forefoot CoP put the force's line ~6 cm ahead of the knee at 44 %: a knee
+        # flexor of -0.80 N m/kg median above 10 deg (published -0.30 +- 0.15), 34.7 % of ramp-ascent cycles
+        # outside the envelope. The knee alone fixes it but, with the foot flat, costs a degree of ankle
+        # dorsiflexion per degree (45-50 deg at 18-20 deg); the earlier heel rise keeps the ankle where it
+        # was (template max 39.5 deg at 18 deg, v8 38.3). Probe and choice:
+        # docs/results/2026-12-21_physiological_v9.md
+        knee=((0, 20.4), (6, 33.5), (12, 39.6), (20, 33.5), (30, 19.6), (40, 19.8), (48, 22.7), (54, 25.4),
+              (60, 32.6), (65, 42.5), (72, 62), (78, 62.3), (84, 46.2), (90, 23.4), (96, 12.7)),
+        foot=((0, 15.1), (4, 13.6), (8, 8.6), (12, 9.3), (25, 15.4), (38, 1.6), (44, -5.2), (48, -8.8), (52, -11.8),
+              (56, -14.5), (60, -24.4)),
         ankle_swing=((68, -12.3), (74, -2.6), (82, 4.3), (90, 6.3), (96, 2.7)),
         grf_v=((0, 0), (3, 0.35), (8, 0.8), (14, 1.02), (22, 1.08), (30, 0.98), (40, 0.84), (50, 0.8), (60, 0.88),
                (70, 1.04), (78, 1.14), (85, 1.08), (91, 0.8), (96, 0.4), (100, 0)),

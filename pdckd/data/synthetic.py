@@ -74,7 +74,8 @@ from .split import split_counts, split_labels
 log = logging.getLogger(__name__)
 
 #: bump when the generator's output changes for a given config (invalidates caches)
-GENERATOR_VERSION = 8  # v7: labels' force zeroed off the plate (dynamics.plate_force); v8: 2nd vertical peak's speed slope (conditions.GRF_V_SLOPES)
+GENERATOR_VERSION = 9  # v7: labels' force zeroed off the plate (dynamics.plate_force); v8: 2nd vertical peak's speed slope (conditions.GRF_V_SLOPES);
+# v9: ramp ascent's terminal stance, knee flexed and heel rising earlier (gait_patterns._KEYPOINTS)
 LEVEL_GROUND = ("level_walk", "treadmill")  # activities whose floor is level by construction
 
 

@@ -2,7 +2,7 @@
 
 Generator v3 failed all of these: level-walk hip |moment| p99 4.78 N·m/kg (max 8.0), fore-aft ground
 force down to -0.87 BW, 19-31 % of level/treadmill cycles with |hip| > 2 N·m/kg. The cells generator
-v8 still misses are listed in KNOWN_OUTSIDE with their measured share, as strict xfails: they fail
+v9 still misses are listed in KNOWN_OUTSIDE with their measured share, as strict xfails: they fail
 the 99 % rule today (the reasons are in docs/results/2026-12-20_physiological_v5.md,
 2026-12-21_physiological_v6.md and 2026-12-21_envelope_probes_v6.md), and a change
 that brings one inside makes its xfail pass, which pytest reports as a failure, so the list is kept true.
@@ -25,11 +25,11 @@ from pdckd.schema import ACTIVITIES, GRAVITY, JOINTS
 #: the frame of their references) brought ramp-descent grf_brake inside (5.1 -> 0 %)
 #: (docs/results/2026-12-21_physiological_v7.md); v8 (the second vertical peak's speed slope,
 #: conditions.GRF_V_SLOPES) brought level hip_flex (1.5 -> 0.8 %) and treadmill grf_v2 (1.3 -> 0 %) inside
-#: and treadmill hip_flex from 11.2 to 7.4 %
-#: (docs/results/2026-12-21_physiological_v8.md)
+#: and treadmill hip_flex from 11.2 to 7.4 % (docs/results/2026-12-21_physiological_v8.md); v9 (ramp ascent's
+#: terminal stance: knee flexed, heel rising earlier) brought ramp-ascent knee_flex inside (34.7 -> 0.6 %)
+#: (docs/results/2026-12-21_physiological_v9.md)
 KNOWN_OUTSIDE = {
     ("level_walk", "knee_flex"): 1.5,
-    ("ramp_ascent", "knee_flex"): 34.7,
     ("treadmill", "hip_ext"): 1.1,
     ("treadmill", "hip_flex"): 7.4,
 }
@@ -52,7 +52,7 @@ def shares(table):
     return E.feature_outside(table)
 
 
-CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside (v8)"))
+CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside (v9)"))
          if (a, f) in KNOWN_OUTSIDE else (a, f) for a in ACTIVITIES for f in E.FEATURE_NAMES]
 
 
