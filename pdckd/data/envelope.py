@@ -29,7 +29,7 @@ references were computed.
 
 Run: ``pdckd-data envelope [--size default] [--out DIR]`` (table, JSON, PNG of every cycle against the
 reference bands); measured: ``docs/results/2026-12-20_physiological_v4.md`` (definition, causes) to
-``2026-12-21_physiological_v7.md`` (the current generator). Why a peak is what it is:
+``2026-12-21_physiological_v9.md`` (the current generator). Why a peak is what it is:
 ``pdckd-data decompose`` (:mod:`pdckd.data.decompose`).
 """
 
