@@ -84,7 +84,7 @@ def test_vertical_force_peaks_follow_the_published_speed_trend(table, activity):
         assert abs(z) <= 1.0, f"{r['bin']} {r['feature']}: median {r['p50']:.3f} BW is {z:+.2f} SD from the reference"
 
 
-@pytest.mark.xfail(strict=True, reason="treadmill strides 9 % short for their speed (v8: 1.054 s vs 1.16 s)")
+@pytest.mark.xfail(strict=True, reason="treadmill strides 9 % short for their speed (v8, v9: 1.054 s vs 1.16 s)")
 def test_treadmill_cadence_is_the_published_one(default):
     """Stride time × sqrt(speed) × sqrt(1.75 m / height), the generator's invariant, against Fukuchi et al.
     (2018)'s young adults on a treadmill (conditions.PUBLISHED_STRIDE_CONSTANT_S, SD between their
