@@ -314,8 +314,9 @@ _KEYPOINTS: dict[str, dict] = {
         # straight knee over a forefoot CoP put the force's line ~6 cm ahead of the knee at 44 %: a knee
         # flexor of -0.80 N m/kg median above 10 deg (published -0.30 +- 0.15), 34.7 % of ramp-ascent cycles
         # outside the envelope. The knee alone fixes it but, with the foot flat, costs a degree of ankle
-        # dorsiflexion per degree (45-50 deg at 18-20 deg); the earlier heel rise keeps the ankle where it
-        # was (template max 39.5 deg at 18 deg, v8 38.3). Probe and choice:
+        # dorsiflexion per degree (45-50 deg at 18-20 deg); the earlier heel rise keeps the template's ankle
+        # near v8's (max 39.5 deg at 18 deg, v8 38.3). The 18 deg trials still pay after the solve: stance
+        # dorsiflexion peak 42.2 deg median (v8 37.4; p99 45.7). Probe, cost and choice:
         # docs/results/2026-12-21_physiological_v9.md
         knee=((0, 20.4), (6, 33.5), (12, 39.6), (20, 33.5), (30, 19.6), (40, 19.8), (48, 22.7), (54, 25.4),
               (60, 32.6), (65, 42.5), (72, 62), (78, 62.3), (84, 46.2), (90, 23.4), (96, 12.7)),
