@@ -22,10 +22,12 @@ Backends (name = ``<model>.<engine>``):
   ``torch.inference_mode`` with ``torch.set_num_threads(threads)``.
 - ``teacher.torch_eager`` and ``teacher.ort_fp32`` (the teacher exported here with the legacy
   exporter, where it exports): the "2x faster than the teacher" claim.
-- ``reference.ort_gru`` / ``reference.ort_gru_step`` / ``reference.numpy_gru``: fixed yardstick
-  workloads (whole cycle in onnxruntime, one step in onnxruntime, whole cycle in numpy) with seeded weights,
-  built here and independent of any artifact, so the regression gate can compare ratios measured
-  within one run (see gate.py).
+- ``reference.ort_gru`` / ``reference.ort_gru_step`` / ``reference.ort_gru_scan`` /
+  ``reference.numpy_gru``: fixed yardstick workloads (whole cycle in onnxruntime's fused GRU, one
+  step of it, the same GRU as a Scan of small ops, whole cycle in numpy) with seeded weights, built
+  here and independent of any artifact; reported beside the student's figures.
+- ``pinned.ort_fp32`` / ``pinned.ort_int8`` / ``pinned.ort_step``: the baseline's own copies of the
+  three artifacts, the regression gate's denominators (see gate.py); skipped without a baseline.
 """
 
 from __future__ import annotations
@@ -333,6 +335,88 @@ def reference_gru_step_onnx(hidden: int = REF_HIDDEN) -> bytes:
          helper.make_tensor_value_info("h_out", TensorProto.FLOAT, [1, "batch", hidden])], hidden)
 
 
+def reference_gru_scan_onnx(hidden: int = REF_HIDDEN) -> bytes:
+    """The same reference GRU as an ONNX ``Scan`` over an explicit cell: (B, 101, 24) -> (B, 101, 3).
+
+    The yardstick for ``student.ort_int8``. onnxruntime cannot quantise its fused ``GRU`` op, so
+    the int8 export is a Scan whose body is a dozen small ops per step (a MatMul, Adds, Splits,
+    Sigmoid, Tanh, Muls): at batch 1 its time is mostly per-node dispatch, 101 steps x ~12 nodes,
+    not arithmetic. The fused-GRU yardstick spends its time in one kernel's loops instead, and the
+    two respond differently to a busy host, so int8 / fused GRU wandered with the machine
+    (measured: docs/results/2026-12-21_gate_pinned.md). This graph has the int8 model's
+    structure and none of its quantisation, and is built here from the seeded weights, independent
+    of the exporter, so a change in the export's graph still moves the ratio.
+
+    ONNX gate order z, r, h and ``linear_before_reset = 1``, exactly the function of
+    ``reference_gru_onnx`` (tested)::
+
+        gi = x W^T + Wb                     one MatMul over all steps, before the Scan
+        gh = h R^T + Rb                     one MatMul per step, in the body
+        z, r = sigmoid(gi[:2H] + gh[:2H]);  n = tanh(gi[2H:] + r * gh[2H:]);  h' = n + z (h - n)
+    """
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    f, hh = TensorProto.FLOAT, hidden
+    w = reference_gru_weights(hidden)
+    split2 = lambda name: numpy_helper.from_array(np.array([2 * hh, hh], np.int64), name)  # noqa: E731
+    body = helper.make_graph(
+        [
+            helper.make_node("MatMul", ["h", "RT"], ["gh0"]),  # (B, 3H)
+            helper.make_node("Add", ["gh0", "Rb"], ["gh"]),
+            helper.make_node("Split", ["gh", "split_gh"], ["gh_zr", "gh_n"], axis=-1),  # (B, 2H), (B, H)
+            helper.make_node("Add", ["gi_zr_t", "gh_zr"], ["zr0"]),
+            helper.make_node("Sigmoid", ["zr0"], ["zr"]),
+            helper.make_node("Split", ["zr", "split_zr"], ["z", "r"], axis=-1),  # (B, H) each
+            helper.make_node("Mul", ["r", "gh_n"], ["rgh"]),
+            helper.make_node("Add", ["gi_n_t", "rgh"], ["n0"]),
+            helper.make_node("Tanh", ["n0"], ["n"]),
+            helper.make_node("Sub", ["h", "n"], ["hmn"]),
+            helper.make_node("Mul", ["z", "hmn"], ["zhmn"]),
+            helper.make_node("Add", ["n", "zhmn"], ["h_t"]),  # (1 - z) n + z h
+            helper.make_node("Identity", ["h_t"], ["h_state"]),  # a Scan body output cannot be listed twice
+            helper.make_node("Identity", ["h_t"], ["h_scan"]),
+        ],
+        "reference_gru_step",
+        [helper.make_tensor_value_info("h", f, ["batch", hh]),
+         helper.make_tensor_value_info("gi_zr_t", f, ["batch", 2 * hh]),
+         helper.make_tensor_value_info("gi_n_t", f, ["batch", hh])],
+        [helper.make_tensor_value_info("h_state", f, ["batch", hh]),
+         helper.make_tensor_value_info("h_scan", f, ["batch", hh])],
+        initializer=[numpy_helper.from_array(np.ascontiguousarray(w["R"].T), "RT"),  # (H, 3H)
+                     numpy_helper.from_array(w["Rb"], "Rb"), split2("split_gh"),
+                     numpy_helper.from_array(np.array([hh, hh], np.int64), "split_zr")],
+    )
+    nodes = [
+        helper.make_node("MatMul", ["imu", "WT"], ["gi0"]),  # (B, T, 3H)
+        helper.make_node("Add", ["gi0", "Wb"], ["gi"]),
+        helper.make_node("Split", ["gi", "split_gi"], ["gi_zr", "gi_n"], axis=-1),  # split once, not per step
+        helper.make_node("Shape", ["imu"], ["shape"]),
+        helper.make_node("Gather", ["shape", "axis0"], ["batch"]),  # (1,)
+        helper.make_node("Concat", ["batch", "H"], ["h0_shape"], axis=0),
+        helper.make_node("ConstantOfShape", ["h0_shape"], ["h0"],
+                         value=numpy_helper.from_array(np.zeros(1, np.float32))),  # (B, H) zeros
+        helper.make_node("Scan", ["h0", "gi_zr", "gi_n"], ["h_last", "hs"], body=body, num_scan_inputs=2,
+                         scan_input_axes=[1, 1], scan_output_axes=[1]),  # hs (B, T, H)
+        helper.make_node("MatMul", ["hs", "head_w"], ["mm"]),
+        helper.make_node("Add", ["mm", "head_b"], ["torque"]),
+    ]
+    inits = [numpy_helper.from_array(np.ascontiguousarray(w["W"].T), "WT"),  # (24, 3H)
+             numpy_helper.from_array(w["Wb"], "Wb"), split2("split_gi"),
+             numpy_helper.from_array(np.array([hh], np.int64), "H"),
+             numpy_helper.from_array(np.ascontiguousarray(w["head_w"].T), "head_w"),  # (H, 3)
+             numpy_helper.from_array(w["head_b"], "head_b"),
+             numpy_helper.from_array(np.array([0], np.int64), "axis0")]
+    graph = helper.make_graph(
+        nodes, "pdckd_bench_reference_gru_scan",
+        [helper.make_tensor_value_info("imu", f, ["batch", SEQ_LEN, N_CHANNELS])],
+        [helper.make_tensor_value_info("torque", f, ["batch", SEQ_LEN, N_JOINTS])], initializer=inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8  # readable by every onnxruntime >= 1.17 the package allows
+    onnx.checker.check_model(model)
+    return model.SerializeToString()
+
+
 class NumpyGRURunner:
     """The reference GRU as a Python loop of numpy calls (ONNX GRU, linear_before_reset = 1).
 
@@ -373,8 +457,12 @@ class NumpyGRURunner:
 
 def discover(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, threads: int,
              workdir: Path | None = None, *, with_teacher_onnx: bool = True,
-             with_runtime: bool = True) -> tuple[list[Backend], dict]:
-    """Every backend of the brief, available or skipped with a stated reason; plus the manifest."""
+             with_runtime: bool = True, pinned: dict[str, dict] | None = None) -> tuple[list[Backend], dict]:
+    """Every backend of the brief, available or skipped with a stated reason; plus the manifest.
+
+    ``pinned`` (variant -> {"path", "state"}, gate.pinned_artifacts) adds the gate's denominators,
+    ``pinned.ort_fp32`` / ``pinned.ort_int8`` / ``pinned.ort_step``, with the same runners as the
+    student's."""
     backends: list[Backend] = []
     manifest: dict = {}
     mf = None
@@ -463,6 +551,21 @@ def discover(model_dir: Path | None, checkpoint: Path | None, teacher: Path | No
     backends.append(Backend("reference.ort_gru_step", "reference", "onnxruntime", "sample",
                             make=lambda: OrtStepRunner(ref_step, threads, {"name": "h_in", "shape": [1, "batch", REF_HIDDEN]}),
                             info={"hidden": REF_HIDDEN}))
+    ref_scan = reference_gru_scan_onnx()
+    backends.append(Backend("reference.ort_gru_scan", "reference", "onnxruntime", "cycle",
+                            make=lambda: OrtRunner(ref_scan, threads), info={"hidden": REF_HIDDEN, "form": "scan"}))
     backends.append(Backend("reference.numpy_gru", "reference", "numpy", "cycle",
                             make=NumpyGRURunner, info={"hidden": REF_HIDDEN}))
+    for variant, name, unit in (("fp32", "pinned.ort_fp32", "cycle"), ("int8", "pinned.ort_int8", "cycle"),
+                                ("step", "pinned.ort_step", "sample")):
+        if pinned is None or variant not in pinned:
+            backends.append(skipped(name, "pinned", "onnxruntime", unit,
+                                    "no pinned baseline models (pdckd-bench --check or --pinned DIR)"))
+            continue
+        pin = pinned[variant]
+        src, st = pin.get("data", pin["path"]), pin.get("state", {})  # the verified bytes where given
+        make = ((lambda m=src, st=st: OrtStepRunner(m, threads, st)) if unit == "sample"
+                else (lambda m=src: OrtRunner(m, threads)))
+        backends.append(Backend(name, "pinned", "onnxruntime", unit, make=make, artifact=pin["path"],
+                                info={"sha256": pin["sha256"], **({"state": st} if st else {})}))
     return backends, manifest

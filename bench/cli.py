@@ -47,6 +47,9 @@ def add_bench_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quick", action="store_true", help="CI mode: 200 timed runs per backend instead of 1000")
     p.add_argument("--runs", type=int, default=None, help="timed batch-1 runs per backend (overrides the mode)")
     p.add_argument("--no-teacher-onnx", action="store_true", help="do not export and time the teacher in onnxruntime")
+    p.add_argument("--pinned", type=Path, default=None, metavar="DIR",
+                   help="time this model directory's fp32/int8/step files as the gate's pinned.* denominators "
+                        "(default: with --check, the baseline's pinned copies; with --write-baseline, --model's own)")
     p.add_argument("--no-gateway", action="store_true",
                    help="skip the gateway sections (multi-wearer throughput at N=1,8,32,128; per-sample path)")
 
@@ -130,8 +133,9 @@ def resolve_inputs(model: Path | None, checkpoint: Path | None, teacher: Path | 
     return model, checkpoint, teacher, notes
 
 
-def run_bench(args, *, progress=None) -> tuple[dict, dict]:
-    """The whole single-run bench: returns (document, batch-1 samples). No gate, no output files."""
+def run_bench(args, *, progress=None, pinned: dict | None = None) -> tuple[dict, dict]:
+    """The whole single-run bench: returns (document, batch-1 samples). No gate, no output files.
+    ``pinned``: the gate's denominators (gate.pinned_artifacts / gate.model_artifacts), or None."""
     from pdckd.core.checkpoint import load_student, load_teacher
 
     from . import costs, harness, targets
@@ -146,7 +150,7 @@ def run_bench(args, *, progress=None) -> tuple[dict, dict]:
         settings = replace(settings, runs=args.runs)
     with tempfile.TemporaryDirectory(prefix="pdckd-bench-") as wd:
         res = harness.run(model, ckpt, teacher, settings, workdir=Path(wd), progress=progress,
-                          with_teacher_onnx=not args.no_teacher_onnx)
+                          with_teacher_onnx=not args.no_teacher_onnx, pinned=pinned)
         doc = res.doc
         fp32 = doc["latency"]["student.ort_fp32"]
         student, sck = load_student(ckpt) if ckpt else (None, None)
@@ -196,11 +200,20 @@ def main(argv: list[str] | None = None) -> int:
             args.threads = DEFAULT_THREADS
         if args.threads < 1:
             raise BenchInputError(f"--threads {args.threads}: must be >= 1")
+        # a live check times the baseline's pinned copies; a re-read result (--from-json) carries the
+        # hashes of the pins it timed, which gate.check compares with the baseline's
+        pinned = gate.pinned_artifacts(baseline, bpath) if baseline is not None and args.from_json is None else None
+        if args.pinned is not None:
+            if baseline is not None:
+                raise BenchInputError("--pinned with --check: the gate divides by the baseline's own pinned copies")
+            pinned = gate.model_artifacts(args.pinned)
         if args.from_json is not None:
             doc, samples = load_result(args.from_json), {}
             doc["gate"] = None
         else:
-            doc, samples = run_bench(args, progress=progress)
+            if pinned is None and args.write_baseline:  # a new baseline pins the artifacts it measures
+                pinned = gate.model_artifacts(args.model if args.model is not None else SHIPPED_MODELS)
+            doc, samples = run_bench(args, progress=progress, pinned=pinned)
         if baseline is not None:
             checks = gate.check(doc, baseline, str(bpath))
             doc["gate"] = gate.gate_record(checks, str(bpath), baseline)
@@ -221,10 +234,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.write_baseline:
         th = args.threshold if args.threshold is not None else gate.DEFAULT_THRESHOLD
         try:
-            b = gate.make_baseline(gate.measured_ratios(doc), th, model=doc["model"],
-                                   source=gate.source_record(doc, runs=1),
+            ratios = gate.measured_ratios(doc)
+            pins = gate.timed_pins(doc)
+            b = gate.make_baseline(ratios, th, model=doc["model"], source=gate.source_record(doc, runs=1),
                                    basis=f"single run; threshold {th} given" if args.threshold is not None
-                                   else gate.DEFAULT_THRESHOLD_BASIS)
+                                   else gate.DEFAULT_THRESHOLD_BASIS, pinned={})
+            b["pinned"] = gate.pin_artifacts(pins, args.write_baseline)  # copy only once all else is valid
         except gate.GateError as e:
             print(f"pdckd-bench: error: {e}", file=sys.stderr)
             return 2

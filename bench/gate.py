@@ -4,15 +4,27 @@ Absolute times say more about the CI machine than about the code: a runner twice
 every figure. A ratio of two workloads timed interleaved in the same run cancels the machine's speed
 (to first order) and its drift during the run. Each gate metric is therefore
 
-    <backend>.<stat> / <backend>.<stat>        e.g. student.ort_fp32.min / reference.ort_gru.min
+    <backend>.<stat> / <backend>.<stat>        e.g. student.ort_fp32.p50 / pinned.ort_fp32.p50
 
-where ``reference.ort_gru`` is a fixed GRU(24->128) yardstick built from seeded weights inside the
-bench (backends.reference_gru_onnx), run by the same onnxruntime with the same settings; the
-per-sample step model is compared with the same GRU stepped one sample per call
-(``reference.ort_gru_step``), a call of the same length and overhead structure. The ratio
-moves when *our* artifact gets slower relative to that yardstick (a graph that lost its fused GRU,
-an unfolded adapter, a bigger hidden size, runtime checks that got expensive), not when the machine
-does. A metric fails when
+The denominator of each artifact's metric is **the same artifact as it was when the baseline was
+written** (``pinned.*``: copies of the baseline's fp32, int8 and step models, committed beside it in
+``bench/baseline_models/`` with their sha256 in the baseline, verified before they are timed). The
+two workloads are identical in kind, op for op, so every way a busy host slows a call (CPU
+frequency, a co-running neighbour, a dispatch-heavy phase) slows both alike, and the ratio stays
+near 1.0 until *our* artifact changes: a graph that lost its fused GRU, an unfolded adapter, a
+bigger hidden size, an int8 graph with more nodes per step.
+
+Why not a fixed yardstick (``reference.ort_gru``, the fused GRU(24->128) built from seeded weights,
+which the gate used until 2026-12-21): its cost is one kernel's arithmetic, the int8 model's is the
+dispatch of ~12 small nodes per step x 101 steps, and the host's phases move the two differently.
+The committed baseline said int8 / yardstick = 2.20; CI measured 3.93 and 4.11 on the unchanged
+model and failed, and the fp32 and step ratios sat within 10 % of their limits
+(docs/results/2026-12-21_gate_pinned.md). The yardsticks are still timed and reported.
+
+``student.runtime.p50 / student.ort_fp32.p50`` keeps its own in-run denominator: it measures the
+runtime's checks on top of the same session, code that cannot be pinned as a file.
+
+A metric fails when
 
     measured_ratio > baseline_ratio * threshold
 
@@ -21,20 +33,20 @@ stored in the baseline with the figures it was derived from. Only slow-downs fai
 ``baseline / threshold`` is reported as an improvement (re-baseline to lock it in).
 A metric whose backend did not run fails too: a broken int8 export must not pass by being absent.
 
-Why ``min`` (the fastest of the 200 interleaved calls) and not p50: other processes only ever
-*add* time to a call, so the minimum is the least contaminated estimate of a workload's cost
-(the reasoning behind ``timeit``'s advice to take the min). ``pdckd-bench noise`` on the shared
-2-core machine bore this out: a single run's min ratio strayed from the median less than its p50
-did for fp32, step and runtime (int8: about the same), and p90 strayed by far the most
-(measured: docs/results/2026-12-17_docstring_measurements.md#pdckdbenchgate).
-Thresholds are per metric (noise.py), each derived from that metric's own measured worst
-deviation and stored, with the noise record it came from, in the committed baseline
-(bench/baseline.json). The int8 threshold is the widest: its MatMul/Scan graph of many
-small ops suffered most from co-running jobs.
+Why ``p50`` and not ``min``: with the fixed yardsticks (different workloads) the gate took the
+minimum of the 200 interleaved calls, the least contaminated estimate of each workload's own cost
+(docs/results/2026-12-17_docstring_measurements.md#pdckdbenchgate). With pinned denominators the
+two workloads are the same, interleaved call block by call block, so load contaminates both halves
+alike and the median pairs them best; the minimum is one extreme call per side, and fast outliers
+made it the noisier statistic: over 7 fresh runs its worst single-run deviation was 1.29-1.45 for
+int8, step and runtime, the median's 1.05-1.10 (pdckd-bench noise,
+docs/results/2026-12-21_gate_pinned.md).
 """
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import json
 import math
 import os
@@ -48,7 +60,7 @@ from pdckd.io import atomic_write_json
 from .errors import GateError
 
 BASELINE_SCHEMA = "pdckd-bench-baseline"
-BASELINE_VERSION = 1
+BASELINE_VERSION = 2  # 2: the pinned artifacts (version 1 gated against the fixed yardsticks)
 
 #: Thread count of gate runs. With 2 intra-op threads every onnxruntime call hands work to a worker
 #: thread and waits for it; on a shared runner that worker is often not scheduled at once, and this
@@ -60,11 +72,15 @@ GATE_THREADS = 1
 
 #: the gated ratios (numerator, denominator); stats are batch-1 per-call figures
 GATE_METRICS: tuple[tuple[str, str], ...] = (
-    ("student.ort_fp32.min", "reference.ort_gru.min"),
-    ("student.ort_int8.min", "reference.ort_gru.min"),
-    ("student.ort_step.min", "reference.ort_gru_step.min"),
-    ("student.runtime.min", "student.ort_fp32.min"),
+    ("student.ort_fp32.p50", "pinned.ort_fp32.p50"),
+    ("student.ort_int8.p50", "pinned.ort_int8.p50"),
+    ("student.ort_step.p50", "pinned.ort_step.p50"),
+    ("student.runtime.p50", "student.ort_fp32.p50"),
 )
+#: manifest variant -> the backend that times its pinned copy
+PINNED_BACKENDS = {"fp32": "pinned.ort_fp32", "int8": "pinned.ort_int8", "step": "pinned.ort_step"}
+#: folder of the pinned copies, beside the baseline file
+PINNED_DIR = "baseline_models"
 #: used by --write-baseline when no --threshold is given; derived in noise.py's measurement
 #: (pdckd-bench noise), see DEFAULT_THRESHOLD_BASIS and the committed baseline's "noise" record.
 DEFAULT_THRESHOLD = 1.25
@@ -121,9 +137,103 @@ def default_baseline_path() -> Path:
     return Path(str(resources.files(__package__).joinpath("baseline.json")))
 
 
+def model_artifacts(model_dir: str | os.PathLike) -> dict[str, dict]:
+    """variant -> {"path", "sha256", "state", "data"} of a model directory's fp32, int8 and step files,
+    each verified against its manifest: the pins ``pdckd-bench noise`` and ``--write-baseline`` time.
+
+    Raises:
+        GateError: the directory lacks one of the three variants.
+        pdckd.runtime.errors.ModelLoadError: no manifest, or a file's bytes differ from it.
+    """
+    from pdckd.runtime.manifest import read_manifest
+
+    mf = read_manifest(model_dir)
+    missing = [v for v in PINNED_BACKENDS if v not in mf.variants]
+    if missing:
+        raise GateError(f"{model_dir}: manifest has no {missing} model; the gate pins fp32, int8 and step")
+    out = {}
+    for variant in PINNED_BACKENDS:
+        f = mf.model(variant)  # sha256 verified on the bytes read
+        out[variant] = {"path": f.path, "sha256": f.sha256, "state": f.entry.get("state", {}), "data": f.data}
+    return out
+
+
+def timed_pins(doc: dict) -> dict[str, dict]:
+    """variant -> {"path", "sha256", "state"} of the pinned.* backends a bench document timed.
+
+    Raises:
+        GateError: a pinned backend did not run (nothing was measured to write a baseline from).
+    """
+    out = {}
+    for variant, name in PINNED_BACKENDS.items():
+        e = doc.get("latency", {}).get(name) or {}
+        info = e.get("info") or {}
+        if e.get("status") != "ok" or not e.get("artifact") or "sha256" not in info:
+            raise GateError(f"{name} did not run in this result ({e.get('status', 'absent')}: {e.get('reason')}); "
+                            "a baseline needs its pinned models timed (pdckd-bench --write-baseline on a live run)")
+        out[variant] = {"path": Path(e["artifact"]), "sha256": info["sha256"], "state": info.get("state", {})}
+    return out
+
+
+def pin_artifacts(pins: dict[str, dict], baseline_path: str | os.PathLike) -> dict:
+    """Copy the timed pins (timed_pins) beside a baseline; return the record for its "pinned" key.
+
+    Each file's bytes are checked against the sha256 recorded when it was timed, written under a
+    temporary name and renamed, so an interrupted copy never looks pinned.
+
+    Raises:
+        GateError: a file is gone or its bytes changed since it was timed.
+    """
+    dest = Path(baseline_path).parent / PINNED_DIR
+    dest.mkdir(parents=True, exist_ok=True)
+    files = {}
+    for variant, pin in pins.items():
+        src = Path(pin["path"])
+        try:
+            data = src.read_bytes()
+        except OSError as e:
+            raise GateError(f"{src}: pinned {variant} model unreadable: {e}") from e
+        if hashlib.sha256(data).hexdigest() != pin["sha256"]:
+            raise GateError(f"{src}: bytes changed since they were timed (sha256 {pin['sha256'][:12]}… expected)")
+        target = dest / src.name
+        if target.resolve() != src.resolve():
+            tmp = dest / f".{src.name}.tmp"
+            tmp.write_bytes(data)
+            os.replace(tmp, target)
+        files[variant] = {"file": src.name, "sha256": pin["sha256"], "bytes": len(data),
+                          **({"state": pin["state"]} if pin.get("state") else {})}
+    return {"dir": PINNED_DIR, "files": files}
+
+
+def pinned_artifacts(baseline: dict, baseline_path: str | os.PathLike) -> dict[str, dict]:
+    """variant -> {"path", "sha256", "state", "data"} of a baseline's pinned copies, each hash checked
+    on the bytes that are then timed (``data``).
+
+    Raises:
+        GateError: a file is missing or its bytes are not the ones the baseline was measured with.
+    """
+    rec = baseline["pinned"]
+    root = Path(baseline_path).parent / rec["dir"]
+    out = {}
+    for variant, e in rec["files"].items():
+        path = root / e["file"]
+        if not path.is_file():
+            raise GateError(f"{path}: pinned {variant} model of the baseline not found (re-pin with --write-baseline)")
+        data = path.read_bytes()  # hashed and then timed: the very bytes the baseline names
+        got = hashlib.sha256(data).hexdigest()
+        if got != e["sha256"]:
+            raise GateError(f"{path}: sha256 {got[:12]}… is not the pinned {variant} model's {e['sha256'][:12]}…: "
+                            "the baseline's ratios were measured against other bytes")
+        out[variant] = {"path": path, "sha256": got, "state": e.get("state", {}), "data": data}
+    return out
+
+
 def make_baseline(ratios: dict[str, float], threshold: float, *, model: dict, source: dict,
-                  basis: str, noise: dict | None = None, thresholds: dict[str, float] | None = None) -> dict:
-    """``threshold`` applies to every metric without its own entry in ``thresholds``."""
+                  basis: str, pinned: dict | None = None, noise: dict | None = None,
+                  thresholds: dict[str, float] | None = None) -> dict:
+    """``threshold`` applies to every metric without its own entry in ``thresholds``; ``pinned`` is
+    pin_artifacts' record of the models the ratios' denominators timed (callers pin the files last,
+    once everything else is valid, and set it then)."""
     if not (isinstance(threshold, (int, float)) and threshold > 1.0 and math.isfinite(threshold)):
         raise GateError(f"threshold must be a finite number > 1 (a ratio), got {threshold!r}")
     for k, t in (thresholds or {}).items():
@@ -141,6 +251,7 @@ def make_baseline(ratios: dict[str, float], threshold: float, *, model: dict, so
         "threshold_basis": basis,
         "metrics": {k: {"ratio": float(v), **({"threshold": float(thresholds[k])} if thresholds and k in thresholds
                                                 else {})} for k, v in ratios.items()},
+        "pinned": copy.deepcopy(pinned),  # the baseline owns its record: a caller's later edits stay theirs
         "noise": noise,
         "source": source,
     }
@@ -176,6 +287,13 @@ def load_baseline(path: str | os.PathLike) -> dict:
     ms = b.get("metrics")
     if not isinstance(ms, dict) or not ms:
         raise GateError(f"{path}: baseline has no metrics")
+    pin = b.get("pinned")
+    files = pin.get("files") if isinstance(pin, dict) else None
+    if not isinstance(files, dict) or not isinstance(pin.get("dir"), str) or set(files) != set(PINNED_BACKENDS) or \
+            not all(isinstance(e, dict) and isinstance(e.get("file"), str) and isinstance(e.get("sha256"), str)
+                    for e in files.values()):
+        raise GateError(f"{path}: 'pinned' must name the dir and the file and sha256 of each of "
+                        f"{sorted(PINNED_BACKENDS)}, got {pin!r}")
     for k, v in ms.items():
         num, sep, den = k.partition("/")
         if not sep:
@@ -225,6 +343,11 @@ def check(doc: dict, baseline: dict, baseline_path: str = "baseline") -> list[Me
     if bt is not None and dt is not None and bt != dt:
         raise GateError(f"{baseline_path}: baseline was measured with {bt} thread(s), this run used {dt}; "
                         f"ratios change with the thread count: measure with {bt} (pdckd-bench --threads {bt})")
+    for variant, e in (baseline.get("pinned") or {}).get("files", {}).items():
+        timed = ((doc.get("latency", {}).get(PINNED_BACKENDS.get(variant, ""), {}).get("info")) or {}).get("sha256")
+        if timed is not None and timed != e["sha256"]:
+            raise GateError(f"{baseline_path}: this result timed another pinned {variant} model ({timed[:12]}…) "
+                            f"than the baseline's ({e['sha256'][:12]}…): its ratios have another denominator")
     out = []
     for metric, entry in baseline["metrics"].items():
         base = float(entry["ratio"])

@@ -123,7 +123,8 @@ def _parity(outputs: dict[str, np.ndarray], backends: dict[str, Backend]) -> dic
     for name, y in outputs.items():
         model = backends[name].model
         ref = {"student": ("student.torch_eager", "student.ort_fp32"),
-               "teacher": ("teacher.torch_eager",), "reference": ("reference.numpy_gru",)}[model]
+               "teacher": ("teacher.torch_eager",), "reference": ("reference.numpy_gru",),
+               "pinned": ("pinned.ort_fp32",)}[model]
         ref_name = next((r for r in ref if r in outputs and r != name), None)
         if ref_name is None:
             continue
@@ -134,11 +135,11 @@ def _parity(outputs: dict[str, np.ndarray], backends: dict[str, Backend]) -> dic
 
 def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, settings: BenchSettings,
         *, workdir: Path | None = None, progress: Callable[[str], None] | None = None,
-        with_teacher_onnx: bool = True) -> RunResult:
+        with_teacher_onnx: bool = True, pinned: dict[str, dict] | None = None) -> RunResult:
     say = progress or (lambda msg: log.info("%s", msg))
     machine = machine_record(settings.threads)
     backends, manifest = discover(model_dir, checkpoint, teacher, settings.threads, workdir,
-                                  with_teacher_onnx=with_teacher_onnx)
+                                  with_teacher_onnx=with_teacher_onnx, pinned=pinned)
     by_name = {b.name: b for b in backends}
     x1 = make_inputs(1, settings.seed)
     xb = make_inputs(settings.batch, settings.seed + 1)

@@ -101,6 +101,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.threads is None:
         a.threads = gate.GATE_THREADS
     fwd = ["--quick", "--quiet", "--threads", str(a.threads), "--no-gateway"]  # gate ratios only
+    # each run times the artifacts against their own copies: the spread of the ratio the gate
+    # divides by, in the pinned design (gate.py); --write-baseline then pins these very files
+    from pdckd.paths import SHIPPED_MODELS
+
+    fwd += ["--pinned", str(a.pinned if a.pinned is not None else (a.model if a.model is not None else SHIPPED_MODELS))]
     for flag, v in (("--model", a.model), ("--checkpoint", a.checkpoint), ("--teacher", a.teacher), ("--runs", a.runs)):
         if v is not None:
             fwd += [flag, str(v)]
@@ -136,9 +141,13 @@ def main(argv: list[str] | None = None) -> int:
     if a.write_baseline:
         medians = {k: v["median"] for k, v in summary.items() if v["gated"]}
         try:
+            pins = gate.timed_pins(docs[0])
+            if any(gate.timed_pins(d) != pins for d in docs[1:]):  # the repeats must share one denominator
+                raise gate.GateError("the repeats timed different pinned files: the models changed during the run")
             b = gate.make_baseline(medians, max(ths.values()), model=docs[0]["model"],
                                    source=gate.source_record(docs[0], runs=a.repeat), basis=basis, noise=record,
-                                   thresholds=ths)
+                                   thresholds=ths, pinned={})
+            b["pinned"] = gate.pin_artifacts(pins, a.write_baseline)
         except gate.GateError as e:
             print(f"pdckd-bench noise: error: {e}", file=sys.stderr)
             return 2

@@ -14,7 +14,7 @@ Top level (all keys required; ``null`` where stated)::
                       libraries {name: version|null}, load_average_start|null, load_average_end|null
     timer             clock, resolution_ns, percentiles (numpy method), interleaved, gc_disabled
     model             dir|null, hidden|null, layers|null, opset|null, source_checkpoint|null, ...
-    latency           {"<model>.<backend>": entry}, model in student|teacher|reference
+    latency           {"<model>.<backend>": entry}, model in student|teacher|reference|pinned
     costs             params/FLOPs (costs.py), or {"status": "unavailable", "reason": ...}
     artifacts         {"<name>": {file, bytes, ...}}: bytes on disk per artifact
     parity_manifest   the manifest's "parity" object, or null without a model directory
@@ -45,7 +45,7 @@ import re
 from .errors import SchemaError
 from .harness import SCHEMA, SCHEMA_VERSION
 
-_BACKEND = re.compile(r"^(student|teacher|reference)\.[a-z0-9_]+$")
+_BACKEND = re.compile(r"^(student|teacher|reference|pinned)\.[a-z0-9_]+$")
 _UTC = re.compile(r"^\d{4}-\d{2}-\d{2}T\d{2}:\d{2}:\d{2}Z$")
 
 
@@ -77,7 +77,8 @@ def _nonneg(obj: dict, path: str, keys) -> None:
 
 def _latency_entry(e, path: str) -> None:
     _need(e, path, ("model", "engine", "unit", "artifact", "status", "reason"))
-    _check(e["model"] in ("student", "teacher", "reference"), f"{path}.model", "student|teacher|reference", e["model"])
+    _check(e["model"] in ("student", "teacher", "reference", "pinned"), f"{path}.model", "student|teacher|reference|pinned",
+           e["model"])
     _check(e["unit"] in ("cycle", "sample"), f"{path}.unit", "cycle|sample", e["unit"])
     _check(e["status"] in ("ok", "skipped", "failed"), f"{path}.status", "ok|skipped|failed", e["status"])
     if e["status"] != "ok":
@@ -135,7 +136,7 @@ def validate(doc) -> None:
     lat = doc["latency"]
     _check(isinstance(lat, dict) and bool(lat), "$.latency", "a non-empty object", lat)
     for name, e in lat.items():
-        _check(bool(_BACKEND.match(name)), f"$.latency[{name!r}]", "a name '<student|teacher|reference>.<backend>'", name)
+        _check(bool(_BACKEND.match(name)), f"$.latency[{name!r}]", "a name '<student|teacher|reference|pinned>.<backend>'", name)
         _latency_entry(e, f"$.latency[{name!r}]")
         _check(name.split(".")[0] == e["model"], f"$.latency[{name!r}].model", name.split(".")[0], e["model"])
     _check(isinstance(doc["costs"], dict), "$.costs", "an object", doc["costs"])

@@ -40,8 +40,9 @@ def run(tmp_path_factory, make_tiny_model):
     # the measured run is gated too (against ratios no real run can exceed), so the live path of
     # --check is exercised; pass/fail decisions are then tested on the saved result (--from-json)
     loose = {gate.metric_name(n, d): 1000.0 for n, d in gate.GATE_METRICS}
-    gate.write_baseline(tmp / "loose.json", gate.make_baseline(loose, 1.25, model={"hidden": HIDDEN, "layers": 1},
-                                                               source={}, basis="test"))
+    lb = gate.make_baseline(loose, 1.25, model={"hidden": HIDDEN, "layers": 1}, source={}, basis="test")
+    lb["pinned"] = gate.pin_artifacts(gate.model_artifacts(model), tmp / "loose.json")  # the tiny model's own files
+    gate.write_baseline(tmp / "loose.json", lb)
     args = ["--model", str(model), "--quick", "--runs", "30", "--threads", "1", "--quiet", "--no-teacher-onnx",
             "--json", str(tmp / "b.json"), "--png", str(tmp / "b.png"), "--write-baseline", str(tmp / "base.json"),
             "--check", str(tmp / "loose.json")]
@@ -64,7 +65,8 @@ def test_run_writes_valid_json_png_and_baseline(run, capsys):
 def test_every_backend_is_measured_or_skipped_with_a_reason(run):
     lat = run["doc"]["latency"]
     must_run = ("student.ort_fp32", "student.ort_int8", "student.ort_step", "student.runtime", "student.torch_eager",
-                "reference.ort_gru", "reference.numpy_gru")
+                "reference.ort_gru", "reference.ort_gru_scan", "reference.numpy_gru", "pinned.ort_fp32",
+                "pinned.ort_int8", "pinned.ort_step")
     for b in must_run:
         assert lat[b]["status"] == "ok", (b, lat[b]["reason"])
         assert lat[b]["batch1"]["n"] == 30 and lat[b]["throughput"]["batch"] == 32
@@ -84,6 +86,15 @@ def test_in_run_parity_against_pytorch(run):
         if lat[b]["status"] == "ok":
             assert lat[b]["parity"]["against"] == "student.torch_eager"
             assert lat[b]["parity"]["max_abs"] < 1e-5, b
+    # the yardsticks: ONNX's fused GRU and the same GRU written as a Scan of small ops compute the
+    # function of the numpy loop (float32 rounding, H = 128: 1e-5 is ~100 ulp of the outputs)
+    for b in ("reference.ort_gru", "reference.ort_gru_scan"):
+        assert lat[b]["parity"]["against"] == "reference.numpy_gru" and lat[b]["parity"]["max_abs"] < 1e-5, b
+    # the pinned copies are timed with the student's runners: the step copy rolled over a cycle
+    # computes the fp32 copy's function (rounding only), the int8 copy its quantised one
+    assert lat["pinned.ort_step"]["parity"]["against"] == "pinned.ort_fp32"
+    assert lat["pinned.ort_step"]["parity"]["max_abs"] < 1e-5
+    assert 0 < lat["pinned.ort_int8"]["parity"]["max_abs"] < 0.5
     # int8 weights: quantisation error, bounded but not rounding-level (export verified accuracy)
     assert 0 < lat["student.ort_int8"]["parity"]["max_abs"] < 0.5
     if lat["student.openvino_f32"]["status"] == "ok":
@@ -135,10 +146,10 @@ def test_gate_cli_passes_and_fails(run, tmp_path, capsys):
     rc, out = _gate(run, tmp_path, loose, capsys)
     assert rc == 0 and "latency gate passed" in out.out
     tight = copy.deepcopy(base)
-    tight["metrics"]["student.ort_fp32.min/reference.ort_gru.min"]["ratio"] /= 100
+    tight["metrics"]["student.ort_fp32.p50/pinned.ort_fp32.p50"]["ratio"] /= 100
     rc, out = _gate(run, tmp_path, tight, capsys)
     assert rc == 1
-    assert "REGRESSION student.ort_fp32.min/reference.ort_gru.min" in out.err and "threshold" in out.err
+    assert "REGRESSION student.ort_fp32.p50/pinned.ort_fp32.p50" in out.err and "threshold" in out.err
     assert "latency gate FAILED" in out.err
 
 

@@ -11,7 +11,10 @@ BASE_US = {  # plausible per-call minima, µs
     "student.ort_fp32": 300.0, "student.ort_int8": 700.0, "student.ort_step": 17.0, "student.runtime": 320.0,
     "student.openvino_f32": 400.0, "student.torch_eager": 1500.0, "teacher.torch_eager": 9000.0,
     "reference.ort_gru": 290.0, "reference.ort_gru_step": 16.0, "reference.numpy_gru": 2100.0,
+    # the gate's denominators: the baseline's copies of the artifacts (same kind of work, not equal figures)
+    "pinned.ort_fp32": 290.0, "pinned.ort_int8": 690.0, "pinned.ort_step": 16.5,
 }
+PINNED = {"dir": "baseline_models", "files": {v: {"file": f"{v}.onnx", "sha256": "0" * 64} for v in gate.PINNED_BACKENDS}}
 
 
 def make_doc(scale: dict | None = None, factor: float = 1.0, skip: tuple = (), hidden: int = 128) -> dict:
@@ -36,7 +39,7 @@ def make_doc(scale: dict | None = None, factor: float = 1.0, skip: tuple = (), h
 
 def baseline_of(doc: dict, threshold: float = 1.25) -> dict:
     return gate.make_baseline(gate.measured_ratios(doc), threshold, model=doc["model"],
-                              source=gate.source_record(doc, runs=1), basis="test")
+                              source=gate.source_record(doc, runs=1), basis="test", pinned=PINNED)
 
 
 def test_identical_run_passes_and_names_every_metric():
@@ -46,6 +49,7 @@ def test_identical_run_passes_and_names_every_metric():
     assert all(c.passed for c in checks)
     # ratios are exact quotients of the synthetic figures
     fp32 = checks[0]
+    assert fp32.metric == "student.ort_fp32.p50/pinned.ort_fp32.p50"
     assert fp32.measured_ratio == pytest.approx(300.0 / 290.0, rel=1e-12, abs=0)  # same arithmetic both sides
 
 
@@ -55,13 +59,24 @@ def test_a_uniformly_slower_machine_passes():
     assert all(c.passed for c in checks)
 
 
+def test_a_host_phase_that_slows_small_op_graphs_passes():
+    """The CI failure of 2026-12-21 as a figure: a busy host slowed the int8 model (a Scan of ~12 small
+    nodes per step, dispatch-bound) 1.9x and the fused-GRU yardstick not at all. Against that yardstick
+    the int8 ratio moved 1.9x (the old gate failed at 1.77); against the int8 model's own pinned copy,
+    which the same phase slows alike, it does not move."""
+    slow = {"student.ort_int8": 1.9, "pinned.ort_int8": 1.9, "reference.ort_gru_scan": 1.9}
+    assert all(c.passed for c in gate.check(make_doc(scale=slow), baseline_of(make_doc())))
+    old = gate.ratio(make_doc(scale=slow), "student.ort_int8.min/reference.ort_gru.min")[0]
+    assert old == pytest.approx(1.9 * 700 / 290, rel=1e-12, abs=0)  # what the yardstick metric measured
+
+
 def test_regression_fails_with_metric_baseline_measured_and_threshold():
     base = baseline_of(make_doc(), threshold=1.25)
     checks = gate.check(make_doc(scale={"student.ort_fp32": 1.30}), base)
     bad = [c for c in checks if not c.passed]
-    assert [c.metric for c in bad] == ["student.ort_fp32.min/reference.ort_gru.min"]
+    assert [c.metric for c in bad] == ["student.ort_fp32.p50/pinned.ort_fp32.p50"]
     msg = bad[0].message
-    for part in ("REGRESSION", "student.ort_fp32.min/reference.ort_gru.min", f"{300 / 290:.3f}",
+    for part in ("REGRESSION", "student.ort_fp32.p50/pinned.ort_fp32.p50", f"{300 / 290:.3f}",
                  f"{300 * 1.3 / 290:.3f}", "1.25"):
         assert part in msg
     # the runtime's overhead ratio is runtime/ort_fp32: a slower fp32 model makes it *smaller*, still passing
@@ -125,8 +140,11 @@ def test_baseline_roundtrip(tmp_path):
     (lambda b: b.update(threshold=1.0), "threshold must be a number > 1"),
     (lambda b: b.update(metrics={}), "no metrics"),
     (lambda b: b["metrics"].update({"student.ort_fp32.min": {"ratio": 1.0}}), "not a ratio"),
-    (lambda b: b["metrics"].update({"student.ort_fp32.p42/reference.ort_gru.min": {"ratio": 1.0}}), "p42"),
-    (lambda b: b["metrics"].update({"student.ort_fp32.min/reference.ort_gru.min": {"ratio": -1}}), "positive 'ratio'"),
+    (lambda b: b["metrics"].update({"student.ort_fp32.p42/pinned.ort_fp32.min": {"ratio": 1.0}}), "p42"),
+    (lambda b: b["metrics"].update({"student.ort_fp32.p50/pinned.ort_fp32.p50": {"ratio": -1}}), "positive 'ratio'"),
+    (lambda b: b.pop("pinned"), "'pinned' must name"),
+    (lambda b: b["pinned"]["files"].pop("int8"), "'pinned' must name"),
+    (lambda b: b["pinned"]["files"]["step"].pop("sha256"), "'pinned' must name"),
 ])
 def test_bad_baselines_are_refused_with_a_reason(tmp_path, mutate, match):
     b = baseline_of(make_doc())
@@ -148,9 +166,9 @@ def test_missing_and_corrupt_baseline_files(tmp_path):
 def test_make_baseline_refuses_unmeasured_metrics_and_bad_threshold():
     r = gate.measured_ratios(make_doc(skip=("student.runtime",)))
     with pytest.raises(gate.GateError, match="unmeasured"):
-        gate.make_baseline(r, 1.25, model={}, source={}, basis="")
+        gate.make_baseline(r, 1.25, model={}, source={}, basis="", pinned=PINNED)
     with pytest.raises(gate.GateError, match="threshold"):
-        gate.make_baseline(gate.measured_ratios(make_doc()), 0.9, model={}, source={}, basis="")
+        gate.make_baseline(gate.measured_ratios(make_doc()), 0.9, model={}, source={}, basis="", pinned=PINNED)
 
 
 def test_committed_baseline_is_valid_and_gates_every_metric():
@@ -165,6 +183,60 @@ def test_committed_baseline_is_valid_and_gates_every_metric():
     assert b["source"]["settings"]["threads"] == gate.GATE_THREADS and b["source"]["mode"] == "quick"
     for k, m in b["metrics"].items():  # each metric's threshold covers its own measured worst deviation
         assert m["threshold"] >= b["noise"]["metrics"][k]["worst_dev"]
+    # the pinned copies are committed beside it, byte for byte the ones it was measured against
+    pins = gate.pinned_artifacts(b, gate.default_baseline_path())
+    assert set(pins) == set(gate.PINNED_BACKENDS) and all(len(p["data"]) == b["pinned"]["files"][v]["bytes"]
+                                                          for v, p in pins.items())
+
+
+# ---------------------------------------------------------------- pinned artifacts
+
+
+@pytest.fixture
+def pinned_baseline(tmp_path, make_tiny_model):
+    """A baseline in tmp_path/base/ pinning the tiny model's three files."""
+    model = make_tiny_model(tmp_path, hidden=8).artifacts
+    b = baseline_of(make_doc())
+    b["pinned"] = gate.pin_artifacts(gate.model_artifacts(model), tmp_path / "base" / "b.json")
+    return model, gate.write_baseline(tmp_path / "base" / "b.json", b)
+
+
+def test_pins_are_copied_and_verified_on_their_bytes(pinned_baseline):
+    model, path = pinned_baseline
+    b = gate.load_baseline(path)
+    pins = gate.pinned_artifacts(b, path)
+    man = json.loads((model / "manifest.json").read_text())
+    for v, p in pins.items():  # the copies are the model's files, byte for byte, and named so
+        assert p["data"] == (model / man["models"][v]["file"]).read_bytes() and p["sha256"] == man["models"][v]["sha256"]
+    assert pins["step"]["state"] == man["models"]["step"]["state"]  # the step runner's state spec travels along
+    assert not list(path.parent.joinpath(gate.PINNED_DIR).glob(".*.tmp"))
+
+
+def test_a_changed_or_missing_pin_is_refused(pinned_baseline):
+    _, path = pinned_baseline
+    b = gate.load_baseline(path)
+    f = path.parent / gate.PINNED_DIR / b["pinned"]["files"]["int8"]["file"]
+    f.write_bytes(f.read_bytes() + b"\0")
+    with pytest.raises(gate.GateError, match=r"student_int8\.onnx: sha256 .* not the pinned int8"):
+        gate.pinned_artifacts(b, path)
+    f.unlink()
+    with pytest.raises(gate.GateError, match="pinned int8 model of the baseline not found"):
+        gate.pinned_artifacts(b, path)
+
+
+def test_pinning_refuses_bytes_changed_since_they_were_timed(tmp_path, make_tiny_model):
+    model = make_tiny_model(tmp_path, hidden=8).artifacts
+    pins = gate.model_artifacts(model)
+    pins["fp32"]["sha256"] = "f" * 64  # what a file rewritten after its timing looks like
+    with pytest.raises(gate.GateError, match="bytes changed since they were timed"):
+        gate.pin_artifacts(pins, tmp_path / "b.json")
+
+
+def test_a_result_timed_against_other_pins_is_refused():
+    doc = make_doc()
+    doc["latency"]["pinned.ort_step"]["info"] = {"sha256": "1" * 64}
+    with pytest.raises(gate.GateError, match="another pinned step model"):
+        gate.check(doc, baseline_of(make_doc()))
 
 
 # ---------------------------------------------------------------- noise
@@ -173,21 +245,21 @@ def test_committed_baseline_is_valid_and_gates_every_metric():
 def test_noise_summary_and_threshold():
     docs = [make_doc(scale={"student.ort_fp32": s}) for s in (1.0, 1.1, 0.95, 1.02, 1.0)]
     summ = noise.summarize(docs)
-    m = summ["student.ort_fp32.min/reference.ort_gru.min"]
+    m = summ["student.ort_fp32.p50/pinned.ort_fp32.p50"]
     assert m["gated"] and m["median"] == pytest.approx(300 * 1.0 / 290, rel=1e-12, abs=0)
     assert m["worst_dev"] == pytest.approx(1.1, rel=1e-12, abs=0)  # 1.1 / median 1.0
     assert m["spread"] == pytest.approx(1.1 / 0.95, rel=1e-12, abs=0)
-    assert not summ["student.ort_fp32.p50/reference.ort_gru.p50"]["gated"]
+    assert not summ["student.ort_fp32.min/pinned.ort_fp32.min"]["gated"]
     th, basis = noise.thresholds_from(summ)
     assert set(th) == {gate.metric_name(n, d) for n, d in gate.GATE_METRICS}
-    assert th["student.ort_fp32.min/reference.ort_gru.min"] == noise.THRESHOLD_FLOOR  # 1 + 2 x 0.1 = 1.2 < floor
+    assert th["student.ort_fp32.p50/pinned.ort_fp32.p50"] == noise.THRESHOLD_FLOOR  # 1 + 2 x 0.1 = 1.2 < floor
     assert "student.ort_fp32 1.100" in basis
     th2, _ = noise.thresholds_from(noise.summarize([make_doc(scale={"student.ort_int8": s}) for s in (1, 1.3, 1)]))
-    assert th2["student.ort_int8.min/reference.ort_gru.min"] == pytest.approx(1.6, abs=0.005)  # 1 + 2 x 0.3
-    assert th2["student.ort_step.min/reference.ort_gru_step.min"] == noise.THRESHOLD_FLOOR  # noiseless metric
+    assert th2["student.ort_int8.p50/pinned.ort_int8.p50"] == pytest.approx(1.6, abs=0.005)  # 1 + 2 x 0.3
+    assert th2["student.ort_step.p50/pinned.ort_step.p50"] == noise.THRESHOLD_FLOOR  # noiseless metric
     # a baseline carries the per-metric thresholds and the gate applies them
     b = gate.make_baseline(gate.measured_ratios(make_doc()), 1.6, model={"hidden": 128}, source={}, basis="t",
-                           thresholds=th2)
+                           thresholds=th2, pinned=PINNED)
     c = gate.check(make_doc(scale={"student.ort_int8": 1.5, "student.ort_step": 1.3}), b)
     assert [x.passed for x in c] == [True, True, False, True]
 
