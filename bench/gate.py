@@ -55,7 +55,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from pdckd.io import atomic_write_json
+from pdckd.io import atomic_write_bytes, atomic_write_json
 
 from .errors import GateError
 
@@ -178,8 +178,8 @@ def timed_pins(doc: dict) -> dict[str, dict]:
 def pin_artifacts(pins: dict[str, dict], baseline_path: str | os.PathLike) -> dict:
     """Copy the timed pins (timed_pins) beside a baseline; return the record for its "pinned" key.
 
-    Each file's bytes are checked against the sha256 recorded when it was timed, written under a
-    temporary name and renamed, so an interrupted copy never looks pinned.
+    Each file's bytes are checked against the sha256 recorded when it was timed and written
+    atomically (pdckd.io), so an interrupted copy never looks pinned.
 
     Raises:
         GateError: a file is gone or its bytes changed since it was timed.
@@ -197,9 +197,7 @@ def pin_artifacts(pins: dict[str, dict], baseline_path: str | os.PathLike) -> di
             raise GateError(f"{src}: bytes changed since they were timed (sha256 {pin['sha256'][:12]}… expected)")
         target = dest / src.name
         if target.resolve() != src.resolve():
-            tmp = dest / f".{src.name}.tmp"
-            tmp.write_bytes(data)
-            os.replace(tmp, target)
+            atomic_write_bytes(target, data)
         files[variant] = {"file": src.name, "sha256": pin["sha256"], "bytes": len(data),
                           **({"state": pin["state"]} if pin.get("state") else {})}
     return {"dir": PINNED_DIR, "files": files}
