@@ -54,10 +54,12 @@ def test_wheel_holds_every_module_and_data_file_and_nothing_else(wheel):
     want = {f for f in _source_files() if f.endswith((".py", ".toml", ".json")) or f.endswith("/demo_walk.npz")}
     assert sorted(want - have) == [], "in the source tree, missing from the wheel"
     assert sorted(have - _source_files()) == [], "in the wheel, not in the source tree"
-    # the package data the code opens by path: the shipped column maps, the CI gate's baseline and the
-    # runtime's demo walk (the README's runtime-only snippet reads it)
+    # the package data the code opens by path: the shipped column maps, the CI gate's baseline and its
+    # pinned models, and the runtime's demo walk (the README's runtime-only snippet reads it)
     assert {"pdckd/data/maps/camargo2021.toml", "pdckd/data/maps/scherpereel2023.toml",
-            "pdckd/bench/baseline.json", "pdckd/runtime/demo_walk.npz"} <= have
+            "pdckd/bench/baseline.json", "pdckd/runtime/demo_walk.npz",
+            *(f"pdckd/bench/baseline_models/{f}" for f in ("student.onnx", "student_int8.onnx",
+                                                           "student_step.onnx"))} <= have
 
 
 def test_every_module_imports_from_the_installed_wheel(wheel, tmp_path):
@@ -89,6 +91,9 @@ def test_every_module_imports_from_the_installed_wheel(wheel, tmp_path):
         load_map("camargo2021"); load_map("scherpereel2023")
         from pdckd.bench.gate import default_baseline_path
         assert str(default_baseline_path()).startswith(site) and default_baseline_path().is_file()
+        from pdckd.bench.gate import load_baseline, pinned_artifacts
+        pins = pinned_artifacts(load_baseline(default_baseline_path()), default_baseline_path())  # hashes checked
+        assert all(str(p["path"]).startswith(site) for p in pins.values())
         print(len(sys.modules), bad)
     """)
     r = subprocess.run([str(py), "-c", code, str(site)], capture_output=True, text=True, timeout=300,
