@@ -138,7 +138,7 @@ def run_bench(args, *, progress=None, pinned: dict | None = None) -> tuple[dict,
     ``pinned``: the gate's denominators (gate.pinned_artifacts / gate.model_artifacts), or None."""
     from pdckd.core.checkpoint import load_student, load_teacher
 
-    from . import costs, harness, targets
+    from . import costs, gate, harness, targets
 
     model, ckpt, teacher, notes = resolve_inputs(args.model, args.checkpoint, args.teacher)
     for n in notes:
@@ -150,7 +150,7 @@ def run_bench(args, *, progress=None, pinned: dict | None = None) -> tuple[dict,
         settings = replace(settings, runs=args.runs)
     with tempfile.TemporaryDirectory(prefix="pdckd-bench-") as wd:
         res = harness.run(model, ckpt, teacher, settings, workdir=Path(wd), progress=progress,
-                          with_teacher_onnx=not args.no_teacher_onnx, pinned=pinned)
+                          with_teacher_onnx=not args.no_teacher_onnx, pinned=pinned, pairs=gate.GATE_PAIRS)
         doc = res.doc
         fp32 = doc["latency"]["student.ort_fp32"]
         student, sck = load_student(ckpt) if ckpt else (None, None)

@@ -33,14 +33,19 @@ stored in the baseline with the figures it was derived from. Only slow-downs fai
 ``baseline / threshold`` is reported as an improvement (re-baseline to lock it in).
 A metric whose backend did not run fails too: a broken int8 export must not pass by being absent.
 
-Why ``p50`` and not ``min``: with the fixed yardsticks (different workloads) the gate took the
-minimum of the 200 interleaved calls, the least contaminated estimate of each workload's own cost
-(docs/results/2026-12-17_docstring_measurements.md#pdckdbenchgate). With pinned denominators the
-two workloads are the same, interleaved call block by call block, so load contaminates both halves
-alike and the median pairs them best; the minimum is one extreme call per side, and fast outliers
-made it the noisier statistic: over 7 fresh runs its worst single-run deviation was 1.29-1.45 for
-int8, step and runtime, the median's 1.05-1.10 (pdckd-bench noise,
-docs/results/2026-12-21_gate_pinned.md).
+How a pair is timed: alone, after the interleaved batch-1 section, alternating call by call
+(harness.run ``pairs``; the run's ``doc["pairs"]``, which ``ratio`` reads first). Inside the
+interleaved section each backend runs in blocks of 20 calls in rounds over a dozen backends, so
+the two halves of a pair were ~0.2 s apart, and the host's fast and slow modes could differ
+between them. A clean-clone CI run of the unpaired version measured step / pinned step at 1.258,
+against a limit of 1.260, on identical files.
+
+Why ``p50`` and not ``min``: the fixed yardsticks were compared at their minimum, the least
+contaminated estimate of each one's cost (docs/results/2026-12-17_docstring_measurements.md#pdckdbenchgate).
+For two identical workloads, alternating, the median pairs the halves best. Over 7 fresh runs
+(``pdckd-bench noise``), paired, the worst single-run deviation was 1.011-1.047 at p50 and
+1.015-1.081 at min. Unpaired, it was 1.04-1.08 at p50 and 1.04-1.45 at min
+(docs/results/2026-12-21_gate_pinned.md).
 """
 
 from __future__ import annotations
@@ -77,6 +82,9 @@ GATE_METRICS: tuple[tuple[str, str], ...] = (
     ("student.ort_step.p50", "pinned.ort_step.p50"),
     ("student.runtime.p50", "student.ort_fp32.p50"),
 )
+#: the backend pairs of the gated ratios; the bench times each pair alone, alternating call by call
+#: (harness.run ``pairs``), and the gate reads those figures (doc["pairs"]) before the interleaved ones
+GATE_PAIRS: tuple[tuple[str, str], ...] = tuple((n.rsplit(".", 1)[0], d.rsplit(".", 1)[0]) for n, d in GATE_METRICS)
 #: manifest variant -> the backend that times its pinned copy
 PINNED_BACKENDS = {"fp32": "pinned.ort_fp32", "int8": "pinned.ort_int8", "step": "pinned.ort_step"}
 #: folder of the pinned copies, beside the baseline file
@@ -115,9 +123,17 @@ def value(doc: dict, ref: str) -> tuple[float | None, str | None]:
 
 
 def ratio(doc: dict, metric: str) -> tuple[float | None, str | None]:
+    """``<a>.<stat> / <b>.<stat>`` from the pair's own alternating measurement where the run has one
+    (doc["pairs"]["<a>/<b>"]), else from the interleaved batch-1 figures."""
     num, sep, den = metric.partition("/")
     if not sep:
         raise GateError(f"gate metric {metric!r}: expected 'numerator/denominator'")
+    (ba, sa), (bb, sb) = _split(num), _split(den)
+    pair = (doc.get("pairs") or {}).get(f"{ba}/{bb}")
+    if pair is not None:
+        a, b = pair["num"][_STATS[sa]], pair["den"][_STATS[sb]]
+        if all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in (a, b)):
+            return a / b, None
     a, why_a = value(doc, num)
     b, why_b = value(doc, den)
     if a is None or b is None:

@@ -9,7 +9,9 @@ PNG); nothing here prints. Order of work:
    checkpoint (the truth the artifacts were exported from), or against onnxruntime fp32 without one;
 4. batch-1 latency: all backends interleaved (timing.run_interleaved); slow backends (the teacher)
    get fewer runs so they fit ``slow_budget_s``, and their ``n`` says so;
-5. batch-32 throughput, interleaved the same way.
+5. the gate's pairs (``pairs``, gate.GATE_PAIRS): each pair of backends timed again on its own,
+   alternating call by call, so the two halves of a gated ratio see the same moments of the host;
+6. batch-32 throughput, interleaved the same way.
 """
 
 from __future__ import annotations
@@ -135,7 +137,8 @@ def _parity(outputs: dict[str, np.ndarray], backends: dict[str, Backend]) -> dic
 
 def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, settings: BenchSettings,
         *, workdir: Path | None = None, progress: Callable[[str], None] | None = None,
-        with_teacher_onnx: bool = True, pinned: dict[str, dict] | None = None) -> RunResult:
+        with_teacher_onnx: bool = True, pinned: dict[str, dict] | None = None,
+        pairs: tuple[tuple[str, str], ...] = ()) -> RunResult:
     say = progress or (lambda msg: log.info("%s", msg))
     machine = machine_record(settings.threads)
     backends, manifest = discover(model_dir, checkpoint, teacher, settings.threads, workdir,
@@ -201,6 +204,20 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
         if by_name[n].unit == "sample":
             latency[n]["batch1"]["per_cycle_p50_us"] = st.p50_us * x1.shape[1]
 
+    # the gate's pairs, timed alone and call by call (A, B, B, A, ...): a block of 20 calls per
+    # backend in a round of a dozen backends left each half ~0.2 s apart, long enough for the host's
+    # fast and slow modes to differ between the halves of one pair (docs/results/2026-12-21_gate_pinned.md)
+    pair_rec: dict[str, dict] = {}
+    for a, b in pairs:
+        if a not in calls or b not in calls:
+            continue
+        n_pair = plan[a] if plan[a] == plan[b] else min(plan[a], plan[b])
+        ps = timing.run_interleaved({a: calls[a], b: calls[b]}, n_pair, rounds=n_pair, warmup=min(10, settings.warmup))
+        pair_rec[f"{a}/{b}"] = {"runs": n_pair, "num": timing.summarize(ps[a]).to_dict(),
+                                "den": timing.summarize(ps[b]).to_dict()}
+    if pair_rec:
+        say(f"gate pairs: {len(pair_rec)} x 2 x {max(v['runs'] for v in pair_rec.values())} calls, alternating")
+
     # batch-B throughput
     step_b = {n: np.ascontiguousarray(feed(n, xb)[:, 0]) for n in runners if by_name[n].unit == "sample"}
     bcalls = {}
@@ -236,6 +253,7 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
                   "percentiles": timing.PERCENTILE_METHOD, "interleaved": True, "gc_disabled": True},
         "model": _model_record(model_dir, manifest, checkpoint, teacher),
         "latency": latency,
+        "pairs": pair_rec,
         "parity_manifest": manifest.get("parity"),
     }
     return RunResult(doc=doc, samples_ns=samples)

@@ -15,6 +15,8 @@ Top level (all keys required; ``null`` where stated)::
     timer             clock, resolution_ns, percentiles (numpy method), interleaved, gc_disabled
     model             dir|null, hidden|null, layers|null, opset|null, source_checkpoint|null, ...
     latency           {"<model>.<backend>": entry}, model in student|teacher|reference|pinned
+    pairs             (optional) {"<backend>/<backend>": {runs, num, den}}: the gate's pairs timed alone,
+                      alternating call by call; num/den are latency statistics like batch1
     costs             params/FLOPs (costs.py), or {"status": "unavailable", "reason": ...}
     artifacts         {"<name>": {file, bytes, ...}}: bytes on disk per artifact
     parity_manifest   the manifest's "parity" object, or null without a model directory
@@ -161,6 +163,17 @@ def validate(doc) -> None:
         _check(a["status"] in ("ok", "skipped", "mismatch"), "$.accuracy.status", "ok|skipped|mismatch", a["status"])
         if a["status"] == "ok":
             _need(a, "$.accuracy", ("joints", "student", "teacher"))
+    if "pairs" in doc:  # the gate's pairs, alternating call by call (harness step 5); absent in records made before the paired gate
+        _check(isinstance(doc["pairs"], dict), "$.pairs", "an object", doc["pairs"])
+        for k, pr in doc["pairs"].items():
+            a, sep, b = k.partition("/")
+            _check(bool(sep) and a in lat and b in lat, f"$.pairs[{k!r}]", "'<backend>/<backend>' of this run", k)
+            _need(pr, f"$.pairs[{k!r}]", ("runs", "num", "den"))
+            for half in ("num", "den"):
+                st = pr[half]
+                _need(st, f"$.pairs[{k!r}].{half}", ("n", "min_us", "p10_us", "p50_us", "p90_us"))
+                _check(st["n"] == pr["runs"], f"$.pairs[{k!r}].{half}.n", pr["runs"], st["n"])
+                _nonneg(st, f"$.pairs[{k!r}].{half}", ("min_us", "p10_us", "p50_us", "p90_us"))
     if "per_sample" in doc:
         _need(doc["per_sample"], "$.per_sample", ("tick_samples", "phase_grid", "step_every_sample", "one_step_call_us"))
     if "multi_wearer" in doc:

@@ -104,6 +104,10 @@ def gate_table(doc: dict) -> str:
     for c in g["metrics"]:
         rows.append(f"| {c['metric']} | {c['baseline_ratio']:.3f} | {c['limit']:.3f} | {_f(c['measured_ratio'], '.3f')} "
                     f"| {'ok' if c['passed'] else '**FAIL**'} |")
+    pairs = doc.get("pairs") or {}
+    if pairs:
+        rows += ["", "Measured on each pair timed alone, alternating call by call ("
+                 + ", ".join(f"{k}: {v['runs']} calls each" for k, v in pairs.items()) + ")."]
     return "\n".join(rows)
 
 

@@ -78,6 +78,21 @@ def test_every_backend_is_measured_or_skipped_with_a_reason(run):
     assert ov["status"] == "ok" or "openvino" in ov["reason"]
 
 
+def test_the_gate_pairs_are_timed_alone_and_read_by_the_gate(run):
+    doc = run["doc"]
+    assert set(doc["pairs"]) == {f"{a}/{b}" for a, b in gate.GATE_PAIRS}
+    for k, p in doc["pairs"].items():
+        assert p["runs"] == 30 and p["num"]["n"] == p["den"]["n"] == 30, k  # --runs 30, each half
+    for c in doc["gate"]["metrics"]:  # the gate's measured ratio is the pair's, not the interleaved one's
+        (a, sa), (b, sb) = (t.rsplit(".", 1) for t in c["metric"].split("/"))
+        p = doc["pairs"][f"{a}/{b}"]
+        assert c["measured_ratio"] == pytest.approx(p["num"][f"{sa}_us"] / p["den"][f"{sb}_us"], rel=1e-12, abs=0)
+    bad = copy.deepcopy(doc)
+    next(iter(bad["pairs"].values()))["den"]["n"] = 29
+    with pytest.raises(schema.SchemaError, match=r"\$\.pairs.*den\.n"):
+        schema.validate(bad)
+
+
 def test_in_run_parity_against_pytorch(run):
     lat = run["doc"]["latency"]
     # fp32 paths compute the same float32 function as PyTorch: rounding-level differences only

@@ -70,6 +70,19 @@ def test_a_host_phase_that_slows_small_op_graphs_passes():
     assert old == pytest.approx(1.9 * 700 / 290, rel=1e-12, abs=0)  # what the yardstick metric measured
 
 
+def test_the_pairs_alternating_measurement_is_what_the_gate_reads():
+    """A run's doc["pairs"] (each gated pair timed alone, call by call) decides the ratio; the
+    interleaved figures are the fallback for a run without it."""
+    doc = make_doc(scale={"student.ort_int8": 1.5})  # the interleaved figures say 1.5x
+    m = "student.ort_int8.p50/pinned.ort_int8.p50"
+    assert gate.ratio(doc, m)[0] == pytest.approx(1.5 * 700 / 690, rel=1e-12, abs=0)
+    st = lambda v: {"n": 50, "min_us": v, "p10_us": v, "p50_us": v, "p90_us": v}  # noqa: E731
+    doc["pairs"] = {"student.ort_int8/pinned.ort_int8": {"runs": 50, "num": st(707.0), "den": st(700.0)}}
+    assert gate.ratio(doc, m)[0] == pytest.approx(707.0 / 700.0, rel=1e-12, abs=0)
+    assert [c.passed for c in gate.check(doc, baseline_of(make_doc()))] == [True] * 4
+    assert gate.GATE_PAIRS == tuple((n.rsplit(".", 1)[0], d.rsplit(".", 1)[0]) for n, d in gate.GATE_METRICS)
+
+
 def test_regression_fails_with_metric_baseline_measured_and_threshold():
     base = baseline_of(make_doc(), threshold=1.25)
     checks = gate.check(make_doc(scale={"student.ort_fp32": 1.30}), base)
