@@ -277,11 +277,11 @@ def _reference_inits(hidden: int):
     ]
 
 
-def _reference_model(name: str, nodes, inputs, outputs, hidden: int) -> bytes:
+def _reference_model(name: str, nodes, inputs, outputs, initializers) -> bytes:
     import onnx
     from onnx import helper
 
-    graph = helper.make_graph(nodes, name, inputs, outputs, initializer=_reference_inits(hidden))
+    graph = helper.make_graph(nodes, name, inputs, outputs, initializer=initializers)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 8  # readable by every onnxruntime >= 1.17 the package allows
     onnx.checker.check_model(model)
@@ -308,7 +308,8 @@ def reference_gru_onnx(hidden: int = REF_HIDDEN) -> bytes:
     return _reference_model(
         "pdckd_bench_reference_gru", nodes,
         [helper.make_tensor_value_info("imu", TensorProto.FLOAT, ["batch", SEQ_LEN, N_CHANNELS])],
-        [helper.make_tensor_value_info("torque", TensorProto.FLOAT, ["batch", SEQ_LEN, N_JOINTS])], hidden)
+        [helper.make_tensor_value_info("torque", TensorProto.FLOAT, ["batch", SEQ_LEN, N_JOINTS])],
+        _reference_inits(hidden))
 
 
 def reference_gru_step_onnx(hidden: int = REF_HIDDEN) -> bytes:
@@ -332,7 +333,7 @@ def reference_gru_step_onnx(hidden: int = REF_HIDDEN) -> bytes:
         [helper.make_tensor_value_info("imu", TensorProto.FLOAT, ["batch", N_CHANNELS]),
          helper.make_tensor_value_info("h_in", TensorProto.FLOAT, [1, "batch", hidden])],
         [helper.make_tensor_value_info("torque", TensorProto.FLOAT, ["batch", N_JOINTS]),
-         helper.make_tensor_value_info("h_out", TensorProto.FLOAT, [1, "batch", hidden])], hidden)
+         helper.make_tensor_value_info("h_out", TensorProto.FLOAT, [1, "batch", hidden])], _reference_inits(hidden))
 
 
 def reference_gru_scan_onnx(hidden: int = REF_HIDDEN) -> bytes:
@@ -354,7 +355,6 @@ def reference_gru_scan_onnx(hidden: int = REF_HIDDEN) -> bytes:
         gh = h R^T + Rb                     one MatMul per step, in the body
         z, r = sigmoid(gi[:2H] + gh[:2H]);  n = tanh(gi[2H:] + r * gh[2H:]);  h' = n + z (h - n)
     """
-    import onnx
     from onnx import TensorProto, helper, numpy_helper
 
     f, hh = TensorProto.FLOAT, hidden
@@ -407,14 +407,10 @@ def reference_gru_scan_onnx(hidden: int = REF_HIDDEN) -> bytes:
              numpy_helper.from_array(np.ascontiguousarray(w["head_w"].T), "head_w"),  # (H, 3)
              numpy_helper.from_array(w["head_b"], "head_b"),
              numpy_helper.from_array(np.array([0], np.int64), "axis0")]
-    graph = helper.make_graph(
-        nodes, "pdckd_bench_reference_gru_scan",
+    return _reference_model(
+        "pdckd_bench_reference_gru_scan", nodes,
         [helper.make_tensor_value_info("imu", f, ["batch", SEQ_LEN, N_CHANNELS])],
-        [helper.make_tensor_value_info("torque", f, ["batch", SEQ_LEN, N_JOINTS])], initializer=inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8  # readable by every onnxruntime >= 1.17 the package allows
-    onnx.checker.check_model(model)
-    return model.SerializeToString()
+        [helper.make_tensor_value_info("torque", f, ["batch", SEQ_LEN, N_JOINTS])], inits)
 
 
 class NumpyGRURunner:
@@ -556,8 +552,10 @@ def discover(model_dir: Path | None, checkpoint: Path | None, teacher: Path | No
                             make=lambda: OrtRunner(ref_scan, threads), info={"hidden": REF_HIDDEN, "form": "scan"}))
     backends.append(Backend("reference.numpy_gru", "reference", "numpy", "cycle",
                             make=NumpyGRURunner, info={"hidden": REF_HIDDEN}))
-    for variant, name, unit in (("fp32", "pinned.ort_fp32", "cycle"), ("int8", "pinned.ort_int8", "cycle"),
-                                ("step", "pinned.ort_step", "sample")):
+    from .gate import PINNED_BACKENDS  # the gate owns the pinned backends' names
+
+    for variant, name in PINNED_BACKENDS.items():
+        unit = "sample" if variant == "step" else "cycle"
         if pinned is None or variant not in pinned:
             backends.append(skipped(name, "pinned", "onnxruntime", unit,
                                     "no pinned baseline models (pdckd-bench --check or --pinned DIR)"))

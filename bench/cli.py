@@ -238,12 +238,11 @@ def main(argv: list[str] | None = None) -> int:
             pins = gate.timed_pins(doc)
             b = gate.make_baseline(ratios, th, model=doc["model"], source=gate.source_record(doc, runs=1),
                                    basis=f"single run; threshold {th} given" if args.threshold is not None
-                                   else gate.DEFAULT_THRESHOLD_BASIS, pinned={})
-            b["pinned"] = gate.pin_artifacts(pins, args.write_baseline)  # copy only once all else is valid
+                                   else gate.DEFAULT_THRESHOLD_BASIS)
+            gate.write_baseline(args.write_baseline, b, pins)  # pins copied only once all else is valid
         except gate.GateError as e:
             print(f"pdckd-bench: error: {e}", file=sys.stderr)
             return 2
-        gate.write_baseline(args.write_baseline, b)
         print(f"wrote baseline {args.write_baseline}")
     if doc["gate"] is not None:
         for c in doc["gate"]["metrics"]:

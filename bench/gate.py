@@ -246,8 +246,8 @@ def make_baseline(ratios: dict[str, float], threshold: float, *, model: dict, so
                   basis: str, pinned: dict | None = None, noise: dict | None = None,
                   thresholds: dict[str, float] | None = None) -> dict:
     """``threshold`` applies to every metric without its own entry in ``thresholds``; ``pinned`` is
-    pin_artifacts' record of the models the ratios' denominators timed (callers pin the files last,
-    once everything else is valid, and set it then)."""
+    pin_artifacts' record of the models the ratios' denominators timed (write_baseline sets it when
+    it pins the files, once everything else is valid)."""
     if not (isinstance(threshold, (int, float)) and threshold > 1.0 and math.isfinite(threshold)):
         raise GateError(f"threshold must be a finite number > 1 (a ratio), got {threshold!r}")
     for k, t in (thresholds or {}).items():
@@ -279,7 +279,15 @@ def source_record(doc: dict, runs: int) -> dict:
             "load_average_end": m["load_average_end"], "libraries": m["libraries"], "model_dir": doc["model"]["dir"]}
 
 
-def write_baseline(path: str | os.PathLike, baseline: dict) -> Path:
+def write_baseline(path: str | os.PathLike, baseline: dict, pins: dict[str, dict] | None = None) -> Path:
+    """Write a baseline; with ``pins`` (timed_pins), first copy them beside it (pin_artifacts) and
+    record them as its "pinned", so the file never names copies that are not there.
+
+    Raises:
+        GateError: a pin is gone or its bytes changed since it was timed (nothing is written).
+    """
+    if pins is not None:
+        baseline["pinned"] = pin_artifacts(pins, path)
     return atomic_write_json(path, baseline)
 
 

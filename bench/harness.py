@@ -211,7 +211,7 @@ def run(model_dir: Path | None, checkpoint: Path | None, teacher: Path | None, s
     for a, b in pairs:
         if a not in calls or b not in calls:
             continue
-        n_pair = plan[a] if plan[a] == plan[b] else min(plan[a], plan[b])
+        n_pair = min(plan[a], plan[b])
         ps = timing.run_interleaved({a: calls[a], b: calls[b]}, n_pair, rounds=n_pair, warmup=min(10, settings.warmup))
         pair_rec[f"{a}/{b}"] = {"runs": n_pair, "num": timing.summarize(ps[a]).to_dict(),
                                 "den": timing.summarize(ps[b]).to_dict()}

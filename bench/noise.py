@@ -146,11 +146,10 @@ def main(argv: list[str] | None = None) -> int:
                 raise gate.GateError("the repeats timed different pinned files: the models changed during the run")
             b = gate.make_baseline(medians, max(ths.values()), model=docs[0]["model"],
                                    source=gate.source_record(docs[0], runs=a.repeat), basis=basis, noise=record,
-                                   thresholds=ths, pinned={})
-            b["pinned"] = gate.pin_artifacts(pins, a.write_baseline)
+                                   thresholds=ths)
+            gate.write_baseline(a.write_baseline, b, pins)
         except gate.GateError as e:
             print(f"pdckd-bench noise: error: {e}", file=sys.stderr)
             return 2
-        gate.write_baseline(a.write_baseline, b)
         print(f"wrote baseline {a.write_baseline}")
     return 0
