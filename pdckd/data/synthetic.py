@@ -13,7 +13,7 @@ walks ``cycles_per_trial`` steady strides whose durations vary stride to stride.
    strikes) and the phase ψ = 2πΦ is C4. A per-subject warp χ = ψ + ε sin 2ψ moves toe-off while
    keeping both heel strikes (and the left leg's, at χ + π) in place.
 2. **Joint angles** (:mod:`pdckd.data.gait_patterns`): template(χ), with subject offsets and
-   amplitude scales and stride-level offsets/scales interpolated between strides by cubic splines,
+   amplitude scales and stride-level posture offsets interpolated between strides by cubic splines,
    so every angle is C2 across cycle boundaries; blended from the standing posture by a quintic
    ramp; plus the trial's consistency corrections (step 4). The left leg walks the same pattern
    half a cycle later.
@@ -74,8 +74,9 @@ from .split import split_counts, split_labels
 log = logging.getLogger(__name__)
 
 #: bump when the generator's output changes for a given config (invalidates caches)
-GENERATOR_VERSION = 9  # v7: labels' force zeroed off the plate (dynamics.plate_force); v8: 2nd vertical peak's speed slope (conditions.GRF_V_SLOPES);
-# v9: ramp ascent's terminal stance, knee flexed and heel rising earlier (gait_patterns._KEYPOINTS)
+GENERATOR_VERSION = 10  # v7: labels' force zeroed off the plate (dynamics.plate_force); v8: 2nd vertical peak's speed slope (conditions.GRF_V_SLOPES);
+# v9: ramp ascent's terminal stance, knee flexed and heel rising earlier (gait_patterns._KEYPOINTS);
+# v10: no per-stride joint amplitude or phase warp (simulate_trial_internals: they broke the closed chain)
 LEVEL_GROUND = ("level_walk", "treadmill")  # activities whose floor is level by construction
 
 
@@ -805,17 +806,19 @@ def simulate_trial_internals(cfg: SynthConfig, subj: Subject, activity: int):
     # (probe: docs/results/2026-12-20_physiological_v4.md)
     crouch = rng.normal(0, 0.8, (nk, 1)) * np.array([0.5, 1.0, 0.5]) + rng.normal(0, 0.25, (nk, 3))
     offs = _spline_jet(knots, offs0 + tv * steady_mask * crouch, t)
-    # one amplitude factor per stride for all three joints: walkers lengthen or shorten a stride as a
-    # whole (coordinated), and an independent per-joint change breaks the closed chain of the stance
-    # legs, which Newton turns into forces no walker produces (docs/results/2026-12-20_physiological_v4.md)
-    stride_amp = rng.normal(0, 0.02, (nk, 3))[:, :1]
-    scales = _spline_jet(knots, scale0 * (1 + tv * steady_mask * stride_amp), t)
-    warp = _spline_jet(knots, warp0 + tv * steady_mask[:, 0] * rng.normal(0, 0.01, nk), t)
+    # The joint amplitudes and the phase warp are the trial's, the same in every stride (v10). v3-v9 drew
+    # a 2 % amplitude factor and a 0.01 warp per stride, splined through the heel strikes: that changed
+    # the stance leg's angles mid-stance, and left the two legs of a double support at amplitudes the
+    # consistency solve (made for the mean stride) never saw. The planted feet turned it into hip motion
+    # that Newton made into 0.2 BW of late-stance braking and hip flexor moments to -3 N·m/kg in single
+    # strides; a swing-only amplitude change at 0.7 % still put 1.1 % of treadmill cycles outside
+    # (docs/results/2026-12-22_physiological_v10.md). Stride-to-stride variation stays in the heel-strike
+    # times (_stride_times), the posture (crouch) and the force's amplitude.
     amp = _spline_jet(knots, 1 + tv * steady_mask[:, 0] * rng.normal(0, 0.03, nk), t)
     offs_j = [gp.Jet(offs.v[:, j], offs.d[:, j], offs.dd[:, j]) for j in range(3)]
-    scales_j = [gp.Jet(scales.v[:, j], scales.d[:, j], scales.dd[:, j]) for j in range(3)]
+    scales_j = [gp.Jet.const(float(sc), t.shape) for sc in scale0]
 
-    chi = psi + warp * (psi * 2.0).sin()
+    chi = psi + warp0 * (psi * 2.0).sin()
     r, r1, r2 = gp.smoothstep((t - t_walk) / (t_first - t_walk))
     ramp = gp.Jet(r, r1 / (t_first - t_walk), r2 / (t_first - t_walk) ** 2)
 
