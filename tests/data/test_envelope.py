@@ -1,11 +1,10 @@
 """Every cycle of the default set against the physiological envelope (pdckd.data.envelope, issue 25).
 
 Generator v3 failed all of these: level-walk hip |moment| p99 4.78 N·m/kg (max 8.0), fore-aft ground
-force down to -0.87 BW, 19-31 % of level/treadmill cycles with |hip| > 2 N·m/kg. The cells generator
-v9 still misses are listed in KNOWN_OUTSIDE with their measured share, as strict xfails: they fail
-the 99 % rule today (the reasons are in docs/results/2026-12-20_physiological_v5.md,
-2026-12-21_physiological_v6.md and 2026-12-21_envelope_probes_v6.md), and a change
-that brings one inside makes its xfail pass, which pytest reports as a failure, so the list is kept true.
+force down to -0.87 BW, 19-31 % of level/treadmill cycles with |hip| > 2 N·m/kg. Since v10 every cell
+passes. A cell a future generator misses goes into KNOWN_OUTSIDE with its measured share, as a strict
+xfail: a change that brings it inside makes the xfail pass, which pytest reports as a failure, so the
+list is kept true.
 """
 
 from __future__ import annotations
@@ -18,21 +17,16 @@ from pdckd.data.cache import load_default
 from pdckd.errors import DataError
 from pdckd.schema import ACTIVITIES, GRAVITY, JOINTS
 
-#: (activity, feature) -> % of the default set's cycles outside mean ± 3 SD, measured 2026-12-20 (v5); v6
-#: (2026-12-21) brought the three stair cells inside and changed no other activity's arrays; v7 (the labels'
-#: force zeroed off the plate, dynamics.plate_force) brought treadmill knee_flex inside (3.6 -> 0.8 %) and
-#: level-walk knee_flex from 2.3 to 1.5 %; reading the ramps' force in the ramp's frame (envelope.plate_frame_grf,
-#: the frame of their references) brought ramp-descent grf_brake inside (5.1 -> 0 %)
-#: (docs/results/2026-12-21_physiological_v7.md); v8 (the second vertical peak's speed slope,
-#: conditions.GRF_V_SLOPES) brought level hip_flex (1.5 -> 0.8 %) and treadmill grf_v2 (1.3 -> 0 %) inside
-#: and treadmill hip_flex from 11.2 to 7.4 % (docs/results/2026-12-21_physiological_v8.md); v9 (ramp ascent's
-#: terminal stance: knee flexed, heel rising earlier) brought ramp-ascent knee_flex inside (34.7 -> 0.6 %)
-#: (docs/results/2026-12-21_physiological_v9.md)
-KNOWN_OUTSIDE = {
-    ("level_walk", "knee_flex"): 1.5,
-    ("treadmill", "hip_ext"): 1.1,
-    ("treadmill", "hip_flex"): 7.4,
-}
+#: (activity, feature) -> % of the default set's cycles outside mean ± 3 SD, for the cells the current
+#: generator misses (strict xfails). History: v5 (2026-12-20) missed 13 cells; v6 brought the three stair
+#: cells inside; v7 (the labels' force zeroed off the plate, dynamics.plate_force) treadmill knee_flex and, with
+#: the ramps' force read in the plate's frame (envelope.plate_frame_grf), ramp-descent grf_brake; v8
+#: (conditions.GRF_V_SLOPES) level hip_flex and treadmill grf_v2; v9 (ramp ascent's terminal stance)
+#: ramp-ascent knee_flex (34.7 -> 0.6 %); v10 (no per-stride joint amplitude or phase warp,
+#: synthetic.simulate_trial_internals) the last three: level knee_flex 1.5 -> 0.2 %, treadmill hip_ext
+#: 1.1 -> 0 %, treadmill hip_flex 7.4 -> 0.4 % (docs/results/2026-12-22_physiological_v10.md). Empty: every
+#: cell of every activity is inside.
+KNOWN_OUTSIDE: dict[tuple[str, str], float] = {}
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +46,7 @@ def shares(table):
     return E.feature_outside(table)
 
 
-CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside (v9)"))
+CELLS = [pytest.param(a, f, marks=pytest.mark.xfail(strict=True, reason=f"{KNOWN_OUTSIDE[(a, f)]} % outside"))
          if (a, f) in KNOWN_OUTSIDE else (a, f) for a in ACTIVITIES for f in E.FEATURE_NAMES]
 
 

@@ -56,8 +56,8 @@ def test_named_and_synthetic_subjects_share_the_rule():
 def test_key_changes_exactly_where_the_split_rule_changed_the_arrays():
     # default and quick sets keep their identity (the shipped teacher's data key, tests/core/test_fingerprint.py);
     # generator v4 (2026-12-20) gave them new keys, and the teacher was retrained on them; v5, v6, v7 and v8 again
-    assert SIZES["default"].key() == "8d4dab2f1ef470bb"
-    assert SIZES["quick"].key() == "7bf0af48fcc1edee"
+    assert SIZES["default"].key() == "a901548f99bc59b8"
+    assert SIZES["quick"].key() == "4009ce6c0806b899"
     from dataclasses import asdict
     import hashlib
     import json
