@@ -16,11 +16,20 @@ right = the sagittal rotation axis). :class:`Calibration` finds, per sensor, the
   detector relies on), the thigh's swing (hip flexion) is faster than its stance extension, and the
   foot rotates with the shank (their rates correlate positively over a stride).
 - the pelvis rotates about all three axes by similar small amounts, so its gyroscope has no
-  dominant axis. Its heading comes from the accelerometer instead: the horizontal acceleration of
-  the pelvis in walking is mostly anterior-posterior, so the principal axis of the acceleration's
-  horizontal part (perpendicular to standing gravity) is x. Its sign cannot be told from a
-  symmetric oscillation: it is taken as the direction nearer the sensor's own +x (a pelvis sensor
-  mounted within 90 degrees of its nominal heading).
+  dominant axis. Its heading comes from the accelerometer instead, from the part of its horizontal
+  acceleration (perpendicular to standing gravity) that repeats every *step*. Each step brakes and
+  propels the body, so the anterior-posterior acceleration is mostly at the even harmonics of the
+  stride. The sway alternates sides, so the medio-lateral one is mostly at the odd harmonics.
+  Averaging the signal with itself half a stride later keeps the even harmonics only
+  (:func:`_even_harmonics`; the stride is the autocorrelation period of the shank's sagittal rate,
+  :func:`_stride_samples`), and the principal axis of what is left is x.
+
+  Why (2026-12-22): the principal axis of the whole horizontal acceleration mixes in the sway. Over
+  22 synthetic subjects (level walk, generator v10) its heading error had a median of 3.1° and a
+  maximum of 25.5° (v9: 80.4°). The step-periodic part gives a median of 0.9° and a maximum of 2.8°
+  (docs/results/2026-12-22_calibration_pelvis.md). The sign cannot be told from a symmetric
+  oscillation: it is taken as the direction nearer the sensor's own +x (a pelvis sensor mounted
+  within 90 degrees of its nominal heading).
 
 What standing cannot see: a segment's sagittal tilt in the standing posture (a knee flexed by a few
 degrees) looks like a mounting rotation about z and is calibrated away with it, so ``R`` matches
@@ -74,6 +83,32 @@ def _principal(v: np.ndarray) -> tuple[np.ndarray, float]:
     return vec[:, -1], float(w[-1])
 
 
+def _stride_samples(rate: np.ndarray, rate_hz: float) -> int:
+    """The stride period (samples) of a sagittal rate: its autocorrelation's highest peak at lags of
+    0.6-2.5 s (the strides of walking). CalibrationError if the window holds fewer than two strides
+    of that range."""
+    lo, hi = int(0.6 * rate_hz), int(2.5 * rate_hz)
+    r = rate - rate.mean()
+    if r.size < 2 * lo:
+        raise CalibrationError(f"calibration: the walking window ({r.size} samples) is too short to find the "
+                               f"stride period (need >= {2 * lo}, two strides)")
+    n = 1 << int(np.ceil(np.log2(2 * r.size)))  # zero-padded FFT: linear, not circular, correlation
+    f = np.fft.rfft(r, n)
+    ac = np.fft.irfft(f * np.conj(f), n)[: r.size]
+    hi = min(hi, r.size // 2)  # a lag needs two periods in the window to be trusted
+    if hi <= lo:
+        raise CalibrationError(f"calibration: the walking window ({r.size} samples) is too short to find the "
+                               f"stride period (need >= {2 * lo}, two strides)")
+    return lo + int(np.argmax(ac[lo:hi]))
+
+
+def _even_harmonics(x: np.ndarray, period: int) -> np.ndarray:
+    """(m - h, 3): ``x`` averaged with itself half a period later (h = period // 2), which cancels the
+    odd harmonics of a ``period``-periodic signal and keeps the even ones."""
+    h = period // 2
+    return 0.5 * (x[:-h] + x[h:])
+
+
 def rotation_angle_deg(r: np.ndarray) -> float:
     """Angle (deg) of a rotation matrix: arccos((trace - 1) / 2), clipped for round-off."""
     return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))))
@@ -114,7 +149,8 @@ class Calibration:
         return cls({s: np.eye(3) for s in SEGMENTS}, tuple(channels))
 
     @classmethod
-    def fit(cls, standing: np.ndarray, walking: np.ndarray, channels: Sequence[str] = CHANNELS) -> "Calibration":
+    def fit(cls, standing: np.ndarray, walking: np.ndarray, channels: Sequence[str] = CHANNELS,
+            rate_hz: float = 200.0) -> "Calibration":
         """Fit from a quiet-standing window and a level-walking window (module docstring).
 
         Args:
@@ -122,6 +158,7 @@ class Calibration:
                 is plenty (only the mean acceleration is used).
             walking: (m, C) samples of level walking: a few strides (5-10 s).
             channels: the channel names of the columns (default pdckd's order).
+            rate_hz: the samples' rate (the stride period is searched in seconds).
         Raises:
             CalibrationError: naming the sensor: moving while "standing", gravity not ~9.81 m/s^2,
                 no gait in the walking window, a sagittal axis near gravity.
@@ -165,9 +202,10 @@ class Calibration:
             else:  # forward swing (shank mid-swing, hip flexion) is the largest rate of the stride
                 flip = np.percentile(rate, 99) < -np.percentile(rate, 1)
             rot[seg] = _frame(ups[seg], -axis if flip else axis)
-        wa = walking[:, idx["pelvis", "acc"]]
+        period = _stride_samples(wg["shank"] @ rot["shank"][2], rate_hz)  # shank's sagittal rate
+        wa = _even_harmonics(walking[:, idx["pelvis", "acc"]], period)  # (m - h, 3) step-periodic part
         up = ups["pelvis"]
-        horiz = wa - np.outer(wa @ up, up)  # (m, 3) horizontal part of the pelvis acceleration
+        horiz = wa - np.outer(wa @ up, up)  # (m - h, 3) its horizontal part
         ant, var = _principal(horiz)
         if var < 1e-3:
             raise CalibrationError("calibration: the pelvis accelerometer shows no horizontal motion in the "

@@ -237,8 +237,9 @@ class StreamingEstimator:
                 raise InvalidInputError("calibrate: timestamps must be finite and strictly increasing")
             rel = t - t[0]
             std, walk, ch = x[rel < standing_s], x[rel >= standing_s], self.channels
+            rate = self.estimator.sample_rate_hz
             det = self.estimator.detector
-            swap = calibration_swap(det, lambda s, w: Calibration.fit(s, w, ch), std, t[rel >= standing_s], walk) \
+            swap = calibration_swap(det, lambda s, w: Calibration.fit(s, w, ch, rate), std, t[rel >= standing_s], walk) \
                 if det is not None else None
             if swap is not None:
                 a, b = swap["segments"]
@@ -247,7 +248,7 @@ class StreamingEstimator:
                     f"{100 * swap['suspect']:.0f} % of the {swap['cycles']} walking cycles fail the fault checks, with "
                     f"the two exchanged {100 * swap['suspect_swapped']:.0f} %; a rotation cannot undo a swap: re-strap "
                     "the sensors (or fix the channel order) and calibrate again", (a, b))
-            calibration = Calibration.fit(std, walk, ch)
+            calibration = Calibration.fit(std, walk, ch, rate)
         elif not isinstance(calibration, Calibration):
             raise InvalidInputError(f"calibration: expected a Calibration, got {type(calibration).__name__}")
         self.calibration = calibration

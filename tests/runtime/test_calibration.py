@@ -36,6 +36,50 @@ def test_recovered_rotation_matches_the_true_mounting(subject):
         assert err < MAX_ERR_DEG, (seg, err, rotation_angle_deg(tr.misalign[i]))
 
 
+def _rot(axis: str, deg: float) -> np.ndarray:
+    c, s_ = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    r = np.eye(3)
+    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s_, s_, c
+    return r
+
+
+def test_pelvis_heading_comes_from_the_step_periodic_acceleration():
+    """A built walk whose pelvis sways more than it brakes: anterior-posterior acceleration at the step
+    frequency (2nd and 4th stride harmonics), medio-lateral at the stride frequency (1st and 3rd), 1.5x
+    larger. The principal axis of the whole horizontal acceleration is then the medio-lateral one (90 deg
+    off: asserted, so the case discriminates); the step-periodic part gives the anterior axis. Error
+    bound 0.5 deg: the signals are exact and periodic, but the stride period is found to a sample
+    (5 ms of 1.1 s) and the average leaves that much of the odd harmonics."""
+    rate, stride = 200.0, 1.1
+    t = np.arange(int(9 * rate)) / rate
+    w = 2 * np.pi / stride
+    up = np.array([0.0, 9.80665, 0.0])
+    ap = 1.0 * np.sin(2 * w * t) + 0.3 * np.sin(4 * w * t + 0.4)  # (m,) m/s^2, brakes and pushes every step
+    ml = 1.5 * np.sin(w * t + 0.3) + 0.4 * np.sin(3 * w * t)  # sways once per stride
+    pelvis = np.stack([ap, 9.80665 + 0.8 * np.sin(2 * w * t), ml], 1)  # segment frame: x anterior, y up, z right
+    swing = np.exp(4 * np.cos(w * t)) / np.exp(4) * 6 - 1.0  # (m,) rad/s: a sharp forward swing, slow stance
+    mounts = {"pelvis": _rot("y", 40) @ _rot("x", 10), "thigh": _rot("y", -30), "shank": _rot("z", 20) @ _rot("y", 25),
+              "foot": _rot("y", 15)}
+    seg_signals = {"pelvis": (pelvis, np.zeros((t.size, 3)))}
+    for seg, gain in (("thigh", 0.6), ("shank", 1.0), ("foot", 1.2)):
+        gyro = np.zeros((t.size, 3))
+        gyro[:, 2] = gain * swing
+        seg_signals[seg] = (np.tile(up, (t.size, 1)) + 0.3 * np.sin(2 * w * t)[:, None], gyro)
+    walking, standing = [], []
+    for seg in SEGMENTS:
+        m = mounts[seg]  # v_seg = m @ v_sensor, so v_sensor = m.T @ v_seg
+        acc, gyro = seg_signals[seg]
+        walking += [acc @ m, gyro @ m]  # rows: (m.T @ v).T = v.T @ m
+        standing += [np.tile(up @ m, (200, 1)), np.zeros((200, 3))]
+    walking, standing = np.concatenate(walking, 1), np.concatenate(standing, 1)
+    cal = Calibration.fit(standing, walking, rate_hz=rate)
+    assert rotation_angle_deg(cal.rotations["pelvis"] @ mounts["pelvis"].T) < 0.5
+    horiz = pelvis - np.outer(pelvis @ [0, 1, 0], [0, 1, 0])  # what the whole-signal principal axis sees
+    axis = np.linalg.eigh(np.cov(horiz.T))[1][:, -1]
+    assert abs(axis[2]) > 0.99  # medio-lateral: the old estimate would have been 90 deg off
+
+
 def test_calibrated_signals_are_back_in_segment_axes():
     """After calibration the shank's sagittal rate is on z with forward swing positive (the
     detector's convention) and standing gravity is on +y, whatever the mounting was."""
