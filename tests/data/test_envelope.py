@@ -64,6 +64,21 @@ def test_level_walk_hip_p99_and_fore_aft_force_are_human(default):
     assert np.abs(fore_aft).max() <= 0.45, np.abs(fore_aft).max()  # v4: 0.44; v3: 0.87
 
 
+def test_no_stride_brakes_in_late_single_support(default):
+    """Level ground at a steady pace: from mid-stance to the other heel strike (35-45 % of the cycle) the
+    stance foot pushes the body forward; the published fore-aft force crosses from braking to
+    propulsion near mid-stance (Winter 1991; at slow speeds, with a longer stance, a little later). In
+    single support that foot carries Newton's whole force, so braking there is the body decelerating
+    within a stride. v9 did it in single strides (a per-stride joint amplitude and warp changed the
+    stance leg mid-stance): down to -0.15 BW, with hip flexor moments to -3 N·m/kg
+    (docs/results/2026-12-22_physiological_v10.md); v10: >= -0.006 BW in every cycle. Bound -0.05 BW:
+    a zero crossing a few % of the cycle late at slow speeds stays above it."""
+    c = default.cycles
+    level = np.isin(c.activity, [ACTIVITIES.index(a) for a in ("level_walk", "treadmill")])
+    fore_aft = default.cycle_grf[level, 35:46, 0] / GRAVITY  # (n, 11) BW, right foot
+    assert fore_aft.min() >= -0.05, fore_aft.min()
+
+
 @pytest.mark.parametrize("activity", ["level_walk", "treadmill"])
 def test_vertical_force_peaks_follow_the_published_speed_trend(table, activity):
     """The bulk, not only the tails: in every speed bin the median first and second vertical peak lie
@@ -78,7 +93,7 @@ def test_vertical_force_peaks_follow_the_published_speed_trend(table, activity):
         assert abs(z) <= 1.0, f"{r['bin']} {r['feature']}: median {r['p50']:.3f} BW is {z:+.2f} SD from the reference"
 
 
-@pytest.mark.xfail(strict=True, reason="treadmill strides 9 % short for their speed (v8, v9: 1.054 s vs 1.16 s)")
+@pytest.mark.xfail(strict=True, reason="treadmill strides 9 % short for their speed (v8, v9: 1.054 s, v10: 1.055 s, vs 1.16 s)")
 def test_treadmill_cadence_is_the_published_one(default):
     """Stride time × sqrt(speed) × sqrt(1.75 m / height), the generator's invariant, against Fukuchi et al.
     (2018)'s young adults on a treadmill (conditions.PUBLISHED_STRIDE_CONSTANT_S, SD between their
