@@ -810,7 +810,7 @@ def simulate_trial_internals(cfg: SynthConfig, subj: Subject, activity: int):
     # a 2 % amplitude factor and a 0.01 warp per stride, splined through the heel strikes: that changed
     # the stance leg's angles mid-stance, and left the two legs of a double support at amplitudes the
     # consistency solve (made for the mean stride) never saw. The planted feet turned it into hip motion
-    # that Newton made into 0.2 BW of late-stance braking and hip flexor moments to -3 N·m/kg in single
+    # that Newton made into up to 0.15 BW of late-stance braking and hip flexor moments to -3 N·m/kg in single
     # strides; a swing-only amplitude change at 0.7 % still put 1.1 % of treadmill cycles outside
     # (docs/results/2026-12-22_physiological_v10.md). Stride-to-stride variation stays in the heel-strike
     # times (_stride_times), the posture (crouch) and the force's amplitude.

@@ -18,7 +18,7 @@ from pdckd.errors import DataError
 from pdckd.schema import ACTIVITIES, GRAVITY, JOINTS
 
 #: (activity, feature) -> % of the default set's cycles outside mean ± 3 SD, for the cells the current
-#: generator misses (strict xfails). History: v5 (2026-12-20) missed 13 cells; v6 brought the three stair
+#: generator misses (strict xfails). History: v5 (2026-12-20) missed 11 cells; v6 brought the three stair
 #: cells inside; v7 (the labels' force zeroed off the plate, dynamics.plate_force) treadmill knee_flex and, with
 #: the ramps' force read in the plate's frame (envelope.plate_frame_grf), ramp-descent grf_brake; v8
 #: (conditions.GRF_V_SLOPES) level hip_flex and treadmill grf_v2; v9 (ramp ascent's terminal stance)
