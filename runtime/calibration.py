@@ -87,18 +87,15 @@ def _stride_samples(rate: np.ndarray, rate_hz: float) -> int:
     """The stride period (samples) of a sagittal rate: its autocorrelation's highest peak at lags of
     0.6-2.5 s (the strides of walking). CalibrationError if the window holds fewer than two strides
     of that range."""
-    lo, hi = int(0.6 * rate_hz), int(2.5 * rate_hz)
+    lo = int(0.6 * rate_hz)
+    hi = min(int(2.5 * rate_hz), rate.size // 2)  # a lag needs two periods in the window to be trusted
+    if hi <= lo:
+        raise CalibrationError(f"calibration: the walking window ({rate.size} samples) is too short to find the "
+                               f"stride period (need >= {2 * lo + 2}, two strides)")
     r = rate - rate.mean()
-    if r.size < 2 * lo:
-        raise CalibrationError(f"calibration: the walking window ({r.size} samples) is too short to find the "
-                               f"stride period (need >= {2 * lo}, two strides)")
     n = 1 << int(np.ceil(np.log2(2 * r.size)))  # zero-padded FFT: linear, not circular, correlation
     f = np.fft.rfft(r, n)
     ac = np.fft.irfft(f * np.conj(f), n)[: r.size]
-    hi = min(hi, r.size // 2)  # a lag needs two periods in the window to be trusted
-    if hi <= lo:
-        raise CalibrationError(f"calibration: the walking window ({r.size} samples) is too short to find the "
-                               f"stride period (need >= {2 * lo}, two strides)")
     return lo + int(np.argmax(ac[lo:hi]))
 
 
@@ -158,7 +155,8 @@ class Calibration:
                 is plenty (only the mean acceleration is used).
             walking: (m, C) samples of level walking: a few strides (5-10 s).
             channels: the channel names of the columns (default pdckd's order).
-            rate_hz: the samples' rate (the stride period is searched in seconds).
+            rate_hz: the samples' rate (the stride period is searched in seconds); the default is
+                pdckd's 200 Hz, so a caller with another rate must pass it.
         Raises:
             CalibrationError: naming the sensor: moving while "standing", gravity not ~9.81 m/s^2,
                 no gait in the walking window, a sagittal axis near gravity.

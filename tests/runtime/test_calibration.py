@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from pdckd.data.imu_sim import axis_rotation
 from pdckd.data.synthetic import SynthConfig, sample_subject, simulate_trial
 from pdckd.runtime import StreamingEstimator
 from pdckd.runtime.calibration import Calibration, CalibrationError, rotation_angle_deg
@@ -37,11 +38,7 @@ def test_recovered_rotation_matches_the_true_mounting(subject):
 
 
 def _rot(axis: str, deg: float) -> np.ndarray:
-    c, s_ = np.cos(np.radians(deg)), np.sin(np.radians(deg))
-    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
-    r = np.eye(3)
-    r[i, i], r[i, j], r[j, i], r[j, j] = c, -s_, s_, c
-    return r
+    return axis_rotation(axis, np.radians(deg))
 
 
 def test_pelvis_heading_comes_from_the_step_periodic_acceleration():
