@@ -326,7 +326,7 @@ def cut_trial(cmap: ColumnMap, paths: Mapping[str, Path], *, subject: str, trial
     imu_x = raw * scale  # (M, C) m/s^2, rad/s
     cal_deg = None
     if cmap.calibration is not None:
-        imu_x, cal_deg = _calibrate(imu_path, t_imu, imu_x, cmap.calibration)
+        imu_x, cal_deg = _calibrate(imu_path, t_imu, imu_x, cmap.calibration, cmap.sample_rate_hz)
 
     mpath, mcols = read[cmap.moments["hip"].table]
     t_id = times[cmap.moments["hip"].table][1]
@@ -453,15 +453,16 @@ def _heel_strikes(cmap: ColumnMap, read, times, t_imu: np.ndarray, imu_x: np.nda
     return hs, force_ok
 
 
-def _calibrate(path: Path, t: np.ndarray, x: np.ndarray, windows) -> tuple[np.ndarray, dict[str, float]]:
-    """Fit a Calibration on the trial's own standing and walking windows and apply it to ``x`` (M, 24)."""
+def _calibrate(path: Path, t: np.ndarray, x: np.ndarray, windows, rate_hz: float) -> tuple[np.ndarray, dict[str, float]]:
+    """Fit a Calibration on the trial's own standing and walking windows and apply it to ``x`` (M, 24);
+    ``rate_hz`` is the map's IMU rate (checked before), which the stride search needs."""
     from pdckd.runtime.calibration import Calibration, CalibrationError
 
     (s0, s1), (w0, w1) = windows
     rel = t - t[0]
     stand, walk = (rel >= s0) & (rel < s1), (rel >= w0) & (rel < w1)
     try:
-        cal = Calibration.fit(x[stand], x[walk])
+        cal = Calibration.fit(x[stand], x[walk], rate_hz=rate_hz)
     except CalibrationError as e:
         raise DataError(f"{path}: sensor-to-segment calibration on standing {s0:g}-{s1:g} s and walking "
                         f"{w0:g}-{w1:g} s (the map's [calibration]) failed: {e}") from e

@@ -32,7 +32,7 @@ from pdckd.data.synthetic import (
     split_subjects,
 )
 from pdckd.runtime.calibration import Calibration, rotation_angle_deg
-from pdckd.schema import ACTIVITIES, JOINTS, SEGMENTS
+from pdckd.schema import ACTIVITIES, JOINTS, SAMPLE_RATE_HZ, SEGMENTS
 
 
 def _remount(imu: np.ndarray, rots: np.ndarray) -> np.ndarray:
@@ -76,7 +76,7 @@ def evaluate(model: str, angles=(0.0, 15.0, 30.0, 45.0), repeats: int = 3, size:
             st, tr, hs = trials[(s, ACTIVITIES.index("level_walk"))]
             imu = _remount(st.imu, rots)
             stand = (st.t >= 0.2) & (st.t < tr.walk_start - 0.1)  # quiet standing before gait initiation
-            cal = Calibration.fit(imu[stand], imu[st.t >= hs[0]])
+            cal = Calibration.fit(imu[stand], imu[st.t >= hs[0]], rate_hz=SAMPLE_RATE_HZ)
             truth = [tr.misalign[i] @ rots[i] for i in range(4)]  # v_seg = R_mis R_extra v_sensor'
             errs.append([rotation_angle_deg(cal.rotations[seg] @ truth[i].T) for i, seg in enumerate(SEGMENTS)])
             for a in acts:

@@ -41,14 +41,15 @@ def _rot(axis: str, deg: float) -> np.ndarray:
     return axis_rotation(axis, np.radians(deg))
 
 
-def test_pelvis_heading_comes_from_the_step_periodic_acceleration():
+@pytest.mark.parametrize("rate", [200.0, 100.0])  # 100 Hz: the stride search reads rate_hz, not 200 Hz
+def test_pelvis_heading_comes_from_the_step_periodic_acceleration(rate):
     """A built walk whose pelvis sways more than it brakes: anterior-posterior acceleration at the step
     frequency (2nd and 4th stride harmonics), medio-lateral at the stride frequency (1st and 3rd), 1.5x
     larger. The principal axis of the whole horizontal acceleration is then the medio-lateral one (90 deg
     off: asserted, so the case discriminates); the step-periodic part gives the anterior axis. Error
     bound 0.5 deg: the signals are exact and periodic, but the stride period is found to a sample
-    (5 ms of 1.1 s) and the average leaves that much of the odd harmonics."""
-    rate, stride = 200.0, 1.1
+    (5-10 ms of 1.1 s) and the average leaves that much of the odd harmonics."""
+    stride = 1.1
     t = np.arange(int(9 * rate)) / rate
     w = 2 * np.pi / stride
     up = np.array([0.0, 9.80665, 0.0])
@@ -68,7 +69,7 @@ def test_pelvis_heading_comes_from_the_step_periodic_acceleration():
         m = mounts[seg]  # v_seg = m @ v_sensor, so v_sensor = m.T @ v_seg
         acc, gyro = seg_signals[seg]
         walking += [acc @ m, gyro @ m]  # rows: (m.T @ v).T = v.T @ m
-        standing += [np.tile(up @ m, (200, 1)), np.zeros((200, 3))]
+        standing += [np.tile(up @ m, (int(rate), 1)), np.zeros((int(rate), 3))]
     walking, standing = np.concatenate(walking, 1), np.concatenate(standing, 1)
     cal = Calibration.fit(standing, walking, rate_hz=rate)
     assert rotation_angle_deg(cal.rotations["pelvis"] @ mounts["pelvis"].T) < 0.5
